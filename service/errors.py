@@ -1,0 +1,218 @@
+"""The one place where errors become RFC 9457 ``application/problem+json`` bodies.
+
+planner_core errors, request validation, HTTP errors and the service's own errors are all
+mapped here; the WebSocket stream sends the same body under ``{"type": "error", ...}``.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from typing import Any
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError, WebSocketRequestValidationError
+from pydantic import ValidationError as PydanticValidationError
+from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.responses import JSONResponse
+
+from planner_core import errors as core
+
+__all__ = [
+    "PROBLEM_JSON",
+    "MapInUse",
+    "MapNotFound",
+    "PlannerInputError",
+    "ServiceError",
+    "SessionNotFound",
+    "StoreUnavailable",
+    "TooBig",
+    "TooManyMaps",
+    "TooManySessions",
+    "ValidationFailed",
+    "VersionConflict",
+    "install",
+    "located",
+    "problem_body",
+    "problem_response",
+]
+
+log = logging.getLogger("service.errors")
+
+PROBLEM_JSON = "application/problem+json"
+TYPE_PREFIX = "urn:traffic-map-planner:problem:"
+
+Loc = Sequence[str | int]
+
+
+class ServiceError(Exception):
+    """An error with a stable ``code`` and HTTP ``status``; rendered as problem+json."""
+
+    status = 500
+    code = "InternalError"
+    title = "Internal error"
+
+    def __init__(self, detail: str, *, errors: list[dict[str, Any]] | None = None) -> None:
+        super().__init__(detail)
+        self.detail = detail
+        self.errors = errors
+
+
+class SessionNotFound(ServiceError):
+    status, code, title = 404, "SessionNotFound", "Session not found"
+
+
+class MapNotFound(ServiceError):
+    status, code, title = 404, "MapNotFound", "Map not found"
+
+
+class MapInUse(ServiceError):
+    status, code, title = 409, "MapInUse", "Map is used by sessions"
+
+
+class VersionConflict(ServiceError):
+    status, code, title = 409, "VersionConflict", "Version conflict"
+
+
+class TooBig(ServiceError):
+    status, code, title = 413, "TooBig", "Request too big"
+
+
+class TooManySessions(ServiceError):
+    status, code, title = 429, "TooManySessions", "Too many sessions"
+
+
+class TooManyMaps(ServiceError):
+    status, code, title = 429, "TooManyMaps", "Too many maps"
+
+
+class StoreUnavailable(ServiceError):
+    status, code, title = 503, "StoreUnavailable", "Store unreachable"
+
+
+class ValidationFailed(ServiceError):
+    status, code, title = 422, "ValidationError", "Validation error"
+
+
+# planner_core error class -> (HTTP status, title); the most specific class wins (MRO order).
+_CORE: dict[type[core.PlannerError], tuple[int, str]] = {
+    core.MapTooLargeError: (413, "Map too big"),
+    core.InvalidMapError: (422, "Invalid map"),
+    core.InvalidParameterError: (422, "Validation error"),
+    core.StartOutsideMapError: (422, "Start outside the map"),
+    core.GoalOutsideMapError: (422, "Goal outside the map"),
+    core.OutOfBoundsError: (422, "Cell outside the map"),
+    core.StartOccupiedError: (422, "Start occupied"),
+    core.GoalOccupiedError: (422, "Goal occupied"),
+    core.OccupiedError: (422, "Cell occupied"),
+    core.NoPathError: (422, "No valid path"),
+    core.StateFormatError: (500, "Invalid stored state"),
+    core.PlannerError: (422, "Planner error"),
+}
+
+
+class PlannerInputError(ServiceError):
+    """A planner_core error raised while handling the input found at ``loc``."""
+
+    def __init__(self, exc: core.PlannerError, loc: Loc = ()) -> None:
+        status, title = next(_CORE[k] for k in type(exc).__mro__ if k in _CORE)
+        where = list(loc) + ([exc.field] if exc.field else [])
+        errs = [{"loc": where, "msg": exc.message}] if where else None
+        super().__init__(exc.message, errors=errs)
+        self.status, self.code, self.title = status, exc.code, title
+
+
+@contextmanager
+def located(*loc: str | int) -> Iterator[None]:
+    """Report planner_core errors raised inside the block as errors of the input at ``loc``."""
+    try:
+        yield
+    except core.PlannerError as exc:
+        raise PlannerInputError(exc, loc) from exc
+
+
+_HTTP_CODES = {
+    400: ("BadRequest", "Bad request"),
+    404: ("NotFound", "Not found"),
+    405: ("MethodNotAllowed", "Method not allowed"),
+    406: ("NotAcceptable", "Not acceptable"),
+    413: ("TooBig", "Request too big"),
+    415: ("UnsupportedMediaType", "Unsupported media type"),
+}
+
+
+def _problem(
+    status: int, code: str, title: str, detail: str, errors: list[dict[str, Any]] | None = None
+) -> dict[str, Any]:
+    body: dict[str, Any] = {
+        "type": TYPE_PREFIX + code,
+        "title": title,
+        "status": status,
+        "detail": detail,
+        "code": code,
+    }
+    if errors is not None:
+        body["errors"] = errors
+    return body
+
+
+def _validation_errors(errors: Sequence[Any]) -> list[dict[str, Any]]:
+    return [
+        {"loc": [p if isinstance(p, int) else str(p) for p in e.get("loc", ())],
+         "msg": str(e.get("msg", "invalid")), "type": str(e.get("type", "value_error"))}
+        for e in errors
+    ]
+
+
+def problem_body(exc: BaseException) -> dict[str, Any]:
+    """The problem+json body for any exception (unknown ones are 500s: bugs)."""
+    if isinstance(exc, ServiceError):
+        return _problem(exc.status, exc.code, exc.title, exc.detail, exc.errors)
+    if isinstance(exc, core.PlannerError):
+        return problem_body(PlannerInputError(exc))
+    if isinstance(exc, RequestValidationError | WebSocketRequestValidationError):
+        errs = _validation_errors(exc.errors())
+        return _problem(422, "ValidationError", "Validation error", _summary(errs), errs)
+    if isinstance(exc, PydanticValidationError):
+        errs = _validation_errors(exc.errors())
+        return _problem(422, "ValidationError", "Validation error", _summary(errs), errs)
+    if isinstance(exc, StarletteHTTPException):
+        code, title = _HTTP_CODES.get(exc.status_code, (f"HTTP{exc.status_code}", "HTTP error"))
+        return _problem(exc.status_code, code, title, str(exc.detail))
+    return _problem(500, "InternalError", "Internal error", "unexpected error; this is a bug")
+
+
+def _summary(errs: list[dict[str, Any]]) -> str:
+    if not errs:
+        return "invalid request"
+    first = errs[0]
+    where = ".".join(str(p) for p in first["loc"])
+    more = f" (and {len(errs) - 1} more)" if len(errs) > 1 else ""
+    return f"{where}: {first['msg']}{more}"
+
+
+def problem_response(exc: BaseException, headers: dict[str, str] | None = None) -> JSONResponse:
+    body = problem_body(exc)
+    if isinstance(exc, StarletteHTTPException) and exc.headers:
+        headers = {**(headers or {}), **exc.headers}
+    return JSONResponse(body, status_code=body["status"], media_type=PROBLEM_JSON, headers=headers)
+
+
+async def _handle(request: Request, exc: Exception) -> JSONResponse:
+    if problem_body(exc)["status"] >= 500:
+        log.exception("unhandled error on %s %s", request.method, request.url.path, exc_info=exc)
+    return problem_response(exc)
+
+
+def install(app: FastAPI) -> None:
+    """Register every handler; FastAPI's default 422 body is replaced."""
+    for cls in (
+        ServiceError,
+        core.PlannerError,
+        RequestValidationError,
+        StarletteHTTPException,
+        PydanticValidationError,
+        Exception,
+    ):
+        app.add_exception_handler(cls, _handle)

@@ -1,0 +1,315 @@
+"""Request and response bodies of the v1 API (HTTP and WebSocket)."""
+
+from __future__ import annotations
+
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+__all__ = [
+    "Activity",
+    "Cell",
+    "CellsMap",
+    "ClientMessage",
+    "GoalUpdate",
+    "Health",
+    "MapIn",
+    "MapOut",
+    "MapRef",
+    "ObstacleUpdate",
+    "ObstacleUpdateOut",
+    "ObstacleUpsert",
+    "OccupancyGridMap",
+    "ParamsIn",
+    "ParamsOut",
+    "PathOut",
+    "Pose",
+    "Problem",
+    "ProblemItem",
+    "RosMap",
+    "RowsMap",
+    "SessionCreate",
+    "SessionOut",
+    "StatusName",
+    "StepOut",
+    "StepRequest",
+]
+
+Coord = Annotated[int, Field(ge=-(2**31), le=2**31 - 1)]
+Cell = Annotated[list[Coord], Field(min_length=2, max_length=2, description="[x, y] cell")]
+StatusName = Literal["moving", "waiting", "arrived", "deadlock", "unreachable"]
+ObstacleId = Annotated[str, Field(min_length=1, max_length=128)]
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+
+
+class _In(BaseModel):
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+
+# --- maps -----------------------------------------------------------------------------------
+
+
+class _MapCommon(_In):
+    resolution: Annotated[float, Field(gt=0, le=1e6, description="metres/cell")] | None = None
+    origin: Annotated[list[Finite], Field(min_length=2, max_length=3)] | None = Field(
+        None, description="[x, y] or [x, y, yaw] of cell (0, 0)'s corner, metres / radians"
+    )
+
+
+class RowsMap(_MapCommon):
+    """Text rows: ``#`` blocked, ``.`` free; row 0 is y = 0."""
+
+    rows: Annotated[list[str], Field(min_length=1)]
+
+
+class CellsMap(_MapCommon):
+    """Size plus the list of blocked cells."""
+
+    width: Annotated[int, Field(ge=1, le=2**31 - 1)]
+    height: Annotated[int, Field(ge=1, le=2**31 - 1)]
+    obstacles: list[Cell] = Field(default_factory=list)
+
+
+class OccupancyGridMap(_MapCommon):
+    """A nav_msgs/OccupancyGrid-shaped map: ``info`` (width, height, resolution, origin), data."""
+
+    info: dict[str, Any]
+    data: list[Annotated[int, Field(ge=-128, le=255)]]
+    unknown_blocked: bool = True
+    occupied_threshold: Annotated[int, Field(ge=0, le=100)] = 65
+
+
+class RosMap(_MapCommon):
+    """A map_server map: the YAML fields plus the PGM/PNG image, base64-encoded."""
+
+    image_data: Annotated[str, Field(min_length=1, description="base64 PGM (P2/P5) or PNG")]
+    image: str | None = Field(None, description="the YAML's image file name (informational)")
+    negate: Annotated[int, Field(ge=0, le=1)] = 0
+    occupied_thresh: Annotated[float, Field(ge=0, le=1)] = 0.65
+    free_thresh: Annotated[float, Field(ge=0, le=1)] = 0.196
+    mode: Literal["trinary", "scale", "raw"] = "trinary"
+    unknown_blocked: bool = True
+
+
+MapIn = RowsMap | CellsMap | OccupancyGridMap | RosMap
+
+
+class Pose(BaseModel):
+    x: float
+    y: float
+
+
+class MapOut(BaseModel):
+    id: str
+    width: int
+    height: int
+    resolution: float | None
+    origin: list[float]
+    n_cells: int
+    blocked_cells: int
+    digest: str
+    sessions: int = Field(description="sessions currently using the map")
+
+
+class MapRef(BaseModel):
+    id: str
+    width: int
+    height: int
+
+
+# --- sessions -------------------------------------------------------------------------------
+
+
+class ParamsIn(_In):
+    """Model parameters; unset ones take the library's defaults (the paper's values)."""
+
+    model: Literal["discrete", "shunting"] | None = None
+    gamma: Finite | None = None
+    E: Finite | None = None
+    beta: Finite | None = None
+    radius: Finite | None = None
+    A: Finite | None = None
+    B: Finite | None = None
+    D: Finite | None = None
+    mu: Finite | None = None
+    dt: Finite | None = None
+    safety_margin: Annotated[int, Field(ge=0, le=10_000)] | None = None
+    safety_mode: Literal["hard", "soft"] | None = None
+    robot_radius: Annotated[float, Field(ge=0, le=1e6)] | None = None
+    inflation_radius: Annotated[float, Field(ge=0, le=1e6)] | None = None
+    corner_cutting: bool | None = None
+    turn_tolerance: Finite | None = None
+    soft_attenuation: Finite | None = None
+    tolerance: Finite | None = None
+    max_iterations: Annotated[int, Field(ge=1, le=2**31 - 1)] | None = None
+    iterations_per_step: Annotated[int, Field(ge=0, le=2**31 - 1)] | Literal["converge"] = Field(
+        "converge",
+        description="model iterations before each move (the paper's real-time mode) or 'converge'",
+    )
+
+    def core_dict(self) -> dict[str, Any]:
+        """The fields planner_core's Params takes (unset ones left to its defaults)."""
+        return self.model_dump(exclude_none=True, exclude={"iterations_per_step"})
+
+
+class ParamsOut(BaseModel):
+    model_config = ConfigDict(extra="allow")
+
+    model: str
+    iterations_per_step: int | Literal["converge"]
+
+
+class SessionCreate(_In):
+    map: MapIn | None = Field(None, description="an inline map (stored for this session)")
+    map_id: str | None = Field(None, description="a map uploaded with POST /v1/maps")
+    start: Cell
+    goal: Cell
+    params: ParamsIn = Field(default_factory=ParamsIn)
+
+    @model_validator(mode="after")
+    def _one_map(self) -> SessionCreate:
+        if (self.map is None) == (self.map_id is None):
+            raise ValueError("give exactly one of 'map' and 'map_id'")
+        return self
+
+
+class SessionOut(BaseModel):
+    id: str
+    position: Cell
+    goal: Cell
+    status: StatusName
+    iteration: int
+    version: int
+    converged: bool
+    obstacles: int = Field(description="moving obstacles currently set")
+    params: ParamsOut
+    map: MapRef
+    pose: Pose | None = Field(None, description="position in metres (maps with a resolution)")
+    goal_pose: Pose | None = None
+    expires_at: float = Field(description="unix time the idle session will be freed at")
+
+
+class ObstacleUpsert(_In):
+    id: ObstacleId
+    cells: list[Cell]
+    ttl_s: Annotated[float, Field(gt=0, le=1e9)] | None = None
+
+
+class ObstacleUpdate(_In):
+    upsert: list[ObstacleUpsert] = Field(default_factory=list)
+    remove: list[ObstacleId] = Field(default_factory=list)
+    clear: bool = Field(False, description="remove every moving obstacle first")
+
+
+class ObstacleUpdateOut(BaseModel):
+    version: int
+    obstacles: int
+
+
+class GoalUpdate(_In):
+    goal: Cell
+
+
+class StepRequest(_In):
+    moves: Annotated[int, Field(ge=1, le=2**31 - 1)] = 1
+    iterations: Annotated[int, Field(ge=0, le=2**31 - 1)] | None = Field(
+        None, description="model iterations before each move; null = the session's setting"
+    )
+
+
+class StepOut(BaseModel):
+    command: Cell = Field(description="next command location L_n")
+    position: Cell
+    status: StatusName
+    iteration: int
+    version: int
+    converged: bool = Field(description="false when the time or iteration budget ran out")
+    commands: list[Cell] | None = Field(None, description="every command, when moves > 1")
+    pose: Pose | None = None
+
+
+class PathOut(BaseModel):
+    status: StatusName
+    path: list[Cell]
+    length: float = Field(description="cells, octile")
+    length_m: float | None = None
+    turns: int
+    min_clearance: float | None
+    mean_clearance: float | None = None
+    iterations: int
+    converged: bool
+    reason: str | None = None
+
+
+class Activity(BaseModel):
+    encoding: Literal["log"]
+    width: int
+    height: int
+    iteration: int
+    data: list[list[float | None]] = Field(description="rows y = 0..height-1; null = -inf")
+
+
+class Health(BaseModel):
+    status: Literal["ok"]
+
+
+class ProblemItem(BaseModel):
+    loc: list[str | int]
+    msg: str
+    type: str | None = None
+
+
+class Problem(BaseModel):
+    """RFC 9457 problem details plus a stable machine ``code``."""
+
+    type: str
+    title: str
+    status: int
+    detail: str
+    code: str
+    errors: list[ProblemItem] | None = None
+
+
+# --- WebSocket ------------------------------------------------------------------------------
+
+
+class _Msg(_In):
+    id: str | int | None = Field(None, description="echoed in the reply")
+
+
+class WsObstacles(_Msg, ObstacleUpdate):
+    type: Literal["obstacles"]
+    version: int | None = Field(None, description="like If-Match")
+
+
+class WsGoal(_Msg, GoalUpdate):
+    type: Literal["goal"]
+    version: int | None = None
+
+
+class WsStep(_Msg, StepRequest):
+    type: Literal["step"]
+    version: int | None = None
+
+
+class WsPath(_Msg):
+    type: Literal["path"]
+
+
+class WsState(_Msg):
+    type: Literal["state"]
+
+
+class WsSubscribe(_Msg):
+    type: Literal["subscribe"]
+    hz: Annotated[float, Field(gt=0)] = 10.0
+
+
+class WsUnsubscribe(_Msg):
+    type: Literal["unsubscribe"]
+
+
+ClientMessage = Annotated[
+    WsObstacles | WsGoal | WsStep | WsPath | WsState | WsSubscribe | WsUnsubscribe,
+    Field(discriminator="type"),
+]

@@ -1,0 +1,44 @@
+"""Service configuration: one typed object read from the environment (``PLANNER_`` prefix)."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from pydantic import Field, field_validator
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+__all__ = ["Settings"]
+
+_SCHEMES = ("memory://",)
+
+
+class Settings(BaseSettings):
+    """Limits and wiring; every value is validated at start-up."""
+
+    model_config = SettingsConfigDict(env_prefix="PLANNER_", extra="ignore", frozen=True)
+
+    host: str = "127.0.0.1"
+    port: Annotated[int, Field(ge=0, le=65535)] = 8000
+    store_url: str = "memory://"
+
+    max_cells: Annotated[int, Field(ge=1, le=50_000_000)] = 4_000_000
+    max_maps: Annotated[int, Field(ge=1)] = 1000
+    max_sessions: Annotated[int, Field(ge=1)] = 1000
+    session_ttl_s: Annotated[float, Field(gt=0)] = 3600.0
+    max_body_bytes: Annotated[int, Field(ge=1024, le=1 << 30)] = 16 << 20
+    max_iterations_per_request: Annotated[int, Field(ge=1)] = 1_000_000
+    max_moves_per_request: Annotated[int, Field(ge=1)] = 10_000
+    request_time_budget_s: Annotated[float, Field(gt=0, le=600)] = 10.0
+    max_stream_hz: Annotated[float, Field(gt=0, le=1000)] = 100.0
+
+    @field_validator("store_url")
+    @classmethod
+    def _known_store(cls, value: str) -> str:
+        if not value.startswith(_SCHEMES):
+            raise ValueError(f"store_url {value!r}: supported schemes are {', '.join(_SCHEMES)}")
+        return value
+
+    @property
+    def sweep_interval_s(self) -> float:
+        """How often idle sessions are looked for: often enough to free them near their TTL."""
+        return max(0.05, min(10.0, self.session_ttl_s / 4))
