@@ -1,0 +1,342 @@
+"""Where maps and sessions live between requests.
+
+``SessionStore`` is the interface the routes rely on; ``MemoryStore`` keeps everything in
+this process. A shared store (Redis) implements the same interface with the session state
+held as ``Network.to_bytes()`` and events published on a channel, so that a WebSocket stream
+on any replica sees the updates made through any other.
+
+Invariants: a map is stored once and shared by the sessions that use it; every change to a
+session goes through ``mutate``, which runs one change at a time per session, checks the
+expected version, bumps ``version`` and publishes a ``SessionEvent``; CPU work runs in a
+worker thread, never on the event loop.
+"""
+
+from __future__ import annotations
+
+import abc
+import asyncio
+import contextlib
+import time
+import uuid
+from collections.abc import AsyncIterator, Callable
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Literal, TypeVar
+
+import anyio.to_thread
+
+from .errors import (
+    MapInUse,
+    MapNotFound,
+    SessionNotFound,
+    TooManyMaps,
+    TooManySessions,
+    VersionConflict,
+)
+
+if TYPE_CHECKING:
+    from planner_core.network import Network
+
+    from planner_core.grid import GridMap
+
+__all__ = [
+    "MapRecord",
+    "MemoryStore",
+    "SessionEvent",
+    "SessionState",
+    "SessionStore",
+    "open_store",
+]
+
+T = TypeVar("T")
+EventKind = Literal["created", "obstacles", "goal", "step", "deleted", "expired"]
+
+
+def new_id() -> str:
+    return uuid.uuid4().hex
+
+
+@dataclass
+class MapRecord:
+    id: str
+    tenant: str
+    grid: GridMap
+    created_at: float
+    owner_session: str | None = None  # an inline map: freed with its session
+
+
+@dataclass
+class SessionState:
+    """One vehicle on one map with one goal; ``network`` holds the evolving landscape."""
+
+    id: str
+    tenant: str
+    map_id: str
+    network: Network
+    iterations_per_step: int | None  # None: converge before every move
+    status: str = "waiting"
+    converged: bool = False
+    version: int = 1
+    created_at: float = field(default_factory=time.time)
+    touched_at: float = field(default_factory=time.time)
+
+
+@dataclass(frozen=True)
+class SessionEvent:
+    session_id: str
+    kind: EventKind
+    version: int
+    origin: str | None = None  # who made the change (a stream's id), to avoid echoes
+
+
+class SessionStore(abc.ABC):
+    """Maps by id, sessions by id, per-session serialised mutation and change events."""
+
+    def __init__(self, *, max_sessions: int, max_maps: int, session_ttl_s: float) -> None:
+        self.max_sessions = max_sessions
+        self.max_maps = max_maps
+        self.session_ttl_s = session_ttl_s
+
+    @abc.abstractmethod
+    async def ping(self) -> None:
+        """Raise when the store cannot be reached."""
+
+    @abc.abstractmethod
+    async def close(self) -> None:
+        """Release connections; sessions of a shared store survive."""
+
+    # maps
+    @abc.abstractmethod
+    async def put_map(
+        self, tenant: str, grid: GridMap, *, owner_session: str | None = None
+    ) -> MapRecord: ...
+
+    @abc.abstractmethod
+    async def get_map(self, tenant: str, map_id: str) -> MapRecord: ...
+
+    @abc.abstractmethod
+    async def map_usage(self, tenant: str, map_id: str) -> int:
+        """Number of sessions using the map."""
+
+    @abc.abstractmethod
+    async def delete_map(self, tenant: str, map_id: str) -> None:
+        """Raise MapInUse while sessions use it."""
+
+    # sessions
+    @abc.abstractmethod
+    async def add_session(self, state: SessionState) -> None:
+        """Store a new session; raise TooManySessions at the limit."""
+
+    @abc.abstractmethod
+    async def mutate(
+        self,
+        tenant: str,
+        session_id: str,
+        fn: Callable[[SessionState], T],
+        *,
+        expected_version: int | None = None,
+        event: EventKind | None = None,
+        origin: str | None = None,
+        offload: bool = True,
+    ) -> T:
+        """Run ``fn(state)`` alone on the session (in a worker thread unless ``offload`` is
+        false). With ``event`` the change bumps ``version`` before ``fn`` runs and is
+        published; without, it is a read (a landscape may still converge further)."""
+
+    @abc.abstractmethod
+    async def delete_session(
+        self, tenant: str, session_id: str, *, expected_version: int | None = None
+    ) -> None: ...
+
+    @abc.abstractmethod
+    async def count_sessions(self) -> int: ...
+
+    @abc.abstractmethod
+    async def expire_idle(self, now: float | None = None) -> list[str]:
+        """Free the sessions idle for longer than the TTL; returns their ids."""
+
+    @abc.abstractmethod
+    def subscribe(self, tenant: str, session_id: str) -> AsyncIterator[SessionEvent]:
+        """Change events of one session until it is deleted or expires."""
+
+
+class MemoryStore(SessionStore):
+    """Everything in this process; per-session ``asyncio.Lock``s serialise the changes."""
+
+    def __init__(self, *, max_sessions: int, max_maps: int, session_ttl_s: float) -> None:
+        super().__init__(max_sessions=max_sessions, max_maps=max_maps, session_ttl_s=session_ttl_s)
+        self._maps: dict[str, MapRecord] = {}
+        self._sessions: dict[str, SessionState] = {}
+        self._locks: dict[str, asyncio.Lock] = {}
+        self._subs: dict[str, set[asyncio.Queue[SessionEvent | None]]] = {}
+
+    async def ping(self) -> None:
+        return None
+
+    async def close(self) -> None:
+        self._subs.clear()
+
+    # maps
+    async def put_map(
+        self, tenant: str, grid: GridMap, *, owner_session: str | None = None
+    ) -> MapRecord:
+        if owner_session is None and sum(m.owner_session is None for m in self._maps.values()) >= (
+            self.max_maps
+        ):
+            raise TooManyMaps(f"the store holds its limit of {self.max_maps} maps")
+        rec = MapRecord(new_id(), tenant, grid, time.time(), owner_session)
+        self._maps[rec.id] = rec
+        return rec
+
+    async def get_map(self, tenant: str, map_id: str) -> MapRecord:
+        rec = self._maps.get(map_id)
+        if rec is None or rec.tenant != tenant:
+            raise MapNotFound(f"map {map_id!r} does not exist")
+        return rec
+
+    async def map_usage(self, tenant: str, map_id: str) -> int:
+        return sum(s.map_id == map_id and s.tenant == tenant for s in self._live())
+
+    async def delete_map(self, tenant: str, map_id: str) -> None:
+        rec = await self.get_map(tenant, map_id)
+        users = await self.map_usage(tenant, map_id)
+        if users or rec.owner_session is not None:
+            raise MapInUse(f"map {map_id!r} is used by {max(users, 1)} session(s)")
+        del self._maps[map_id]
+
+    # sessions
+    def _live(self) -> list[SessionState]:
+        return list(self._sessions.values())
+
+    async def add_session(self, state: SessionState) -> None:
+        await self.expire_idle()
+        if len(self._sessions) >= self.max_sessions:
+            raise TooManySessions(f"the store holds its limit of {self.max_sessions} sessions")
+        await self.get_map(state.tenant, state.map_id)
+        self._sessions[state.id] = state
+        self._locks[state.id] = asyncio.Lock()
+        self._publish(SessionEvent(state.id, "created", state.version))
+
+    def _get(self, tenant: str, session_id: str) -> SessionState:
+        state = self._sessions.get(session_id)
+        if state is None or state.tenant != tenant:
+            raise SessionNotFound(f"session {session_id!r} does not exist (or has expired)")
+        if time.time() - state.touched_at > self.session_ttl_s and not self._locks[
+            session_id
+        ].locked():
+            self._drop(session_id, "expired")
+            raise SessionNotFound(f"session {session_id!r} has expired")
+        return state
+
+    async def mutate(
+        self,
+        tenant: str,
+        session_id: str,
+        fn: Callable[[SessionState], T],
+        *,
+        expected_version: int | None = None,
+        event: EventKind | None = None,
+        origin: str | None = None,
+        offload: bool = True,
+    ) -> T:
+        self._get(tenant, session_id)
+        async with self._locks[session_id]:
+            state = self._get(tenant, session_id)
+            if expected_version is not None and expected_version != state.version:
+                raise VersionConflict(
+                    f"session {session_id!r} is at version {state.version}, "
+                    f"not {expected_version}"
+                )
+            before = state.version
+            if event is not None:
+                state.version += 1
+            try:
+                result = await anyio.to_thread.run_sync(fn, state) if offload else fn(state)
+            except BaseException:
+                state.version = before
+                raise
+            finally:
+                state.touched_at = time.time()
+            if session_id not in self._sessions:  # expired while the worker ran
+                raise SessionNotFound(f"session {session_id!r} has expired")
+            if event is not None:
+                self._publish(SessionEvent(session_id, event, state.version, origin))
+            return result
+
+    async def delete_session(
+        self, tenant: str, session_id: str, *, expected_version: int | None = None
+    ) -> None:
+        self._get(tenant, session_id)
+        async with self._locks[session_id]:
+            state = self._get(tenant, session_id)
+            if expected_version is not None and expected_version != state.version:
+                raise VersionConflict(
+                    f"session {session_id!r} is at version {state.version}, "
+                    f"not {expected_version}"
+                )
+            self._drop(session_id, "deleted")
+
+    def _drop(self, session_id: str, kind: EventKind) -> None:
+        state = self._sessions.pop(session_id, None)
+        self._locks.pop(session_id, None)
+        if state is None:
+            return
+        owned = self._maps.get(state.map_id)
+        if owned is not None and owned.owner_session == session_id:
+            del self._maps[state.map_id]
+        self._publish(SessionEvent(session_id, kind, state.version))
+        for q in self._subs.pop(session_id, set()):
+            _offer(q, None)
+
+    async def count_sessions(self) -> int:
+        return len(self._sessions)
+
+    async def expire_idle(self, now: float | None = None) -> list[str]:
+        now = time.time() if now is None else now
+        idle = [
+            s.id
+            for s in self._live()
+            if now - s.touched_at > self.session_ttl_s and not self._locks[s.id].locked()
+        ]
+        for sid in idle:
+            self._drop(sid, "expired")
+        return idle
+
+    def _publish(self, event: SessionEvent) -> None:
+        for q in self._subs.get(event.session_id, ()):
+            _offer(q, event)
+
+    async def subscribe(self, tenant: str, session_id: str) -> AsyncIterator[SessionEvent]:
+        self._get(tenant, session_id)
+        q: asyncio.Queue[SessionEvent | None] = asyncio.Queue(maxsize=256)
+        self._subs.setdefault(session_id, set()).add(q)
+        try:
+            while (event := await q.get()) is not None:
+                yield event
+        finally:
+            subs = self._subs.get(session_id)
+            if subs is not None:
+                subs.discard(q)
+                if not subs:
+                    del self._subs[session_id]
+
+
+def _offer(q: asyncio.Queue[SessionEvent | None], item: SessionEvent | None) -> None:
+    """Enqueue without blocking; a slow subscriber loses its oldest events, not the last one."""
+    while True:
+        try:
+            q.put_nowait(item)
+            return
+        except asyncio.QueueFull:
+            with contextlib.suppress(asyncio.QueueEmpty):
+                q.get_nowait()
+
+
+def open_store(
+    url: str, *, max_sessions: int, max_maps: int, session_ttl_s: float
+) -> SessionStore:
+    """The store named by ``url`` (``memory://``)."""
+    if url.startswith("memory://"):
+        return MemoryStore(
+            max_sessions=max_sessions, max_maps=max_maps, session_ttl_s=session_ttl_s
+        )
+    raise ValueError(f"unsupported store_url {url!r}")
