@@ -1,0 +1,399 @@
+"""Compiled kernels over the log-activity (numba).
+
+They compute exactly what :func:`planner_core.landscape.reference_step` computes, one cell
+at a time, and only where something can still change:
+
+* :func:`jacobi` runs synchronous iterations of the model (the paper's real-time mode) over
+  an active set: a cell is recomputed only when a neighbour changed in the last iteration.
+* :func:`solve` reaches the fixed point without iterating the whole grid until the wave has
+  crossed it. Phase 0 *invalidates* (sets to -inf) every cell whose support dropped, so a
+  closed door or a moved goal is rebuilt rather than decayed geometrically. Phase 1 is one
+  Gauss-Seidel pass in order of decreasing activity (a Dijkstra-like sweep with an indexed
+  heap), which is exact except for feedback from lower-activity neighbours. Phase 2 repeats
+  Gauss-Seidel passes over the cells whose neighbours still change, until every change is
+  within ``tol``. The fixed point of eq. (1) is unique (the update is a contraction), so
+  this is the same fixed point the reference iteration reaches.
+
+Connections are a table of offsets (see :class:`planner_core.landscape.Connections`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+NEG = -np.inf
+OBSTACLE = 2
+GOAL = 1
+
+# Workspace flag bits.
+DONE = np.uint8(1)  # popped in phase 1 of this run
+INORDER = np.uint8(2)  # listed in the Gauss-Seidel order
+ACTIVE = np.uint8(4)  # to recompute in the next refinement pass / Jacobi iteration
+QUEUED = np.uint8(8)  # in the phase-0 queue
+
+
+@nb.njit(cache=True, inline="always")
+def _connected(x, y, k, W, H, kind, cdx, cdy, mptr, mdx, mdy):
+    nx = x + cdx[k]
+    ny = y + cdy[k]
+    if nx < 0 or ny < 0 or nx >= W or ny >= H:
+        return -1
+    for m in range(mptr[k], mptr[k + 1]):
+        mx = x + mdx[m]
+        my = y + mdy[m]
+        if mx < 0 or my < 0 or mx >= W or my >= H or kind[my * W + mx] == OBSTACLE:
+            return -1
+    return ny * W + nx
+
+
+@nb.njit(cache=True)
+def _excitation(i, L, kind, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts):
+    """log of the lateral input sum_j w_ij [x_j]+, plus E at the target."""
+    x = i % W
+    y = i // W
+    K = cdx.shape[0]
+    top = NEG
+    for k in range(K):
+        j = _connected(x, y, k, W, H, kind, cdx, cdy, mptr, mdx, mdy)
+        if j >= 0:
+            v = L[j] + clw[k]
+            if v > top:
+                top = v
+    s = NEG
+    if top > NEG:
+        acc = 0.0
+        for k in range(K):
+            j = _connected(x, y, k, W, H, kind, cdx, cdy, mptr, mdx, mdy)
+            if j >= 0:
+                v = L[j] + clw[k]
+                if v > NEG:
+                    acc += math.exp(v - top)
+        s = top + math.log(acc)
+    if kind[i] == GOAL:
+        le = consts[2]
+        if s == NEG:
+            s = le
+        elif s > le:
+            s = s + math.log1p(math.exp(le - s))
+        else:
+            s = le + math.log1p(math.exp(s - le))
+    return s
+
+
+@nb.njit(cache=True)
+def _equilibrium(i, L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts):
+    """The cell's value given its neighbours: eq. (1)-(4), or B e / (A + e) (shunting)."""
+    if kind[i] == OBSTACLE:
+        return NEG
+    e = _excitation(i, L, kind, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts)
+    if e == NEG:
+        return NEG
+    if consts[0] == 0.0:
+        v = 0.0 if e >= 0.0 else consts[1] + e
+    else:
+        v = consts[4] + e - math.log(consts[5] + math.exp(e))
+    if pen.shape[0] > 1 and kind[i] != GOAL:
+        v -= pen[i]
+    return v
+
+
+@nb.njit(cache=True)
+def _step_value(i, L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts):
+    """One iteration of the model for one cell (the reference step, cell-wise)."""
+    if consts[0] == 0.0:
+        return _equilibrium(i, L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts)
+    if kind[i] == OBSTACLE:
+        return NEG
+    e = _excitation(i, L, kind, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts)
+    if e == NEG:
+        return L[i] - consts[5] * consts[7]
+    rate = consts[5] + math.exp(e)
+    decay = -rate * consts[7]
+    log_eq = consts[4] + e - math.log(rate)
+    if pen.shape[0] > 1 and kind[i] != GOAL:
+        log_eq -= pen[i]
+    b = log_eq + math.log(-math.expm1(decay))
+    a = L[i] + decay
+    if a == NEG:
+        return b
+    if a > b:
+        return a + math.log1p(math.exp(b - a))
+    return b + math.log1p(math.exp(a - b))
+
+
+@nb.njit(cache=True)
+def _significant(old, new, tol):
+    if old == new:
+        return False
+    if old == NEG or new == NEG:
+        return True
+    return abs(new - old) > tol
+
+
+# -- Jacobi iterations ---------------------------------------------------------------------
+
+
+@nb.njit(cache=True)
+def jacobi(L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts, active, k, tol, flags):
+    """Run up to ``k`` synchronous iterations from the active cells.
+
+    Returns ``(iterations, next_active)``; ``next_active`` is empty when the landscape is
+    stationary (no cell changed by more than ``tol`` and none was newly reached).
+    ``flags`` is scratch, all zero on entry and on exit.
+    """
+    K = cdx.shape[0]
+    cur = active.copy()
+    buf = np.empty(cur.shape[0], np.float64)
+    it = 0
+    while it < k and cur.shape[0] > 0:
+        n = cur.shape[0]
+        if buf.shape[0] < n:
+            buf = np.empty(n, np.float64)
+        for t in range(n):
+            buf[t] = _step_value(cur[t], L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts)
+        nxt = np.empty(n * (K + 1), np.int64)
+        m = 0
+        for t in range(n):
+            i = cur[t]
+            if _significant(L[i], buf[t], tol):
+                x = i % W
+                y = i // W
+                if flags[i] & ACTIVE == 0:
+                    flags[i] |= ACTIVE
+                    nxt[m] = i
+                    m += 1
+                for kk in range(K):
+                    nx = x + cdx[kk]
+                    ny = y + cdy[kk]
+                    if 0 <= nx < W and 0 <= ny < H:
+                        j = ny * W + nx
+                        if flags[j] & ACTIVE == 0:
+                            flags[j] |= ACTIVE
+                            nxt[m] = j
+                            m += 1
+            L[i] = buf[t]
+        cur = nxt[:m].copy()
+        for t in range(m):
+            flags[cur[t]] = 0
+        it += 1
+    return it, cur
+
+
+# -- indexed max-heap ------------------------------------------------------------------------
+
+
+@nb.njit(cache=True, inline="always")
+def _sift_up(hkey, hid, pos, j):
+    key = hkey[j]
+    c = hid[j]
+    while j > 0:
+        p = (j - 1) >> 1
+        if hkey[p] >= key:
+            break
+        hkey[j] = hkey[p]
+        hid[j] = hid[p]
+        pos[hid[j]] = j
+        j = p
+    hkey[j] = key
+    hid[j] = c
+    pos[c] = j
+
+
+@nb.njit(cache=True)
+def _push(hkey, hid, pos, n, key, c):
+    """Insert ``c`` or raise its key; returns the new heap size."""
+    j = pos[c]
+    if j >= 0:
+        if key > hkey[j]:
+            hkey[j] = key
+            _sift_up(hkey, hid, pos, j)
+        return n
+    hkey[n] = key
+    hid[n] = c
+    _sift_up(hkey, hid, pos, n)
+    return n + 1
+
+
+@nb.njit(cache=True)
+def _pop(hkey, hid, pos, n):
+    c = hid[0]
+    pos[c] = -1
+    n -= 1
+    if n > 0:
+        key = hkey[n]
+        last = hid[n]
+        j = 0
+        while True:
+            lc = 2 * j + 1
+            if lc >= n:
+                break
+            rc = lc + 1
+            b = lc
+            if rc < n and hkey[rc] > hkey[lc]:
+                b = rc
+            if hkey[b] <= key:
+                break
+            hkey[j] = hkey[b]
+            hid[j] = hid[b]
+            pos[hid[j]] = j
+            j = b
+        hkey[j] = key
+        hid[j] = last
+        pos[last] = j
+    return c, n
+
+
+# -- the fixed-point solver ---------------------------------------------------------------
+
+
+@nb.njit(cache=True)
+def solve(
+    L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts,
+    seeds, tol, drop_tol, max_updates,
+    flags, pos, hkey, hid, order, fifo,
+):  # fmt: skip
+    """Bring the landscape to its fixed point after the inputs of ``seeds`` changed.
+
+    Returns ``(passes, updates, leftover)``. ``leftover`` is empty when the fixed point was
+    reached; otherwise (``max_updates`` cell updates spent) it lists the cells from which a
+    later call must continue. The workspace arrays (``flags`` zero, ``pos`` -1) are left as
+    they were found.
+    """
+    N = W * H
+    K = cdx.shape[0]
+    updates = 0
+    # Phase 0: invalidate cells whose value fell by more than drop_tol; queue the rest of
+    # the inconsistent cells for phase 1.
+    head = 0
+    tail = 0
+    nq = 0
+    for s in range(seeds.shape[0]):
+        c = seeds[s]
+        x = c % W
+        y = c // W
+        for kk in range(-1, K):
+            if kk < 0:
+                j = c
+            else:
+                nx = x + cdx[kk]
+                ny = y + cdy[kk]
+                if nx < 0 or ny < 0 or nx >= W or ny >= H:
+                    continue
+                j = ny * W + nx
+            if flags[j] & QUEUED == 0:
+                flags[j] |= QUEUED
+                fifo[tail] = j
+                tail = (tail + 1) % N
+                nq += 1
+    n = 0
+    while nq > 0:
+        i = fifo[head]
+        head = (head + 1) % N
+        nq -= 1
+        flags[i] &= ~QUEUED
+        v = _equilibrium(i, L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts)
+        updates += 1
+        old = L[i]
+        x = i % W
+        y = i // W
+        if old > NEG and (v == NEG or v < old - drop_tol):
+            L[i] = NEG
+            for kk in range(K):
+                nx = x + cdx[kk]
+                ny = y + cdy[kk]
+                if 0 <= nx < W and 0 <= ny < H:
+                    j = ny * W + nx
+                    if flags[j] & QUEUED == 0 and L[j] > NEG:
+                        flags[j] |= QUEUED
+                        fifo[tail] = j
+                        tail = (tail + 1) % N
+                        nq += 1
+            continue
+        if _significant(old, v, tol):
+            n = _push(hkey, hid, pos, n, v, i)
+        if L[i] > NEG:
+            # Offer this valid cell's support to invalidated neighbours.
+            for kk in range(K):
+                j = _connected(x, y, kk, W, H, kind, cdx, cdy, mptr, mdx, mdy)
+                if j >= 0 and L[j] == NEG and kind[j] != OBSTACLE:
+                    n = _push(hkey, hid, pos, n, L[i] + clw[kk], j)
+    # Phase 1: one Gauss-Seidel pass in order of decreasing activity.
+    norder = 0
+    while n > 0:
+        i, n = _pop(hkey, hid, pos, n)
+        v = _equilibrium(i, L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts)
+        updates += 1
+        if v == NEG:
+            continue  # no support yet; a neighbour will push it again
+        flags[i] |= DONE
+        if flags[i] & INORDER == 0:
+            flags[i] |= INORDER
+            order[norder] = i
+            norder += 1
+        if not _significant(L[i], v, tol):
+            continue
+        L[i] = v
+        x = i % W
+        y = i // W
+        for kk in range(K):
+            j = _connected(x, y, kk, W, H, kind, cdx, cdy, mptr, mdx, mdy)
+            if j < 0 or kind[j] == OBSTACLE:
+                continue
+            if flags[j] & DONE:
+                flags[j] |= ACTIVE
+            else:
+                n = _push(hkey, hid, pos, n, v + clw[kk], j)
+        if updates >= max_updates:
+            break
+    # Phase 2: Gauss-Seidel passes in that order over the cells still changing.
+    passes = 1
+    pending = True
+    while n == 0 and pending and updates < max_updates:
+        pending = False
+        t = 0
+        while t < norder:
+            i = order[t]
+            t += 1
+            if flags[i] & ACTIVE == 0:
+                continue
+            flags[i] &= ~ACTIVE
+            v = _equilibrium(i, L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts)
+            updates += 1
+            if not _significant(L[i], v, tol):
+                continue
+            L[i] = v
+            x = i % W
+            y = i // W
+            for kk in range(K):
+                j = _connected(x, y, kk, W, H, kind, cdx, cdy, mptr, mdx, mdy)
+                if j < 0 or kind[j] == OBSTACLE:
+                    continue
+                if flags[j] & ACTIVE == 0:
+                    flags[j] |= ACTIVE
+                    pending = True
+                    if flags[j] & INORDER == 0:
+                        flags[j] |= INORDER
+                        order[norder] = j
+                        norder += 1
+        passes += 1
+    # Hand back what is left to do, and clean the workspace.
+    m = n
+    for t in range(norder):
+        if flags[order[t]] & ACTIVE:
+            m += 1
+    leftover = np.empty(m, np.int64)
+    m = 0
+    for t in range(n):
+        leftover[m] = hid[t]
+        pos[hid[t]] = -1
+        m += 1
+    for t in range(norder):
+        i = order[t]
+        if flags[i] & ACTIVE:
+            leftover[m] = i
+            m += 1
+        flags[i] = 0
+    return passes, updates, leftover

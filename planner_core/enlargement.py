@@ -1,0 +1,147 @@
+"""Virtual obstacles: the Obstacle Enlargement algorithm of the paper (Fig. 3).
+
+Every cell within the safety margin of a real obstacle (static or moving) becomes a
+*virtual obstacle*. The margin is ``safety_margin`` cells in the Chebyshev metric (the
+paper flags the 8 adjacent neurons for a margin of 1), united with ``robot_radius`` /
+``inflation_radius`` metres in the Euclidean metric between cell centres, as Nav2 inflates.
+
+Hard mode (the paper) gives virtual cells the obstacle input ``-E``; soft mode leaves them
+free but attenuates their activity, most next to the obstacle and fading to the band's
+edge, so narrow doors stay usable while wide passages are taken down the middle.
+
+The margin never covers the vehicle's cell or the goal. When either lies inside the band,
+the shortest way out of the band is exempted too (:func:`escape_path`), so a vehicle that
+starts inside the margin can leave it and a goal inside it can be reached.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import ndimage
+
+from .errors import InvalidParameterError
+from .params import Params
+
+__all__ = ["Margin", "band_window", "escape_path"]
+
+Cell = tuple[int, int]
+BoolGrid = NDArray[np.bool_]
+
+
+@dataclass(frozen=True)
+class Margin:
+    """The margin in cells: Chebyshev ``cells`` united with Euclidean ``radius``."""
+
+    cells: int
+    radius: float
+
+    @classmethod
+    def from_params(cls, params: Params, resolution: float | None) -> Margin:
+        metres = max(params.robot_radius or 0.0, params.inflation_radius or 0.0)
+        if metres > 0 and resolution is None:
+            name = "robot_radius" if params.robot_radius else "inflation_radius"
+            raise InvalidParameterError(
+                f"{name}={metres} is in metres but the map has no resolution",
+                field=name,
+                value=metres,
+            )
+        radius = metres / resolution if resolution else 0.0
+        return cls(cells=params.safety_margin, radius=radius)
+
+    @property
+    def active(self) -> bool:
+        return self.cells > 0 or self.radius >= 1.0
+
+    @property
+    def reach(self) -> int:
+        """Largest distance in cells at which an obstacle can still mark a cell."""
+        return max(self.cells, math.floor(self.radius + 1e-9))
+
+    def depth(self, blocked: BoolGrid) -> NDArray[np.float64]:
+        """How deep each cell lies in the band: 1 next to an obstacle, to 0 at its edge.
+
+        Parameters
+        ----------
+        blocked : ndarray of bool, shape (h, w)
+            Real obstacles of a window that extends ``reach`` cells beyond the cells of
+            interest (cells nearer its border may miss obstacles outside it).
+
+        Returns
+        -------
+        ndarray of float64, shape (h, w)
+            0 outside the band and on obstacles themselves.
+        """
+        depth = np.zeros(blocked.shape)
+        if not blocked.any() or not self.active:
+            return depth
+        free = ~blocked
+        if self.cells > 0:
+            cheb = ndimage.distance_transform_cdt(free, metric="chessboard").astype(np.float64)
+            inside = free & (cheb <= self.cells)
+            depth[inside] = (self.cells + 1 - cheb[inside]) / self.cells
+        if self.radius >= 1.0:
+            eucl = ndimage.distance_transform_edt(free)
+            inside = free & (eucl <= self.radius + 1e-9)
+            depth[inside] = np.maximum(
+                depth[inside], (self.radius + 1 - eucl[inside]) / (self.radius + 1)
+            )
+        return depth
+
+
+def band_window(
+    blocked: BoolGrid, margin: Margin, y0: int, y1: int, x0: int, x1: int
+) -> NDArray[np.float64]:
+    """Band depth for the window ``[y0:y1, x0:x1]`` of a full map of real obstacles.
+
+    Only obstacles within ``margin.reach`` of the window matter, so the work is
+    proportional to the window, not to the map.
+    """
+    h, w = blocked.shape
+    r = margin.reach
+    ey0, ey1 = max(0, y0 - r), min(h, y1 + r)
+    ex0, ex1 = max(0, x0 - r), min(w, x1 + r)
+    depth = margin.depth(blocked[ey0:ey1, ex0:ex1])
+    return depth[y0 - ey0 : y1 - ey0, x0 - ex0 : x1 - ex0]
+
+
+def escape_path(
+    start: Cell, in_band: BoolGrid, blocked: BoolGrid, *, corner_cutting: bool
+) -> list[Cell]:
+    """Shortest 8-connected way from ``start`` out of the band, through free cells.
+
+    Returns the band cells of that way (``start`` first), or ``[]`` when ``start`` is not
+    in the band. When no cell outside the band can be reached, returns every band cell
+    reachable from ``start`` so the vehicle is never walled in by virtual obstacles alone.
+    """
+    sx, sy = start
+    if not in_band[sy, sx]:
+        return []
+    h, w = blocked.shape
+    parent: dict[Cell, Cell | None] = {start: None}
+    queue = deque([start])
+    while queue:
+        cx, cy = queue.popleft()
+        for dx in (-1, 0, 1):
+            for dy in (-1, 0, 1):
+                nx, ny = cx + dx, cy + dy
+                if (dx == 0 and dy == 0) or not (0 <= nx < w and 0 <= ny < h):
+                    continue
+                if blocked[ny, nx] or (nx, ny) in parent:
+                    continue
+                if dx and dy and not corner_cutting and (blocked[cy, nx] or blocked[ny, cx]):
+                    continue
+                parent[(nx, ny)] = (cx, cy)
+                if not in_band[ny, nx]:
+                    way: list[Cell] = []
+                    node: Cell | None = (cx, cy)
+                    while node is not None:
+                        way.append(node)
+                        node = parent[node]
+                    return way[::-1]
+                queue.append((nx, ny))
+    return list(parent)

@@ -1,0 +1,175 @@
+"""Navigation over the activity landscape: eq. (5) and the Autonomous Navigation algorithm.
+
+The next command location ``L_n`` is the allowed 8-neighbour with the highest activity
+(eq. (5)). Following Fig. 4, the vehicle only moves to an unvisited neighbour whose
+activity exceeds its own; when only visited neighbours are better it reports a deadlock
+(a loop the landscape would drive it round) and clears its visited flags.
+
+At the fixed point every reachable free cell has a neighbour of strictly higher activity
+(``x_i <= beta * sum_j w_ij * max_j x_j`` and ``beta * sum_j w_ij < 1``), so in a static
+map the ascent never stalls and reaches the goal, the only maximum.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .landscape import OBSTACLE
+
+__all__ = ["PathResult", "Status", "StepResult", "choose_move", "path_metrics"]
+
+Cell = tuple[int, int]
+
+# The 8 moves, straight ones first so that exact ties prefer a straight step.
+MOVES: tuple[Cell, ...] = ((1, 0), (0, 1), (-1, 0), (0, -1), (1, 1), (-1, 1), (-1, -1), (1, -1))
+
+
+class Status(enum.StrEnum):
+    """What the vehicle does at one step."""
+
+    MOVING = "moving"
+    WAITING = "waiting"  # no better neighbour yet: the activity has not reached it
+    ARRIVED = "arrived"
+    DEADLOCK = "deadlock"  # only visited neighbours are better (Fig. 4)
+    UNREACHABLE = "unreachable"  # converged, and the goal cannot be reached
+
+    def __str__(self) -> str:
+        return self.value
+
+
+@dataclass(frozen=True)
+class StepResult:
+    """One navigation step: the command location ``L_n`` and where the vehicle is now."""
+
+    command: Cell
+    position: Cell
+    status: Status
+    iteration: int
+
+
+@dataclass(frozen=True)
+class PathResult:
+    """A path rolled out on the landscape, start and (if reached) goal inclusive.
+
+    ``length`` is octile (straight step 1, diagonal sqrt(2)) in cells; ``length_m`` the same
+    in metres (None without a map resolution). Clearances are Euclidean distances in cells
+    from path cell centres to the nearest real obstacle cell centre (None without obstacles).
+    ``status`` is ``arrived`` when the path ends at the goal.
+    """
+
+    status: Status
+    path: list[Cell]
+    length: float
+    length_m: float | None
+    turns: int
+    min_clearance: float | None
+    mean_clearance: float | None
+    iterations: int
+    reason: str | None = None
+
+
+def allowed_moves(kind: NDArray[np.uint8], cell: Cell, *, corner_cutting: bool) -> list[Cell]:
+    """Neighbours the vehicle may command now: in the map, not an obstacle (real, or
+    virtual in hard mode) and, without corner cutting, not past a blocked orthogonal cell."""
+    h, w = kind.shape
+    x, y = cell
+    out = []
+    for dx, dy in MOVES:
+        nx, ny = x + dx, y + dy
+        if not (0 <= nx < w and 0 <= ny < h) or kind[ny, nx] == OBSTACLE:
+            continue
+        if (
+            dx
+            and dy
+            and not corner_cutting
+            and (kind[y, nx] == OBSTACLE or kind[ny, x] == OBSTACLE)
+        ):
+            continue
+        out.append((nx, ny))
+    return out
+
+
+def choose_move(
+    L: NDArray[np.float64],
+    kind: NDArray[np.uint8],
+    cell: Cell,
+    heading: Cell | None,
+    visited: NDArray[np.bool_] | None,
+    *,
+    corner_cutting: bool,
+    turn_tolerance: float,
+) -> tuple[Cell | None, bool]:
+    """Pick ``L_n`` by eq. (5) among unvisited, allowed neighbours better than ``cell``.
+
+    Parameters
+    ----------
+    L : ndarray of float64, shape (h, w)
+        Log-activity.
+    kind : ndarray of uint8, shape (h, w)
+        Cell kinds (see :mod:`planner_core.landscape`).
+    cell : (int, int)
+        Current vehicle cell ``L_c``.
+    heading : (int, int) or None
+        Last move, for the least-turning tie-break.
+    visited : ndarray of bool, shape (h, w), or None
+        Visited flags of Fig. 4 (None: ignore).
+
+    Returns
+    -------
+    move : (int, int) or None
+        The command location, or None when no unvisited neighbour is better.
+    deadlock : bool
+        True when a better neighbour exists but every one is visited.
+    """
+    here = L[cell[1], cell[0]] if kind[cell[1], cell[0]] != OBSTACLE else -math.inf
+    best: Cell | None = None
+    best_v = here
+    blocked_by_visit = False
+    candidates: list[tuple[float, Cell]] = []
+    for n in allowed_moves(kind, cell, corner_cutting=corner_cutting):
+        v = float(L[n[1], n[0]])
+        if not v > here:
+            continue
+        if visited is not None and visited[n[1], n[0]]:
+            blocked_by_visit = True
+            continue
+        candidates.append((v, n))
+        if v > best_v:
+            best, best_v = n, v
+    if best is None:
+        return None, blocked_by_visit
+    if heading is not None and turn_tolerance > 0:
+        ahead = (cell[0] + heading[0], cell[1] + heading[1])
+        for v, n in candidates:
+            if n == ahead and v >= best_v - turn_tolerance:
+                return n, False
+    return best, False
+
+
+def path_metrics(
+    path: Sequence[Cell], clearance: NDArray[np.float64] | None
+) -> tuple[float, int, float | None, float | None]:
+    """Octile length (cells), turns, min and mean clearance (cells) of a path.
+
+    ``clearance`` is the distance of each cell to the nearest real obstacle, shape (h, w),
+    or None when there are no obstacles.
+    """
+    length = 0.0
+    turns = 0
+    prev: Cell | None = None
+    for a, b in zip(path, path[1:], strict=False):
+        d = (b[0] - a[0], b[1] - a[1])
+        length += math.sqrt(2.0) if d[0] and d[1] else 1.0
+        if prev is not None and d != prev:
+            turns += 1
+        prev = d
+    if clearance is None or not path:
+        return length, turns, None, None
+    values = np.array([clearance[y, x] for x, y in path])
+    return length, turns, float(values.min()), float(values.mean())

@@ -1,0 +1,709 @@
+"""The planner's neural network for one vehicle, one map and one goal.
+
+A :class:`Network` owns the whole state: the log-activity landscape, the cell inputs
+(static map, moving obstacles, virtual obstacles, goal), the vehicle's position, heading
+and visited flags. Changing an input marks the affected cells; :meth:`Network.step` and
+:meth:`Network.converge` then continue from the current landscape. Nothing restarts from
+zero.
+
+Example
+-------
+>>> from planner_core import GridMap, Network
+>>> grid = GridMap.from_rows(["....", ".##.", "...."])
+>>> net = Network(grid, goal=(3, 2), start=(0, 0))
+>>> net.plan_path().path
+[(0, 0), (1, 0), (2, 0), (3, 0), (3, 1), (3, 2)]
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+from typing import Any, cast
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import ndimage
+from scipy.spatial import cKDTree
+
+from . import _kernels, _state
+from .enlargement import Margin, band_window, escape_path
+from .errors import (
+    GoalOccupiedError,
+    GoalOutsideMapError,
+    PlannerError,
+    StartOccupiedError,
+    StartOutsideMapError,
+    StateFormatError,
+)
+from .grid import GridMap
+from .landscape import FREE, GOAL, OBSTACLE, Connections, model_constants, obstacle_values
+from .navigation import PathResult, Status, StepResult, choose_move, path_metrics
+from .obstacles import DynamicObstacle, ObstacleSet
+from .params import Params
+
+__all__ = ["ConvergeResult", "Network"]
+
+Cell = tuple[int, int]
+
+# A cell whose value falls by more than this (log units) is rebuilt from its neighbours
+# rather than left to decay geometrically; see planner_core._kernels.solve.
+_DROP_TOL = 0.5
+# Cell updates per kernel call, between checks of the time budget.
+_CHUNK = 2_000_000
+
+
+@dataclass(frozen=True)
+class ConvergeResult:
+    """Outcome of :meth:`Network.converge`: iterations (Gauss-Seidel passes) and time."""
+
+    iterations: int
+    converged: bool
+    seconds: float
+    updates: int = 0
+
+
+class _Workspace:
+    """Scratch arrays of the kernels, kept between calls (all-zero / -1 when idle)."""
+
+    def __init__(self, n: int) -> None:
+        self.flags = np.zeros(n, np.uint8)
+        self.pos = np.full(n, -1, np.int32)
+        self.hkey = np.empty(n, np.float64)
+        self.hid = np.empty(n, np.int32)
+        self.order = np.empty(n, np.int32)
+        self.fifo = np.empty(n, np.int32)
+
+
+class Network:
+    """One vehicle's neural-dynamics planner (Luo et al., eqs. (1)-(5), Figs. 2-4).
+
+    Parameters
+    ----------
+    grid : GridMap
+        The static map.
+    goal : (int, int)
+        Target cell ``(x, y)``; it receives the input ``+E``.
+    start : (int, int), optional
+        The vehicle's cell. Without it the network only plans paths (:meth:`plan_path`).
+    params : Params
+        Model parameters; the paper's by default.
+    now : float, optional
+        Wall-clock time in seconds, for obstacle time-to-live (default ``time.time()``).
+
+    Raises
+    ------
+    GoalOutsideMapError, GoalOccupiedError, StartOutsideMapError, StartOccupiedError
+    InvalidParameterError
+        A margin in metres on a map without resolution.
+    """
+
+    def __init__(
+        self,
+        grid: GridMap,
+        goal: Cell,
+        start: Cell | None = None,
+        params: Params | None = None,
+        *,
+        now: float | None = None,
+    ) -> None:
+        self._grid = grid
+        self._params = params if params is not None else Params()
+        self._conn = Connections.build(self._params)
+        self._consts = model_constants(self._params)
+        self._margin = Margin.from_params(self._params, grid.resolution)
+        h, w = grid.shape
+        self._goal = self._check_cell(goal, "goal", GoalOutsideMapError, GoalOccupiedError)
+        self._position: Cell | None = None
+        if start is not None:
+            self._position = self._check_cell(
+                start, "start", StartOutsideMapError, StartOccupiedError
+            )
+        self._obstacles = ObstacleSet(w, h)
+        self._real = np.array(grid.blocked, dtype=bool)
+        self._L = np.full((h, w), -np.inf)
+        self._visited = np.zeros((h, w), dtype=bool)
+        self._heading: Cell | None = None
+        self._iteration = 0
+        self._kind = np.where(self._real, OBSTACLE, FREE).astype(np.uint8)
+        self._depth: NDArray[np.float32] | None = None
+        if self._margin.active:
+            self._depth = self._margin.depth(self._real).astype(np.float32)
+        soft = self._params.safety_mode == "soft" and self._depth is not None
+        self._pen = np.zeros((h, w) if soft else (1, 1), dtype=np.float32)
+        self._exempt: frozenset[Cell] = frozenset()
+        self._pending: list[NDArray[np.int64]] = []
+        self._ws: _Workspace | None = None
+        self._static_clearance: NDArray[np.float64] | None = None
+        self._update([(0, h, 0, w)])
+        # Fig. 2: all activities start at zero; only the goal's input acts first.
+        self._mark([self._goal])
+        del now  # accepted for symmetry with the other mutators; nothing expires yet
+
+    # -- read-only views ------------------------------------------------------------------
+
+    @property
+    def grid(self) -> GridMap:
+        return self._grid
+
+    @property
+    def params(self) -> Params:
+        return self._params
+
+    @property
+    def goal(self) -> Cell:
+        return self._goal
+
+    @property
+    def position(self) -> Cell | None:
+        return self._position
+
+    @property
+    def heading(self) -> Cell | None:
+        return self._heading
+
+    @property
+    def iteration(self) -> int:
+        """Iterations run so far (synchronous iterations plus Gauss-Seidel passes)."""
+        return self._iteration
+
+    @property
+    def converged(self) -> bool:
+        """True when no input changed since the landscape last reached its fixed point."""
+        return not self._pending
+
+    @property
+    def obstacles(self) -> Mapping[str, DynamicObstacle]:
+        return self._obstacles
+
+    def activity(self) -> NDArray[np.float64]:
+        """Log-activity, shape (height, width); ``-inf`` where the activity is 0."""
+        return self._L.copy()
+
+    def values(self) -> NDArray[np.float64]:
+        """Linear activity, shape (height, width). Underflows to 0 far from the goal; in
+        the shunting model obstacle cells hold their negative equilibrium value."""
+        out = np.exp(self._L)
+        if self._params.model == "shunting":
+            out += obstacle_values(self._L, self._kind, self._conn, self._params)
+        return np.asarray(out, dtype=np.float64)
+
+    def blocked_now(self) -> NDArray[np.bool_]:
+        """Static and moving obstacles, shape (height, width)."""
+        return self._real.copy()
+
+    def virtual(self) -> NDArray[np.bool_]:
+        """Virtual obstacles (the margin band minus exempted cells), shape (height, width)."""
+        if self._depth is None:
+            return np.zeros(self._real.shape, dtype=bool)
+        band = (self._depth > 0) & ~self._real
+        for x, y in self._exempt:
+            band[y, x] = False
+        return np.asarray(band, dtype=bool)
+
+    def visited(self) -> NDArray[np.bool_]:
+        """Visited flags of the navigation algorithm (Fig. 4), shape (height, width)."""
+        return self._visited.copy()
+
+    # -- inputs ---------------------------------------------------------------------------
+
+    def upsert_obstacle(
+        self, oid: str, cells: Iterable[Cell], ttl: float | None = None, *, now: float | None = None
+    ) -> None:
+        """Create or move the moving obstacle ``oid`` to ``cells``; cells it left are restored.
+
+        Raises
+        ------
+        OutOfBoundsError
+            A cell outside the map (``field="cells[i]"``).
+        """
+        changed = self._obstacles.upsert(oid, cells, ttl, _now(now))
+        self._obstacles_changed(changed)
+
+    def remove_obstacle(self, oid: str) -> bool:
+        """Remove ``oid``; False when there was no such obstacle."""
+        restored = self._obstacles.remove(oid)
+        if restored is None:
+            return False
+        self._obstacles_changed(restored)
+        return True
+
+    def clear_obstacles(self) -> None:
+        """Remove every moving obstacle."""
+        self._obstacles_changed(self._obstacles.clear())
+
+    def expire(self, now: float | None = None) -> list[str]:
+        """Remove obstacles whose time-to-live ran out; returns their ids."""
+        gone, restored = self._obstacles.expire(_now(now))
+        self._obstacles_changed(restored)
+        return gone
+
+    def set_goal(self, goal: Cell) -> None:
+        """Move the target. The landscape continues from its current state."""
+        new = self._check_cell(goal, "goal", GoalOutsideMapError, GoalOccupiedError, dynamic=True)
+        if new == self._goal:
+            return
+        old, self._goal = self._goal, new
+        self._visited[:] = False
+        self._update([], [old, new])
+
+    def set_position(self, cell: Cell) -> None:
+        """Report where the vehicle actually is (resets heading and visited flags)."""
+        self._position = self._check_cell(
+            cell, "position", StartOutsideMapError, StartOccupiedError, dynamic=True
+        )
+        self._heading = None
+        self._visited[:] = False
+        self._refresh_exemptions()
+
+    # -- dynamics -------------------------------------------------------------------------
+
+    def step(self, k: int = 1) -> int:
+        """Run ``k`` synchronous iterations of the model (the paper's real-time mode).
+
+        Returns the iterations run: fewer than ``k`` when the landscape became stationary.
+        """
+        if k < 0:
+            raise PlannerError(f"k={k} must be >= 0", field="iterations", value=k)
+        seeds = self._take_pending()
+        if k == 0 or seeds.size == 0:
+            if seeds.size:
+                self._pending.append(seeds)
+            return 0
+        active = self._with_neighbours(seeds)
+        ws = self._workspace()
+        c = self._conn
+        h, w = self._grid.shape
+        its, left = _kernels.jacobi(
+            self._L.reshape(-1), self._kind.reshape(-1), self._pen.reshape(-1), w, h,
+            c.dx, c.dy, c.log_w, c.mid_ptr, c.mid_dx, c.mid_dy, self._consts,
+            active, k, self._params.tolerance, ws.flags,
+        )  # fmt: skip
+        self._iteration += int(its)
+        if left.size:
+            self._pending.append(left)
+        return int(its)
+
+    def converge(
+        self, *, max_iterations: int | None = None, time_budget: float | None = None
+    ) -> ConvergeResult:
+        """Iterate until the landscape is stationary.
+
+        Stationary means no cell newly reached and no log-activity changing by more than
+        ``params.tolerance`` (a relative tolerance on the activity: an absolute one would
+        stop before the wave reached far cells). Only cells that can still change are
+        updated (see :mod:`planner_core._kernels`).
+
+        Parameters
+        ----------
+        max_iterations : int, optional
+            Cap on Gauss-Seidel passes (default ``params.max_iterations``).
+        time_budget : float, optional
+            Seconds; when spent, returns with ``converged=False`` and the work left pending.
+        """
+        t0 = time.perf_counter()
+        cap = self._params.max_iterations if max_iterations is None else max_iterations
+        seeds = self._take_pending()
+        passes = updates = 0
+        c = self._conn
+        h, w = self._grid.shape
+        while seeds.size:
+            ws = self._workspace()
+            p, u, seeds = _kernels.solve(
+                self._L.reshape(-1), self._kind.reshape(-1), self._pen.reshape(-1), w, h,
+                c.dx, c.dy, c.log_w, c.mid_ptr, c.mid_dx, c.mid_dy, self._consts,
+                seeds, self._params.tolerance, _DROP_TOL, _CHUNK,
+                ws.flags, ws.pos, ws.hkey, ws.hid, ws.order, ws.fifo,
+            )  # fmt: skip
+            passes += int(p)
+            updates += int(u)
+            out_of_time = time_budget is not None and time.perf_counter() - t0 > time_budget
+            if seeds.size and (passes >= cap or out_of_time):
+                self._pending.append(seeds)
+                break
+        self._iteration += passes
+        return ConvergeResult(passes, self.converged, time.perf_counter() - t0, updates)
+
+    # -- navigation -----------------------------------------------------------------------
+
+    def advance(
+        self,
+        moves: int = 1,
+        iterations: int | None = None,
+        *,
+        now: float | None = None,
+        time_budget: float | None = None,
+    ) -> list[StepResult]:
+        """Move the vehicle up to ``moves`` times by eq. (5) and Fig. 4.
+
+        Before each move the network runs ``iterations`` iterations (the paper's real-time
+        mode), or converges when ``iterations`` is None. Stops early on arrival or when the
+        goal is unreachable.
+
+        Returns
+        -------
+        list of StepResult
+            One per move attempted; ``command`` is ``L_n`` (the current cell when waiting).
+        """
+        if self._position is None:
+            raise PlannerError("the network has no vehicle position", field="start", value=None)
+        if moves < 1:
+            raise PlannerError(f"moves={moves} must be >= 1", field="moves", value=moves)
+        self.expire(now)
+        t0 = time.perf_counter()
+        out: list[StepResult] = []
+        for _ in range(moves):
+            status = self._move_once(iterations, time_budget, t0)
+            assert self._position is not None
+            out.append(StepResult(self._position, self._position, status, self._iteration))
+            if status in (Status.ARRIVED, Status.UNREACHABLE):
+                break
+        return out
+
+    def _move_once(self, iterations: int | None, budget: float | None, t0: float) -> Status:
+        pos = self._position
+        assert pos is not None
+        if pos == self._goal:
+            return Status.ARRIVED
+        if iterations is None:
+            left = None if budget is None else max(0.0, budget - (time.perf_counter() - t0))
+            self.converge(time_budget=left)
+        else:
+            self.step(iterations)
+        p = self._params
+        move, deadlock = choose_move(
+            self._L, self._kind, pos, self._heading, self._visited,
+            corner_cutting=p.corner_cutting, turn_tolerance=p.turn_tolerance,
+        )  # fmt: skip
+        if move is not None:
+            self._visited[pos[1], pos[0]] = True
+            self._heading = (move[0] - pos[0], move[1] - pos[1])
+            self._position = move
+            self._refresh_exemptions()
+            return Status.ARRIVED if move == self._goal else Status.MOVING
+        if deadlock:
+            # Fig. 4: every better neighbour is visited. Report it and forget the trail so
+            # the next step can follow the landscape again.
+            self._visited[:] = False
+            return Status.DEADLOCK
+        if self.converged:
+            if self._L[pos[1], pos[0]] == -np.inf:
+                return Status.UNREACHABLE
+            return Status.DEADLOCK
+        return Status.WAITING
+
+    def plan_path(
+        self,
+        start: Cell | None = None,
+        *,
+        max_length: int | None = None,
+        time_budget: float | None = None,
+    ) -> PathResult:
+        """Roll the converged landscape out from ``start`` to the goal; the vehicle stays.
+
+        Parameters
+        ----------
+        start : (int, int), optional
+            Default: the vehicle's position.
+        max_length : int, optional
+            Most cells in the path (default: the number of cells in the map).
+        time_budget : float, optional
+            Seconds for converging first; the path is rolled out on whatever was reached.
+        """
+        conv = self.converge(time_budget=time_budget)
+        if start is None:
+            if self._position is None:
+                raise PlannerError("no start and no vehicle position", field="start", value=None)
+            start = self._position
+        else:
+            start = self._check_cell(
+                start, "start", StartOutsideMapError, StartOccupiedError, dynamic=True
+            )
+        limit = self._grid.n_cells if max_length is None else max_length
+        p = self._params
+        path = [start]
+        seen = {start}
+        cell, heading = start, None
+        stuck = False
+        while cell != self._goal and len(path) < limit:
+            move, _ = choose_move(
+                self._L, self._kind, cell, heading, None,
+                corner_cutting=p.corner_cutting, turn_tolerance=p.turn_tolerance,
+            )  # fmt: skip
+            if move is None or move in seen:
+                stuck = True
+                break
+            heading = (move[0] - cell[0], move[1] - cell[1])
+            cell = move
+            path.append(cell)
+            seen.add(cell)
+        reason = None
+        if cell == self._goal:
+            status = Status.ARRIVED
+        elif (
+            self.converged and self._L[start[1], start[0]] == -np.inf and (stuck or len(path) == 1)
+        ):
+            status = Status.UNREACHABLE
+            path = [start]
+            reason = self._unreachable_reason(start)
+        elif not self.converged:
+            status = Status.WAITING
+            reason = "the landscape has not converged within the time budget"
+        else:
+            status = Status.DEADLOCK
+            reason = "the roll-out stopped before the goal"
+        length, turns, min_c, mean_c = path_metrics(path, self._clearance(path))
+        res = self._grid.resolution
+        return PathResult(
+            status, path, length, None if res is None else length * res, turns,
+            min_c, mean_c, conv.iterations, reason,
+        )  # fmt: skip
+
+    # -- state as data --------------------------------------------------------------------
+
+    def to_bytes(self, *, include_map: bool = True) -> bytes:
+        """The whole state in a compact binary form; :meth:`from_bytes` restores it exactly.
+
+        ``include_map=False`` leaves the static map out (a store that keeps maps once must
+        then pass the same map to :meth:`from_bytes`; its digest is checked).
+        """
+        g = self._grid
+        pending = self._take_pending()
+        if pending.size:
+            self._pending.append(pending)
+        header = {
+            "params": self._params.to_dict(resolve=False),
+            "goal": list(self._goal),
+            "position": None if self._position is None else list(self._position),
+            "heading": None if self._heading is None else list(self._heading),
+            "iteration": self._iteration,
+            "obstacles": [
+                [oid, [list(c) for c in o.cells], o.expires_at]
+                for oid, o in self._obstacles.items()
+            ],
+            "map": {"width": g.width, "height": g.height, "resolution": g.resolution,
+                    "origin": list(g.origin), "digest": g.digest},
+        }  # fmt: skip
+        arrays = {
+            "L": self._L,
+            "visited": np.packbits(self._visited, axis=None),
+            "pending": pending,
+        }
+        if include_map:
+            arrays["blocked"] = np.packbits(g.blocked, axis=None)
+        return _state.pack(header, arrays)
+
+    @classmethod
+    def from_bytes(cls, data: bytes, grid: GridMap | None = None) -> Network:
+        """Restore a network written by :meth:`to_bytes`.
+
+        Raises
+        ------
+        StateFormatError
+            Corrupt data, an unknown format version, or a ``grid`` that is not the map the
+            state was made on.
+        """
+        header, arrays = _state.unpack(data)
+        try:
+            meta = header["map"]
+            h, w = int(meta["height"]), int(meta["width"])
+            if grid is None:
+                if "blocked" not in arrays:
+                    raise StateFormatError(
+                        "the state has no map: pass grid=", field="grid", value=None
+                    )
+                bits = np.unpackbits(arrays["blocked"], count=h * w).astype(bool)
+                grid = GridMap.from_array(
+                    bits.reshape(h, w), resolution=meta["resolution"],
+                    origin=tuple(meta["origin"]),
+                )  # fmt: skip
+            if grid.digest != meta["digest"]:
+                raise StateFormatError(
+                    "grid is not the map this state was made on", field="grid", value=grid.digest
+                )
+            pos = header["position"]
+            net = cls(grid, tuple(header["goal"]), None if pos is None else tuple(pos),
+                      Params.from_dict(header["params"]))  # fmt: skip
+            for oid, cells, expires_at in header["obstacles"]:
+                net._obstacles_changed(
+                    net._obstacles.put(oid, [tuple(c) for c in cells], expires_at)
+                )
+            L = arrays["L"]
+            if L.shape != (h, w):
+                raise StateFormatError("activity has the wrong shape", field="L", value=L.shape)
+            net._L = L.astype(np.float64)
+            net._visited = np.unpackbits(arrays["visited"], count=h * w).astype(bool).reshape(h, w)
+            heading = header["heading"]
+            net._heading = None if heading is None else (int(heading[0]), int(heading[1]))
+            net._iteration = int(header["iteration"])
+            pending = arrays["pending"].astype(np.int64)
+            net._pending = [pending] if pending.size else []
+        except (KeyError, TypeError, ValueError, IndexError) as exc:
+            if isinstance(exc, PlannerError):
+                raise
+            raise StateFormatError(
+                f"corrupt network state: {exc!r}", field="state", value=None
+            ) from None
+        return net
+
+    # -- internals ------------------------------------------------------------------------
+
+    def _check_cell(
+        self,
+        cell: object,
+        name: str,
+        outside: type[PlannerError],
+        occupied: type[PlannerError],
+        *,
+        dynamic: bool = False,
+    ) -> Cell:
+        try:
+            cx, cy = cast(tuple[Any, Any], cell)
+            if isinstance(cx, bool) or isinstance(cy, bool) or int(cx) != cx or int(cy) != cy:
+                raise TypeError
+            x, y = int(cx), int(cy)
+        except (TypeError, ValueError):
+            raise outside(
+                f"{name} {cell!r} is not an (x, y) pair of integers", field=name, value=cell
+            ) from None
+        h, w = self._grid.shape
+        if not (0 <= x < w and 0 <= y < h):
+            raise outside(f"{name} ({x}, {y}) is outside the {w}x{h} map", field=name, value=[x, y])
+        blocked = self._real if dynamic else self._grid.blocked
+        if blocked[y, x]:
+            raise occupied(f"{name} ({x}, {y}) is an obstacle cell", field=name, value=[x, y])
+        return (x, y)
+
+    def _mark(self, cells: Iterable[Cell]) -> None:
+        w = self._grid.width
+        idx = np.fromiter((y * w + x for x, y in cells), dtype=np.int64)
+        if idx.size:
+            self._pending.append(idx)
+
+    def _take_pending(self) -> NDArray[np.int64]:
+        if not self._pending:
+            return np.empty(0, np.int64)
+        seeds = np.unique(np.concatenate(self._pending))
+        self._pending = []
+        return seeds
+
+    def _with_neighbours(self, seeds: NDArray[np.int64]) -> NDArray[np.int64]:
+        h, w = self._grid.shape
+        ys, xs = np.divmod(seeds, w)
+        parts = [seeds]
+        for dx, dy in zip(self._conn.dx, self._conn.dy, strict=True):
+            nx, ny = xs + dx, ys + dy
+            ok = (nx >= 0) & (nx < w) & (ny >= 0) & (ny < h)
+            parts.append(ny[ok] * w + nx[ok])
+        return np.unique(np.concatenate(parts))
+
+    def _workspace(self) -> _Workspace:
+        if self._ws is None:
+            self._ws = _Workspace(self._grid.n_cells)
+        return self._ws
+
+    def _obstacles_changed(self, cells: list[Cell]) -> None:
+        if not cells:
+            return
+        xs = np.array([c[0] for c in cells])
+        ys = np.array([c[1] for c in cells])
+        self._real[ys, xs] = self._grid.blocked[ys, xs] | (self._obstacles.count[ys, xs] > 0)
+        r = self._margin.reach if self._depth is not None else 0
+        h, w = self._grid.shape
+        y0, y1 = max(0, int(ys.min()) - r), min(h, int(ys.max()) + r + 1)
+        x0, x1 = max(0, int(xs.min()) - r), min(w, int(xs.max()) + r + 1)
+        if self._depth is not None:
+            self._depth[y0:y1, x0:x1] = band_window(self._real, self._margin, y0, y1, x0, x1)
+        self._update([(y0, y1, x0, x1)])
+
+    def _refresh_exemptions(self) -> None:
+        self._update([])
+
+    def _update(self, windows: list[tuple[int, int, int, int]], cells: Iterable[Cell] = ()) -> None:
+        """Recompute the inputs of some windows and cells; mark the cells that changed.
+
+        The exempted cells (vehicle, goal and their ways out of the margin) follow the
+        vehicle, so they are recomputed first and every cell entering or leaving the set is
+        refreshed too.
+        """
+        todo = list(cells)
+        if self._depth is not None and self._params.safety_mode == "hard":
+            new = self._compute_exempt()
+            todo.extend(self._exempt ^ new)
+            self._exempt = new
+        for window in windows:
+            self._refresh_window(*window)
+        for x, y in todo:
+            self._refresh_window(y, y + 1, x, x + 1)
+
+    def _compute_exempt(self) -> frozenset[Cell]:
+        assert self._depth is not None
+        in_band = (self._depth > 0) & ~self._real
+        cc = self._params.corner_cutting
+        keep = {self._goal, *escape_path(self._goal, in_band, self._real, corner_cutting=cc)}
+        if self._position is not None:
+            keep.add(self._position)
+            keep.update(escape_path(self._position, in_band, self._real, corner_cutting=cc))
+        return frozenset(keep)
+
+    def _refresh_window(self, y0: int, y1: int, x0: int, x1: int) -> None:
+        """Recompute cell kinds (and soft penalties) in a window; mark the cells that changed."""
+        real = self._real[y0:y1, x0:x1]
+        kind = np.where(real, OBSTACLE, FREE).astype(np.uint8)
+        if self._depth is not None and self._params.safety_mode == "hard":
+            virtual = self._depth[y0:y1, x0:x1] > 0
+            for x, y in self._exempt:
+                if y0 <= y < y1 and x0 <= x < x1:
+                    virtual[y - y0, x - x0] = False
+            kind[virtual & ~real] = OBSTACLE
+        gx, gy = self._goal
+        if y0 <= gy < y1 and x0 <= gx < x1 and not real[gy - y0, gx - x0]:
+            kind[gy - y0, gx - x0] = GOAL
+        changed = kind != self._kind[y0:y1, x0:x1]
+        self._kind[y0:y1, x0:x1] = kind
+        if self._pen.shape != (1, 1):
+            assert self._depth is not None
+            pen = (self._depth[y0:y1, x0:x1] * self._params.attenuation).astype(np.float32)
+            changed |= pen != self._pen[y0:y1, x0:x1]
+            self._pen[y0:y1, x0:x1] = pen
+        ys, xs = np.nonzero(changed)
+        if ys.size:
+            self._pending.append((ys + y0).astype(np.int64) * self._grid.width + xs + x0)
+
+    def _clearance(self, path: list[Cell]) -> NDArray[np.float64] | None:
+        """Distance to the nearest real obstacle for the cells of ``path`` (a sparse grid)."""
+        static = self._grid.blocked
+        dyn = self._obstacles.mask()
+        if not static.any() and not dyn.any():
+            return None
+        if self._static_clearance is None:
+            self._static_clearance = (
+                ndimage.distance_transform_edt(~static)
+                if static.any()
+                else np.full(static.shape, np.inf)
+            )
+        out = np.full(static.shape, np.inf)
+        xs = np.array([c[0] for c in path])
+        ys = np.array([c[1] for c in path])
+        out[ys, xs] = self._static_clearance[ys, xs]
+        if dyn.any():
+            dy, dx = np.nonzero(dyn)
+            dist, _ = cKDTree(np.column_stack([dx, dy])).query(np.column_stack([xs, ys]))
+            out[ys, xs] = np.minimum(out[ys, xs], dist)
+        return out
+
+    def _unreachable_reason(self, start: Cell) -> str:
+        if self._depth is None or self._params.safety_mode != "hard":
+            return "no free route connects the start to the goal"
+        label, _ = ndimage.label(~self._real, structure=np.ones((3, 3), dtype=bool))
+        if label[start[1], start[0]] == label[self._goal[1], self._goal[0]]:
+            return (
+                "the safety margin closes every route to the goal (a passage narrower "
+                "than the margin); use safety_mode='soft' or a smaller margin"
+            )
+        return "no free route connects the start to the goal"
+
+
+def _now(now: float | None) -> float:
+    return time.time() if now is None else now

@@ -1,0 +1,208 @@
+"""Model and planner parameters.
+
+Defaults are the paper's (Luo et al., Section IV): the discrete model of eqs. (1)-(4) with
+gamma = 3, E = 200, beta = 0.01 and eight lateral connections. The shunting model of Yang &
+Meng uses its usual A = 10, B = D = 1, E = 100 and weights mu / d.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any, Literal
+
+from .errors import InvalidParameterError
+
+__all__ = ["Params"]
+
+Model = Literal["discrete", "shunting"]
+SafetyMode = Literal["hard", "soft"]
+
+# Largest receptive field we accept: beyond it a single connection spans several cells and
+# the kernel's table of intermediate cells grows without helping the model.
+MAX_RADIUS = 3.0
+
+
+@dataclass(frozen=True)
+class Params:
+    """Parameters of one network.
+
+    Parameters
+    ----------
+    model : {"discrete", "shunting"}
+        ``"discrete"`` is eq. (1) of the paper; ``"shunting"`` the Yang & Meng membrane equation.
+    gamma : float
+        Weight decay of eq. (2), ``w = exp(-gamma * d**2)`` (discrete model).
+    E : float
+        External input magnitude: ``+E`` at the target, ``-E`` at obstacles. ``None`` picks the
+        model's usual value (200 discrete, 100 shunting).
+    beta : float
+        Slope of the transfer function ``g`` of eq. (4), ``0 < beta``.
+    radius : float
+        Receptive field ``r`` in cells; the default sqrt(2) gives the paper's 8 neighbours.
+    A, B, D, mu, dt : float
+        Shunting model: passive decay, upper and lower bounds, weight scale (``w = mu / d``)
+        and the integration step in model time units.
+    safety_margin : int
+        Virtual-obstacle margin in cells, Chebyshev distance (the paper's Fig. 3 uses 1).
+    safety_mode : {"hard", "soft"}
+        ``"hard"`` blocks virtual cells (the paper); ``"soft"`` attenuates activity there.
+    robot_radius, inflation_radius : float, optional
+        Margin in metres (Nav2's names), Euclidean distance between cell centres; needs a map
+        resolution. The margin band is the union of the cell and metre margins.
+    corner_cutting : bool
+        Allow a diagonal step or connection past a blocked orthogonal cell (the paper's
+        literal weights). Off by default.
+    turn_tolerance : float
+        Neighbours whose log-activity is within this of the best count as tied; among tied
+        neighbours the one keeping the current heading wins (least turning).
+    soft_attenuation : float
+        Soft mode: log-attenuation applied next to an obstacle, falling linearly to zero at
+        the edge of the band. ``None`` means one straight step's cost, ``ln(1/beta) + gamma``.
+    tolerance : float
+        Convergence tolerance on the log-activity (a relative tolerance on the activity).
+    max_iterations : int
+        Iteration cap of :meth:`Network.converge`.
+    """
+
+    model: Model = "discrete"
+    gamma: float = 3.0
+    E: float | None = None
+    beta: float = 0.01
+    radius: float = math.sqrt(2.0)
+    A: float = 10.0
+    B: float = 1.0
+    D: float = 1.0
+    mu: float = 1.0
+    dt: float = 0.1
+    safety_margin: int = 0
+    safety_mode: SafetyMode = "hard"
+    robot_radius: float | None = None
+    inflation_radius: float | None = None
+    corner_cutting: bool = False
+    turn_tolerance: float = 1e-6
+    soft_attenuation: float | None = None
+    tolerance: float = 1e-10
+    max_iterations: int = 1_000_000
+
+    def __post_init__(self) -> None:
+        if self.model not in ("discrete", "shunting"):
+            _bad("model", self.model, "must be 'discrete' or 'shunting'")
+        if self.safety_mode not in ("hard", "soft"):
+            _bad("safety_mode", self.safety_mode, "must be 'hard' or 'soft'")
+        for name in ("gamma", "beta", "A", "B", "D", "mu", "dt", "radius", "tolerance"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                _bad(name, value, "must be a number")
+            if not math.isfinite(value) or value <= 0:
+                _bad(name, value, "must be a finite number > 0")
+        if self.E is not None:
+            if isinstance(self.E, bool) or not isinstance(self.E, (int, float)):
+                _bad("E", self.E, "must be a number")
+            if not math.isfinite(self.E) or self.E <= 0:
+                _bad("E", self.E, "must be a finite number > 0")
+        if not 1.0 <= self.radius <= MAX_RADIUS:
+            _bad("radius", self.radius, f"must be between 1 and {MAX_RADIUS} cells")
+        if self.model == "discrete" and self.beta * self._weight_sum() >= 1.0:
+            # Then the activity could grow without bound through eq. (1).
+            _bad("beta", self.beta, "beta times the sum of the weights must be < 1")
+        if self.e_input <= self._weight_sum() * self.upper_bound:
+            _bad("E", self.E, "must exceed the summed lateral input so obstacles stay inhibited")
+        if self.model == "discrete" and self.e_input < 1.0:
+            _bad("E", self.E, "must be >= 1 so the target saturates at activity 1")
+        if isinstance(self.safety_margin, bool) or not isinstance(self.safety_margin, int):
+            _bad("safety_margin", self.safety_margin, "must be an integer number of cells")
+        if not 0 <= self.safety_margin <= 64:
+            _bad("safety_margin", self.safety_margin, "must be between 0 and 64 cells")
+        for name in ("robot_radius", "inflation_radius"):
+            value = getattr(self, name)
+            if value is not None and (
+                isinstance(value, bool)
+                or not isinstance(value, (int, float))
+                or not math.isfinite(value)
+                or value < 0
+            ):
+                _bad(name, value, "must be a finite number of metres >= 0")
+        if not isinstance(self.corner_cutting, bool):
+            _bad("corner_cutting", self.corner_cutting, "must be a boolean")
+        if not (math.isfinite(self.turn_tolerance) and self.turn_tolerance >= 0):
+            _bad("turn_tolerance", self.turn_tolerance, "must be a finite number >= 0")
+        if self.soft_attenuation is not None and not (
+            math.isfinite(self.soft_attenuation) and self.soft_attenuation >= 0
+        ):
+            _bad("soft_attenuation", self.soft_attenuation, "must be a finite number >= 0")
+        if (
+            isinstance(self.max_iterations, bool)
+            or not isinstance(self.max_iterations, int)
+            or self.max_iterations < 1
+        ):
+            _bad("max_iterations", self.max_iterations, "must be an integer >= 1")
+
+    # -- derived values -------------------------------------------------------------------
+
+    @property
+    def e_input(self) -> float:
+        """The input magnitude ``E`` with the model's default filled in."""
+        if self.E is not None:
+            return float(self.E)
+        return 200.0 if self.model == "discrete" else 100.0
+
+    @property
+    def upper_bound(self) -> float:
+        """Largest activity a cell can hold: 1 (discrete, ``g <= 1``) or ``B`` (shunting)."""
+        return 1.0 if self.model == "discrete" else self.B
+
+    @property
+    def straight_cost(self) -> float:
+        """Log-activity lost per straight step far from the goal (discrete model)."""
+        return math.log(1.0 / self.beta) + self.gamma
+
+    @property
+    def attenuation(self) -> float:
+        """Soft-mode log-attenuation next to an obstacle."""
+        if self.soft_attenuation is not None:
+            return self.soft_attenuation
+        return self.straight_cost
+
+    def weight(self, d: float) -> float:
+        """Lateral connection weight at Euclidean distance ``d`` cells (eq. (2) or mu / d)."""
+        if self.model == "discrete":
+            return math.exp(-self.gamma * d * d)
+        return self.mu / d
+
+    def _weight_sum(self) -> float:
+        r = int(math.floor(self.radius))
+        return sum(
+            self.weight(math.hypot(dx, dy))
+            for dx in range(-r, r + 1)
+            for dy in range(-r, r + 1)
+            if (dx or dy) and math.hypot(dx, dy) <= self.radius + 1e-9
+        )
+
+    # -- conversion -----------------------------------------------------------------------
+
+    def to_dict(self, *, resolve: bool = True) -> dict[str, Any]:
+        """All parameters as a JSON-compatible dict (``E`` resolved unless ``resolve=False``)."""
+        out = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        if resolve:
+            out["E"] = self.e_input
+        return out
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> Params:
+        """Build from a mapping, rejecting unknown keys by name."""
+        known = {f.name for f in dataclasses.fields(cls)}
+        for key in data:
+            if key not in known:
+                _bad(str(key), data[key], f"is not a parameter (known: {', '.join(sorted(known))})")
+        return cls(**dict(data))
+
+    def replace(self, **changes: Any) -> Params:
+        """A copy with some parameters changed (validated again)."""
+        return dataclasses.replace(self, **changes)
+
+
+def _bad(name: str, value: object, why: str) -> None:
+    raise InvalidParameterError(f"parameter {name}={value!r} {why}", field=name, value=value)
