@@ -52,7 +52,7 @@ class _In(BaseModel):
 class _MapCommon(_In):
     resolution: Annotated[float, Field(gt=0, le=1e6, description="metres/cell")] | None = None
     origin: Annotated[list[Finite], Field(min_length=2, max_length=3)] | None = Field(
-        None, description="[x, y] or [x, y, yaw] of cell (0, 0)'s corner, metres / radians"
+        default=None, description="[x, y] or [x, y, yaw] of cell (0, 0)'s corner, metres / radians"
     )
 
 
@@ -83,7 +83,8 @@ class RosMap(_MapCommon):
     """A map_server map: the YAML fields plus the PGM/PNG image, base64-encoded."""
 
     image_data: Annotated[str, Field(min_length=1, description="base64 PGM (P2/P5) or PNG")]
-    image: str | None = Field(None, description="the YAML's image file name (informational)")
+    image: str | None = Field(
+        default=None, description="the YAML's image file name (informational)")
     negate: Annotated[int, Field(ge=0, le=1)] = 0
     occupied_thresh: Annotated[float, Field(ge=0, le=1)] = 0.65
     free_thresh: Annotated[float, Field(ge=0, le=1)] = 0.196
@@ -143,7 +144,7 @@ class ParamsIn(_In):
     tolerance: Finite | None = None
     max_iterations: Annotated[int, Field(ge=1, le=2**31 - 1)] | None = None
     iterations_per_step: Annotated[int, Field(ge=0, le=2**31 - 1)] | Literal["converge"] = Field(
-        "converge",
+        default="converge",
         description="model iterations before each move (the paper's real-time mode) or 'converge'",
     )
 
@@ -160,11 +161,13 @@ class ParamsOut(BaseModel):
 
 
 class SessionCreate(_In):
-    map: MapIn | None = Field(None, description="an inline map (stored for this session)")
-    map_id: str | None = Field(None, description="a map uploaded with POST /v1/maps")
+    map: MapIn | None = Field(
+        default=None, description="an inline map (stored for this session)")
+    map_id: str | None = Field(
+        default=None, description="a map uploaded with POST /v1/maps")
     start: Cell
     goal: Cell
-    params: ParamsIn = Field(default_factory=ParamsIn)
+    params: ParamsIn = ParamsIn()
 
     @model_validator(mode="after")
     def _one_map(self) -> SessionCreate:
@@ -184,7 +187,8 @@ class SessionOut(BaseModel):
     obstacles: int = Field(description="moving obstacles currently set")
     params: ParamsOut
     map: MapRef
-    pose: Pose | None = Field(None, description="position in metres (maps with a resolution)")
+    pose: Pose | None = Field(
+        default=None, description="position in metres (maps with a resolution)")
     goal_pose: Pose | None = None
     expires_at: float = Field(description="unix time the idle session will be freed at")
 
@@ -198,7 +202,7 @@ class ObstacleUpsert(_In):
 class ObstacleUpdate(_In):
     upsert: list[ObstacleUpsert] = Field(default_factory=list)
     remove: list[ObstacleId] = Field(default_factory=list)
-    clear: bool = Field(False, description="remove every moving obstacle first")
+    clear: bool = Field(default=False, description="remove every moving obstacle first")
 
 
 class ObstacleUpdateOut(BaseModel):
@@ -213,7 +217,7 @@ class GoalUpdate(_In):
 class StepRequest(_In):
     moves: Annotated[int, Field(ge=1, le=2**31 - 1)] = 1
     iterations: Annotated[int, Field(ge=0, le=2**31 - 1)] | None = Field(
-        None, description="model iterations before each move; null = the session's setting"
+        default=None, description="model iterations before each move; null = the session's setting"
     )
 
 
@@ -224,7 +228,8 @@ class StepOut(BaseModel):
     iteration: int
     version: int
     converged: bool = Field(description="false when the time or iteration budget ran out")
-    commands: list[Cell] | None = Field(None, description="every command, when moves > 1")
+    commands: list[Cell] | None = Field(
+        default=None, description="every command, when moves > 1")
     pose: Pose | None = None
 
 
@@ -274,12 +279,14 @@ class Problem(BaseModel):
 
 
 class _Msg(_In):
-    id: str | int | None = Field(None, description="echoed in the reply")
+    id: str | int | None = Field(
+        default=None, description="echoed in the reply")
 
 
 class WsObstacles(_Msg, ObstacleUpdate):
     type: Literal["obstacles"]
-    version: int | None = Field(None, description="like If-Match")
+    version: int | None = Field(
+        default=None, description="like If-Match")
 
 
 class WsGoal(_Msg, GoalUpdate):

@@ -1,0 +1,105 @@
+"""The app factory: ``create_app(settings)``."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+from collections.abc import AsyncIterator
+from typing import Any
+
+from fastapi import FastAPI
+from fastapi.openapi.utils import get_openapi
+
+from . import __version__, errors
+from .metrics import Metrics
+from .middleware import BodyLimit, RequestMetrics
+from .routes import health, maps, sessions, stream
+from .sessions import Planner
+from .settings import Settings
+from .store import open_store
+
+__all__ = ["create_app"]
+
+log = logging.getLogger("service")
+
+DESCRIPTION = """Neural-dynamics trajectory planning (Luo et al.) as a service.
+
+A session is one vehicle on one map with one goal; the server keeps its network (activity
+landscape, moving obstacles, position) between calls and evolves it. Positions are `[x, y]`
+cells. Errors are `application/problem+json` with a stable `code`.
+"""
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    settings = settings or Settings()
+    metrics = Metrics()
+
+    @contextlib.asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        store = open_store(
+            settings.store_url,
+            max_sessions=settings.max_sessions,
+            max_maps=settings.max_maps,
+            session_ttl_s=settings.session_ttl_s,
+        )
+        planner = Planner(store, settings, metrics)
+        app.state.planner = planner
+        sweeper = asyncio.create_task(_sweep(planner, settings.sweep_interval_s))
+        try:
+            yield
+        finally:
+            sweeper.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await sweeper
+            await store.close()
+
+    app = FastAPI(
+        title="traffic-map-planner",
+        version=__version__,
+        description=DESCRIPTION,
+        lifespan=lifespan,
+    )
+    errors.install(app)
+    for module in (maps, sessions, stream, health):
+        app.include_router(module.router)
+    app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes)
+    app.add_middleware(RequestMetrics, metrics=metrics)
+
+    def openapi() -> dict[str, Any]:
+        if app.openapi_schema is None:
+            app.openapi_schema = _problem_media_types(
+                get_openapi(
+                    title=app.title,
+                    version=app.version,
+                    description=app.description,
+                    routes=app.routes,
+                )
+            )
+        return app.openapi_schema
+
+    app.openapi = openapi  # type: ignore[method-assign]
+    return app
+
+
+async def _sweep(planner: Planner, interval: float) -> None:
+    while True:
+        await asyncio.sleep(interval)
+        try:
+            await planner.expire_idle()
+        except Exception:  # the sweeper must outlive a failing store call
+            log.exception("expiring idle sessions failed")
+
+
+def _problem_media_types(spec: dict[str, Any]) -> dict[str, Any]:
+    """Error responses are served as application/problem+json: declare them so."""
+    for item in spec.get("paths", {}).values():
+        for op in item.values():
+            for status, resp in op.get("responses", {}).items():
+                content = resp.get("content", {})
+                if status[0] in "45" and "application/json" in content:
+                    content[errors.PROBLEM_JSON] = content.pop("application/json")
+    schemas = spec.get("components", {}).get("schemas", {})
+    for unused in ("HTTPValidationError", "ValidationError"):
+        schemas.pop(unused, None)
+    return spec

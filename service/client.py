@@ -1,0 +1,448 @@
+"""Python client for fleet tools: ``PlannerClient`` (sync), ``AsyncPlannerClient`` and the
+WebSocket stream of a session.
+
+>>> with PlannerClient("http://127.0.0.1:8000") as api:  # doctest: +SKIP
+...     s = api.create_session(map={"rows": ["....", ".#..", "...."]}, start=[0, 0], goal=[3, 2])
+...     while api.step(s["id"])["status"] not in ("arrived", "unreachable"):
+...         pass
+
+Errors come back as ``ApiError`` carrying the problem+json body (``.code``, ``.status``).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import AsyncIterator, Iterator, Sequence
+from dataclasses import dataclass
+from types import TracebackType
+from typing import Any
+
+import httpx
+
+__all__ = ["ApiError", "AsyncPlannerClient", "AsyncStream", "PlannerClient", "SyncStream"]
+
+Json = dict[str, Any]
+CellLike = Sequence[int]
+
+
+class ApiError(Exception):
+    """A problem+json error answer (or a non-JSON error) from the service."""
+
+    def __init__(self, status: int, problem: Json) -> None:
+        self.status = status
+        self.problem = problem
+        self.code: str = str(problem.get("code", f"HTTP{status}"))
+        self.detail: str = str(problem.get("detail", ""))
+        super().__init__(f"{status} {self.code}: {self.detail}")
+
+
+@dataclass(frozen=True)
+class _Call:
+    method: str
+    path: str
+    body: Any = None
+    headers: dict[str, str] | None = None
+    params: dict[str, str] | None = None
+
+
+def _if_match(version: int | None) -> dict[str, str] | None:
+    return None if version is None else {"If-Match": f'"{version}"'}
+
+
+def _cell(c: CellLike) -> list[int]:
+    return [int(c[0]), int(c[1])]
+
+
+class _Api:
+    """The calls, as data; the sync and async clients only differ in how they send them."""
+
+    @staticmethod
+    def create_map(map: Json) -> _Call:
+        return _Call("POST", "/v1/maps", map)
+
+    @staticmethod
+    def get_map(map_id: str) -> _Call:
+        return _Call("GET", f"/v1/maps/{map_id}")
+
+    @staticmethod
+    def delete_map(map_id: str) -> _Call:
+        return _Call("DELETE", f"/v1/maps/{map_id}")
+
+    @staticmethod
+    def create_session(
+        start: CellLike,
+        goal: CellLike,
+        map: Json | None,
+        map_id: str | None,
+        params: Json | None,
+    ) -> _Call:
+        body: Json = {"start": _cell(start), "goal": _cell(goal)}
+        if map is not None:
+            body["map"] = map
+        if map_id is not None:
+            body["map_id"] = map_id
+        if params:
+            body["params"] = params
+        return _Call("POST", "/v1/sessions", body)
+
+    @staticmethod
+    def get_session(sid: str) -> _Call:
+        return _Call("GET", f"/v1/sessions/{sid}")
+
+    @staticmethod
+    def delete_session(sid: str, if_match: int | None) -> _Call:
+        return _Call("DELETE", f"/v1/sessions/{sid}", headers=_if_match(if_match))
+
+    @staticmethod
+    def update_obstacles(
+        sid: str,
+        upsert: Sequence[Json] | None,
+        remove: Sequence[str] | None,
+        clear: bool,
+        if_match: int | None,
+    ) -> _Call:
+        body = {"upsert": list(upsert or ()), "remove": list(remove or ()), "clear": clear}
+        return _Call("POST", f"/v1/sessions/{sid}/obstacles", body, _if_match(if_match))
+
+    @staticmethod
+    def set_goal(sid: str, goal: CellLike, if_match: int | None) -> _Call:
+        return _Call("PUT", f"/v1/sessions/{sid}/goal", {"goal": _cell(goal)}, _if_match(if_match))
+
+    @staticmethod
+    def step(sid: str, moves: int, iterations: int | None, if_match: int | None) -> _Call:
+        body = {"moves": moves, "iterations": iterations}
+        return _Call("POST", f"/v1/sessions/{sid}/step", body, _if_match(if_match))
+
+    @staticmethod
+    def path(sid: str) -> _Call:
+        return _Call("GET", f"/v1/sessions/{sid}/path")
+
+    @staticmethod
+    def activity(sid: str, format: str) -> _Call:
+        return _Call("GET", f"/v1/sessions/{sid}/activity", params={"format": format})
+
+
+def _result(resp: httpx.Response) -> Any:
+    if resp.status_code >= 400:
+        try:
+            problem = resp.json()
+        except ValueError:
+            problem = {"detail": resp.text}
+        raise ApiError(resp.status_code, problem if isinstance(problem, dict) else {})
+    if resp.status_code == 204:
+        return None
+    if resp.headers.get("content-type", "").startswith("application/json"):
+        return resp.json()
+    return resp.content
+
+
+def _ws_url(base_url: str, sid: str) -> str:
+    url = httpx.URL(base_url)
+    scheme = "wss" if url.scheme == "https" else "ws"
+    path = f"{url.path.rstrip('/')}/v1/sessions/{sid}/stream"
+    return str(url.copy_with(scheme=scheme, path=path))
+
+
+class PlannerClient:
+    """Synchronous client. ``client`` may be any ``httpx.Client`` (e.g. a TestClient)."""
+
+    def __init__(
+        self,
+        base_url: str = "http://127.0.0.1:8000",
+        *,
+        timeout: float = 60.0,
+        client: httpx.Client | None = None,
+    ) -> None:
+        self.base_url = base_url
+        self._http = client or httpx.Client(base_url=base_url, timeout=timeout)
+
+    def __enter__(self) -> PlannerClient:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        self._http.close()
+
+    def _send(self, call: _Call) -> Any:
+        resp = self._http.request(
+            call.method, call.path, json=call.body, headers=call.headers, params=call.params
+        )
+        return _result(resp)
+
+    def create_map(self, map: Json) -> Json:
+        result: Json = self._send(_Api.create_map(map))
+        return result
+
+    def get_map(self, map_id: str) -> Json:
+        result: Json = self._send(_Api.get_map(map_id))
+        return result
+
+    def delete_map(self, map_id: str) -> None:
+        self._send(_Api.delete_map(map_id))
+
+    def create_session(
+        self,
+        *,
+        start: CellLike,
+        goal: CellLike,
+        map: Json | None = None,
+        map_id: str | None = None,
+        params: Json | None = None,
+    ) -> Json:
+        result: Json = self._send(_Api.create_session(start, goal, map, map_id, params))
+        return result
+
+    def get_session(self, sid: str) -> Json:
+        result: Json = self._send(_Api.get_session(sid))
+        return result
+
+    def delete_session(self, sid: str, *, if_match: int | None = None) -> None:
+        self._send(_Api.delete_session(sid, if_match))
+
+    def update_obstacles(
+        self,
+        sid: str,
+        *,
+        upsert: Sequence[Json] | None = None,
+        remove: Sequence[str] | None = None,
+        clear: bool = False,
+        if_match: int | None = None,
+    ) -> Json:
+        result: Json = self._send(_Api.update_obstacles(sid, upsert, remove, clear, if_match))
+        return result
+
+    def set_goal(self, sid: str, goal: CellLike, *, if_match: int | None = None) -> Json:
+        result: Json = self._send(_Api.set_goal(sid, goal, if_match))
+        return result
+
+    def step(
+        self,
+        sid: str,
+        moves: int = 1,
+        *,
+        iterations: int | None = None,
+        if_match: int | None = None,
+    ) -> Json:
+        result: Json = self._send(_Api.step(sid, moves, iterations, if_match))
+        return result
+
+    def path(self, sid: str) -> Json:
+        result: Json = self._send(_Api.path(sid))
+        return result
+
+    def activity(self, sid: str, format: str = "json") -> Any:
+        return self._send(_Api.activity(sid, format))
+
+    def stream(self, sid: str, *, open_timeout: float = 10.0) -> SyncStream:
+        """The session's WebSocket stream (a real server only; not through a TestClient)."""
+        from websockets.sync.client import connect
+
+        return SyncStream(connect(_ws_url(self.base_url, sid), open_timeout=open_timeout))
+
+
+class AsyncPlannerClient:
+    """Asynchronous client; same methods as ``PlannerClient``, awaited."""
+
+    def __init__(
+        self,
+        base_url: str = "http://127.0.0.1:8000",
+        *,
+        timeout: float = 60.0,
+        client: httpx.AsyncClient | None = None,
+    ) -> None:
+        self.base_url = base_url
+        self._http = client or httpx.AsyncClient(base_url=base_url, timeout=timeout)
+
+    async def __aenter__(self) -> AsyncPlannerClient:
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        await self.aclose()
+
+    async def aclose(self) -> None:
+        await self._http.aclose()
+
+    async def _send(self, call: _Call) -> Any:
+        resp = await self._http.request(
+            call.method, call.path, json=call.body, headers=call.headers, params=call.params
+        )
+        return _result(resp)
+
+    async def create_map(self, map: Json) -> Json:
+        result: Json = await self._send(_Api.create_map(map))
+        return result
+
+    async def get_map(self, map_id: str) -> Json:
+        result: Json = await self._send(_Api.get_map(map_id))
+        return result
+
+    async def delete_map(self, map_id: str) -> None:
+        await self._send(_Api.delete_map(map_id))
+
+    async def create_session(
+        self,
+        *,
+        start: CellLike,
+        goal: CellLike,
+        map: Json | None = None,
+        map_id: str | None = None,
+        params: Json | None = None,
+    ) -> Json:
+        result: Json = await self._send(_Api.create_session(start, goal, map, map_id, params))
+        return result
+
+    async def get_session(self, sid: str) -> Json:
+        result: Json = await self._send(_Api.get_session(sid))
+        return result
+
+    async def delete_session(self, sid: str, *, if_match: int | None = None) -> None:
+        await self._send(_Api.delete_session(sid, if_match))
+
+    async def update_obstacles(
+        self,
+        sid: str,
+        *,
+        upsert: Sequence[Json] | None = None,
+        remove: Sequence[str] | None = None,
+        clear: bool = False,
+        if_match: int | None = None,
+    ) -> Json:
+        result: Json = await self._send(
+            _Api.update_obstacles(sid, upsert, remove, clear, if_match)
+        )
+        return result
+
+    async def set_goal(self, sid: str, goal: CellLike, *, if_match: int | None = None) -> Json:
+        result: Json = await self._send(_Api.set_goal(sid, goal, if_match))
+        return result
+
+    async def step(
+        self,
+        sid: str,
+        moves: int = 1,
+        *,
+        iterations: int | None = None,
+        if_match: int | None = None,
+    ) -> Json:
+        result: Json = await self._send(_Api.step(sid, moves, iterations, if_match))
+        return result
+
+    async def path(self, sid: str) -> Json:
+        result: Json = await self._send(_Api.path(sid))
+        return result
+
+    async def activity(self, sid: str, format: str = "json") -> Any:
+        return await self._send(_Api.activity(sid, format))
+
+    async def stream(self, sid: str, *, open_timeout: float = 10.0) -> AsyncStream:
+        from websockets.asyncio.client import connect
+
+        ws = await connect(_ws_url(self.base_url, sid), open_timeout=open_timeout)
+        return AsyncStream(ws)
+
+
+def _msg(kind: str, **fields: Any) -> str:
+    return json.dumps({"type": kind, **{k: v for k, v in fields.items() if v is not None}})
+
+
+class SyncStream:
+    """A session's stream: send typed messages, read ``{"type": ...}`` replies."""
+
+    def __init__(self, ws: Any) -> None:
+        self._ws = ws
+
+    def __enter__(self) -> SyncStream:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        self._ws.close()
+
+    def send(self, message: Json) -> None:
+        self._ws.send(json.dumps(message))
+
+    def recv(self, timeout: float | None = None) -> Json:
+        result: Json = json.loads(self._ws.recv(timeout=timeout))
+        return result
+
+    def __iter__(self) -> Iterator[Json]:
+        while True:
+            yield self.recv()
+
+    def obstacles(
+        self, upsert: Sequence[Json] = (), remove: Sequence[str] = (), clear: bool = False
+    ) -> None:
+        self._ws.send(_msg("obstacles", upsert=list(upsert), remove=list(remove), clear=clear))
+
+    def goal(self, goal: CellLike) -> None:
+        self._ws.send(_msg("goal", goal=_cell(goal)))
+
+    def step(self, moves: int = 1, iterations: int | None = None) -> None:
+        self._ws.send(_msg("step", moves=moves, iterations=iterations))
+
+    def path(self) -> None:
+        self._ws.send(_msg("path"))
+
+    def subscribe(self, hz: float = 10.0) -> None:
+        self._ws.send(_msg("subscribe", hz=hz))
+
+    def unsubscribe(self) -> None:
+        self._ws.send(_msg("unsubscribe"))
+
+
+class AsyncStream:
+    """The async counterpart of ``SyncStream``."""
+
+    def __init__(self, ws: Any) -> None:
+        self._ws = ws
+
+    async def __aenter__(self) -> AsyncStream:
+        return self
+
+    async def __aexit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        await self.close()
+
+    async def close(self) -> None:
+        await self._ws.close()
+
+    async def send(self, message: Json) -> None:
+        await self._ws.send(json.dumps(message))
+
+    async def recv(self) -> Json:
+        result: Json = json.loads(await self._ws.recv())
+        return result
+
+    async def __aiter__(self) -> AsyncIterator[Json]:
+        while True:
+            yield await self.recv()
+
+    async def obstacles(
+        self, upsert: Sequence[Json] = (), remove: Sequence[str] = (), clear: bool = False
+    ) -> None:
+        await self._ws.send(
+            _msg("obstacles", upsert=list(upsert), remove=list(remove), clear=clear)
+        )
+
+    async def goal(self, goal: CellLike) -> None:
+        await self._ws.send(_msg("goal", goal=_cell(goal)))
+
+    async def step(self, moves: int = 1, iterations: int | None = None) -> None:
+        await self._ws.send(_msg("step", moves=moves, iterations=iterations))
+
+    async def path(self) -> None:
+        await self._ws.send(_msg("path"))
+
+    async def subscribe(self, hz: float = 10.0) -> None:
+        await self._ws.send(_msg("subscribe", hz=hz))
+
+    async def unsubscribe(self) -> None:
+        await self._ws.send(_msg("unsubscribe"))

@@ -1,0 +1,80 @@
+"""Dependencies the routes take through ``Annotated[..., Depends()]`` aliases."""
+
+from __future__ import annotations
+
+import re
+from typing import Annotated, cast
+
+from fastapi import Depends, Header
+from starlette.requests import HTTPConnection
+
+from .errors import ValidationFailed
+from .metrics import Metrics
+from .sessions import Planner
+from .settings import Settings
+from .store import SessionStore
+
+__all__ = [
+    "DEFAULT_TENANT",
+    "IfMatchDep",
+    "MetricsDep",
+    "PlannerDep",
+    "SettingsDep",
+    "StoreDep",
+    "TenantDep",
+    "get_planner",
+    "get_tenant",
+]
+
+DEFAULT_TENANT = "default"
+_ETAG = re.compile(r'^\s*(?:W/)?"?(\d{1,18})"?\s*$')
+
+
+def get_planner(conn: HTTPConnection) -> Planner:
+    return cast(Planner, conn.app.state.planner)
+
+
+def get_store(conn: HTTPConnection) -> SessionStore:
+    return get_planner(conn).store
+
+
+def get_settings(conn: HTTPConnection) -> Settings:
+    return get_planner(conn).settings
+
+
+def get_metrics(conn: HTTPConnection) -> Metrics:
+    return get_planner(conn).metrics
+
+
+def get_tenant() -> str:
+    """The caller's tenant; API-key auth will replace this single dependency."""
+    return DEFAULT_TENANT
+
+
+def get_if_match(
+    if_match: Annotated[
+        str | None,
+        Header(description="the session version the change expects; 409 VersionConflict if stale"),
+    ] = None,
+) -> int | None:
+    return parse_version(if_match)
+
+
+def parse_version(value: str | None) -> int | None:
+    if value is None or value.strip() == "*":
+        return None
+    m = _ETAG.match(value)
+    if m is None:
+        raise ValidationFailed(
+            f"If-Match {value!r} is not a session version",
+            errors=[{"loc": ["header", "if-match"], "msg": "expected a version number"}],
+        )
+    return int(m.group(1))
+
+
+PlannerDep = Annotated[Planner, Depends(get_planner)]
+StoreDep = Annotated[SessionStore, Depends(get_store)]
+SettingsDep = Annotated[Settings, Depends(get_settings)]
+MetricsDep = Annotated[Metrics, Depends(get_metrics)]
+TenantDep = Annotated[str, Depends(get_tenant)]
+IfMatchDep = Annotated[int | None, Depends(get_if_match)]

@@ -1,0 +1,179 @@
+"""``/v1/sessions``: one vehicle on one map with one goal, evolved between calls."""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from fastapi import APIRouter, Query, Response
+
+from ..deps import IfMatchDep, PlannerDep, TenantDep
+from ..render import heatmap_png, log_rows, npy_bytes
+from ..schemas import (
+    Activity,
+    GoalUpdate,
+    ObstacleUpdate,
+    ObstacleUpdateOut,
+    PathOut,
+    SessionCreate,
+    SessionOut,
+    StepOut,
+    StepRequest,
+)
+from . import problems
+
+router = APIRouter(prefix="/v1/sessions", tags=["sessions"])
+
+
+def _etag(response: Response, version: int) -> None:
+    response.headers["ETag"] = f'"{version}"'
+
+
+@router.post(
+    "",
+    status_code=201,
+    operation_id="create_session",
+    summary="Start a session: a map (inline or map_id), start, goal and model parameters",
+    responses=problems(404, 413, 422, 429),
+)
+async def create_session(
+    body: SessionCreate, planner: PlannerDep, tenant: TenantDep, response: Response
+) -> SessionOut:
+    out = await planner.create_session(tenant, body)
+    _etag(response, out.version)
+    return out
+
+
+@router.get(
+    "/{session_id}",
+    operation_id="get_session",
+    summary="The session's state",
+    responses=problems(404, 422),
+)
+async def get_session(
+    session_id: str, planner: PlannerDep, tenant: TenantDep, response: Response
+) -> SessionOut:
+    out = await planner.get_session(tenant, session_id)
+    _etag(response, out.version)
+    return out
+
+
+@router.delete(
+    "/{session_id}",
+    status_code=204,
+    operation_id="delete_session",
+    summary="End a session and free its state",
+    responses=problems(404, 409, 422),
+)
+async def delete_session(
+    session_id: str, planner: PlannerDep, tenant: TenantDep, if_match: IfMatchDep
+) -> Response:
+    await planner.delete_session(tenant, session_id, if_match)
+    return Response(status_code=204)
+
+
+@router.post(
+    "/{session_id}/obstacles",
+    operation_id="update_obstacles",
+    summary="Upsert / remove moving obstacles (static map cells are untouched)",
+    responses=problems(404, 409, 413, 422),
+)
+async def update_obstacles(
+    session_id: str,
+    body: ObstacleUpdate,
+    planner: PlannerDep,
+    tenant: TenantDep,
+    if_match: IfMatchDep,
+    response: Response,
+) -> ObstacleUpdateOut:
+    out = await planner.update_obstacles(tenant, session_id, body, if_match)
+    _etag(response, out.version)
+    return out
+
+
+@router.put(
+    "/{session_id}/goal",
+    operation_id="set_goal",
+    summary="Move the goal (a moving target)",
+    responses=problems(404, 409, 413, 422),
+)
+async def set_goal(
+    session_id: str,
+    body: GoalUpdate,
+    planner: PlannerDep,
+    tenant: TenantDep,
+    if_match: IfMatchDep,
+    response: Response,
+) -> SessionOut:
+    out = await planner.set_goal(tenant, session_id, body, if_match)
+    _etag(response, out.version)
+    return out
+
+
+@router.post(
+    "/{session_id}/step",
+    operation_id="step_session",
+    summary="Evolve the landscape and move the vehicle to its next command location(s)",
+    responses=problems(404, 409, 413, 422),
+)
+async def step_session(
+    session_id: str,
+    planner: PlannerDep,
+    tenant: TenantDep,
+    if_match: IfMatchDep,
+    response: Response,
+    body: StepRequest | None = None,
+) -> StepOut:
+    out = await planner.step(tenant, session_id, body or StepRequest(), if_match)
+    _etag(response, out.version)
+    return out
+
+
+@router.get(
+    "/{session_id}/path",
+    operation_id="get_path",
+    summary="The whole path to the goal on the converged landscape; the vehicle is not moved",
+    responses=problems(404, 422),
+)
+async def get_path(session_id: str, planner: PlannerDep, tenant: TenantDep) -> PathOut:
+    return await planner.path(tenant, session_id)
+
+
+@router.get(
+    "/{session_id}/activity",
+    operation_id="get_activity",
+    summary="The activity landscape: JSON (log units), .npy or a PNG heat map",
+    response_model=Activity,
+    responses={
+        200: {
+            "content": {
+                "application/x-npy": {"schema": {"type": "string", "format": "binary"}},
+                "image/png": {"schema": {"type": "string", "format": "binary"}},
+            }
+        },
+        **problems(404, 422),
+    },
+)
+async def get_activity(
+    session_id: str,
+    planner: PlannerDep,
+    tenant: TenantDep,
+    format: Annotated[Literal["json", "npy", "png"], Query()] = "json",
+) -> Response | Activity:
+    snap = await planner.activity(tenant, session_id)
+    if format == "npy":
+        return Response(npy_bytes(snap.log_activity), media_type="application/x-npy")
+    if format == "png":
+        png = heatmap_png(
+            snap.log_activity,
+            blocked=snap.blocked,
+            dynamic=snap.dynamic,
+            virtual=snap.virtual,
+            position=snap.position,
+            goal=snap.goal,
+        )
+        return Response(png, media_type="image/png")
+    h, w = snap.log_activity.shape
+    return Activity(
+        encoding="log", width=w, height=h, iteration=snap.iteration,
+        data=log_rows(snap.log_activity),
+    )

@@ -1,0 +1,180 @@
+"""``WS /v1/sessions/{id}/stream``: the session's calls as messages, plus pushed state.
+
+Protocol (each message a JSON object with a ``type``):
+client ``obstacles`` | ``goal`` | ``step`` | ``path`` | ``state`` | ``subscribe`` |
+``unsubscribe`` (bodies as the HTTP calls); server ``ack`` | ``command`` | ``path`` |
+``state`` | ``error`` (the problem+json body, its ``type`` URI as ``problem_type``).
+A bad message gets an ``error`` and the socket stays open;
+``subscribe {"hz"}`` steps on the server's clock until the vehicle arrives.
+Changes made elsewhere (HTTP, other streams) are pushed as ``state`` messages.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import time
+from typing import Any
+
+from fastapi import APIRouter, WebSocket, WebSocketDisconnect
+from pydantic import BaseModel, TypeAdapter, ValidationError
+
+from .. import schemas as s
+from ..deps import PlannerDep, TenantDep
+from ..errors import SessionNotFound, TooBig, ValidationFailed, problem_body
+from ..sessions import Planner, stream_origin
+
+router = APIRouter(tags=["sessions"])
+
+_MESSAGE: TypeAdapter[Any] = TypeAdapter(s.ClientMessage)
+CLOSE_GONE = 4404  # the session does not exist, was deleted or expired
+
+
+class _Stream:
+    """One connection: a reader, a watcher of the session's events, an optional ticker."""
+
+    def __init__(self, ws: WebSocket, planner: Planner, tenant: str, session_id: str) -> None:
+        self.ws, self.planner, self.tenant, self.sid = ws, planner, tenant, session_id
+        self.origin = stream_origin()
+        self.send_lock = asyncio.Lock()
+        self.ticker: asyncio.Task[None] | None = None
+
+    async def send(self, kind: str, body: BaseModel | dict[str, Any], ref: Any = None) -> None:
+        payload = body.model_dump(mode="json") if isinstance(body, BaseModel) else dict(body)
+        msg = {"type": kind, **payload}
+        if ref is not None:
+            msg["id"] = ref
+        async with self.send_lock:
+            await self.ws.send_json(msg)
+
+    async def error(self, exc: BaseException, ref: Any = None) -> None:
+        body = problem_body(exc)
+        body["problem_type"] = body.pop("type")  # "type" names the message kind here
+        await self.send("error", body, ref)
+
+    async def run(self) -> None:
+        try:
+            state = await self.planner.get_session(self.tenant, self.sid)
+        except SessionNotFound as exc:
+            await self.error(exc)
+            await self.ws.close(CLOSE_GONE)
+            return
+        events = self.planner.store.subscribe(self.tenant, self.sid)
+        watcher = asyncio.create_task(self.watch(events))
+        await self.send("state", state)
+        try:
+            await self.read()
+        finally:
+            for task in (watcher, self.ticker):
+                if task is not None:
+                    task.cancel()
+                    with contextlib.suppress(asyncio.CancelledError, Exception):
+                        await task
+
+    async def read(self) -> None:
+        limit = self.planner.settings.max_body_bytes
+        while True:
+            frame = await self.ws.receive()
+            if frame["type"] == "websocket.disconnect":
+                return
+            raw = frame.get("text")
+            if raw is None:
+                raw = (frame.get("bytes") or b"").decode("utf-8", "replace")
+            if len(raw) > limit:
+                await self.error(TooBig(f"message of {len(raw)} bytes exceeds {limit}"))
+                continue
+            try:
+                msg = _MESSAGE.validate_python(json.loads(raw))
+            except json.JSONDecodeError as exc:
+                await self.error(
+                    ValidationFailed(
+                        f"message is not JSON: {exc.msg}",
+                        errors=[{"loc": ["message"], "msg": exc.msg, "type": "json_invalid"}],
+                    )
+                )
+                continue
+            except ValidationError as exc:
+                await self.error(exc)
+                continue
+            try:
+                await self.handle(msg)
+            except SessionNotFound as exc:
+                await self.error(exc, msg.id)
+                await self.ws.close(CLOSE_GONE)
+                return
+            except WebSocketDisconnect:
+                return
+            except Exception as exc:  # every other error is reported; the socket stays open
+                await self.error(exc, msg.id)
+
+    async def handle(self, msg: Any) -> None:
+        p, t, sid, ref = self.planner, self.tenant, self.sid, msg.id
+        if isinstance(msg, s.WsObstacles):
+            body = s.ObstacleUpdate(upsert=msg.upsert, remove=msg.remove, clear=msg.clear)
+            out = await p.update_obstacles(t, sid, body, msg.version, self.origin)
+            await self.send("ack", {"for": "obstacles", **out.model_dump(mode="json")}, ref)
+        elif isinstance(msg, s.WsGoal):
+            state = await p.set_goal(t, sid, s.GoalUpdate(goal=msg.goal), msg.version, self.origin)
+            await self.send(
+                "ack", {"for": "goal", "version": state.version, "goal": state.goal}, ref
+            )
+        elif isinstance(msg, s.WsStep):
+            req = s.StepRequest(moves=msg.moves, iterations=msg.iterations)
+            await self.send("command", await p.step(t, sid, req, msg.version, self.origin), ref)
+        elif isinstance(msg, s.WsPath):
+            await self.send("path", await p.path(t, sid), ref)
+        elif isinstance(msg, s.WsState):
+            await self.send("state", await p.get_session(t, sid), ref)
+        elif isinstance(msg, s.WsSubscribe):
+            hz = min(msg.hz, p.settings.max_stream_hz)
+            self.stop_ticker()
+            self.ticker = asyncio.create_task(self.tick(hz, ref))
+            await self.send("ack", {"for": "subscribe", "hz": hz}, ref)
+        elif isinstance(msg, s.WsUnsubscribe):
+            self.stop_ticker()
+            await self.send("ack", {"for": "unsubscribe"}, ref)
+
+    def stop_ticker(self) -> None:
+        if self.ticker is not None:
+            self.ticker.cancel()
+            self.ticker = None
+
+    async def tick(self, hz: float, ref: Any) -> None:
+        period, t0, k = 1.0 / hz, time.monotonic(), 0
+        while True:
+            try:
+                out = await self.planner.step(
+                    self.tenant, self.sid, s.StepRequest(), None, self.origin
+                )
+            except SessionNotFound:
+                return  # the watcher reports it and closes
+            except Exception as exc:
+                await self.error(exc, ref)
+                return
+            await self.send("command", out, ref)
+            if out.status == "arrived":
+                self.ticker = None
+                return
+            k += 1
+            await asyncio.sleep(max(0.0, t0 + k * period - time.monotonic()))
+
+    async def watch(self, events: Any) -> None:
+        async for ev in events:
+            if ev.origin == self.origin or ev.kind not in ("obstacles", "goal", "step"):
+                continue
+            with contextlib.suppress(SessionNotFound):
+                state = await self.planner.get_session(self.tenant, self.sid)
+                await self.send("state", {"event": ev.kind, **state.model_dump(mode="json")})
+        with contextlib.suppress(Exception):
+            await self.error(SessionNotFound(f"session {self.sid!r} was deleted or expired"))
+            await self.ws.close(CLOSE_GONE)
+
+
+@router.websocket("/v1/sessions/{session_id}/stream")
+async def stream(ws: WebSocket, session_id: str, planner: PlannerDep, tenant: TenantDep) -> None:
+    await ws.accept()
+    try:
+        await _Stream(ws, planner, tenant, session_id).run()
+    except WebSocketDisconnect:
+        return

@@ -1,0 +1,410 @@
+"""Session operations: input models in, response models out, state kept in the store.
+
+Every change runs inside ``SessionStore.mutate`` (serialised per session, in a worker
+thread); the network is evolved in place, never rebuilt on an update.
+"""
+
+from __future__ import annotations
+
+import base64
+import binascii
+import math
+import time
+import uuid
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import anyio.to_thread
+import numpy as np
+import numpy.typing as npt
+
+from planner_core.errors import (
+    GoalOutsideMapError,
+    InvalidMapError,
+    NoPathError,
+    OutOfBoundsError,
+)
+from planner_core.grid import GridMap
+from planner_core.network import Network
+from planner_core.params import Params
+
+from . import schemas as s
+from .errors import PlannerInputError, TooBig, TooManySessions, located
+from .metrics import Metrics
+from .settings import Settings
+from .store import MapRecord, SessionState, SessionStore, new_id
+
+__all__ = ["ActivitySnapshot", "Planner", "build_grid"]
+
+Cellt = tuple[int, int]
+
+
+def _cell(c: Sequence[int]) -> Cellt:
+    return (int(c[0]), int(c[1]))
+
+
+def _position(net: Network) -> Cellt:
+    pos = net.position
+    assert pos is not None  # sessions always have a vehicle
+    return _cell(pos)
+
+
+def _origin(o: Sequence[float] | None) -> tuple[float, float, float] | None:
+    if o is None:
+        return None
+    return (float(o[0]), float(o[1]), float(o[2]) if len(o) > 2 else 0.0)
+
+
+def build_grid(m: s.MapIn, *, max_cells: int) -> GridMap:
+    """The GridMap described by ``m``; planner_core validates the content."""
+    kw: dict[str, Any] = {"max_cells": max_cells}
+    if m.resolution is not None:
+        kw["resolution"] = m.resolution
+    if (origin := _origin(m.origin)) is not None:
+        kw["origin"] = origin
+    if isinstance(m, s.RowsMap):
+        return GridMap.from_rows(m.rows, **kw)
+    if isinstance(m, s.CellsMap):
+        return GridMap.from_cells(m.width, m.height, [_cell(c) for c in m.obstacles], **kw)
+    if isinstance(m, s.OccupancyGridMap):
+        return GridMap.from_occupancy_grid(
+            {"info": m.info, "data": m.data},
+            unknown_blocked=m.unknown_blocked,
+            occupied_threshold=m.occupied_threshold,
+            **kw,
+        )
+    try:
+        image = base64.b64decode(m.image_data, validate=True)
+    except (binascii.Error, ValueError) as exc:
+        raise InvalidMapError("image_data is not valid base64", field="image_data") from exc
+    meta = m.model_dump(exclude={"image_data", "unknown_blocked", "resolution", "origin"})
+    return GridMap.from_ros(meta, image, unknown_blocked=m.unknown_blocked, **kw)
+
+
+def _pose(grid: GridMap, cell: Cellt) -> s.Pose | None:
+    if grid.resolution is None:
+        return None
+    x, y = grid.cell_to_world(cell)
+    return s.Pose(x=x, y=y)
+
+
+def _finite_or_none(v: float | None) -> float | None:
+    return None if v is None or not math.isfinite(v) else float(v)
+
+
+def _map_out(rec: MapRecord, users: int) -> s.MapOut:
+    g = rec.grid
+    return s.MapOut(
+        id=rec.id,
+        width=g.width,
+        height=g.height,
+        resolution=g.resolution,
+        origin=[float(v) for v in g.origin],
+        n_cells=g.n_cells,
+        blocked_cells=int(g.blocked.sum()),
+        digest=g.digest,
+        sessions=users,
+    )
+
+
+@dataclass(frozen=True)
+class ActivitySnapshot:
+    """A copy of the landscape and what the heat map draws on it."""
+
+    log_activity: npt.NDArray[np.float64]
+    blocked: npt.NDArray[np.bool_]
+    dynamic: npt.NDArray[np.bool_]
+    virtual: npt.NDArray[np.bool_]
+    position: Cellt
+    goal: Cellt
+    iteration: int
+
+
+class Planner:
+    """The service's operations on maps and sessions (one instance per app)."""
+
+    def __init__(self, store: SessionStore, settings: Settings, metrics: Metrics) -> None:
+        self.store = store
+        self.settings = settings
+        self.metrics = metrics
+
+    # --- maps -----------------------------------------------------------------------------
+
+    async def create_map(self, tenant: str, body: s.MapIn) -> s.MapOut:
+        grid = await self._grid(body, loc=("body",))
+        rec = await self.store.put_map(tenant, grid)
+        return _map_out(rec, 0)
+
+    async def get_map(self, tenant: str, map_id: str) -> s.MapOut:
+        rec = await self.store.get_map(tenant, map_id)
+        return _map_out(rec, await self.store.map_usage(tenant, map_id))
+
+    async def delete_map(self, tenant: str, map_id: str) -> None:
+        await self.store.delete_map(tenant, map_id)
+
+    async def _grid(self, body: s.MapIn, *, loc: tuple[str, ...]) -> GridMap:
+        def build() -> GridMap:
+            with located(*loc):
+                return build_grid(body, max_cells=self.settings.max_cells)
+
+        return await anyio.to_thread.run_sync(build)
+
+    # --- sessions -------------------------------------------------------------------------
+
+    def _out(self, st: SessionState) -> s.SessionOut:
+        net = st.network
+        g = net.grid
+        params: dict[str, Any] = {
+            **net.params.to_dict(),
+            "iterations_per_step": "converge"
+            if st.iterations_per_step is None
+            else st.iterations_per_step,
+        }
+        pos, goal = _position(net), _cell(net.goal)
+        return s.SessionOut(
+            id=st.id,
+            position=list(pos),
+            goal=list(goal),
+            status=st.status,  # type: ignore[arg-type]
+            iteration=int(net.iteration),
+            version=st.version,
+            converged=bool(net.converged),
+            obstacles=len(net.obstacles),
+            params=s.ParamsOut.model_validate(params),
+            map=s.MapRef(id=st.map_id, width=g.width, height=g.height),
+            pose=_pose(g, pos),
+            goal_pose=_pose(g, goal),
+            expires_at=st.touched_at + self.store.session_ttl_s,
+        )
+
+    async def create_session(self, tenant: str, body: s.SessionCreate) -> s.SessionOut:
+        with located("body", "params"):
+            params = Params.from_dict(body.params.core_dict())
+        if await self.store.count_sessions() >= self.store.max_sessions:
+            await self.store.expire_idle()
+        if await self.store.count_sessions() >= self.store.max_sessions:
+            limit = self.store.max_sessions
+            raise TooManySessions(f"the store holds its limit of {limit} sessions")
+        sid = new_id()
+        if body.map_id is not None:
+            rec: MapRecord | None = await self.store.get_map(tenant, body.map_id)
+            assert rec is not None
+            grid = rec.grid
+        else:
+            assert body.map is not None
+            rec, grid = None, await self._grid(body.map, loc=("body", "map"))
+        start, goal = _cell(body.start), _cell(body.goal)
+
+        def build() -> Network:
+            with located("body"):
+                return Network(grid, goal, start, params, now=time.time())
+
+        net = await anyio.to_thread.run_sync(build)
+        if rec is None:
+            rec = await self.store.put_map(tenant, grid, owner_session=sid)
+        ips = body.params.iterations_per_step
+        state = SessionState(
+            id=sid,
+            tenant=tenant,
+            map_id=rec.id,
+            network=net,
+            iterations_per_step=None if ips == "converge" else int(ips),
+            status="arrived" if start == goal else "waiting",
+        )
+        try:
+            await self.store.add_session(state)
+        except BaseException:
+            if rec.owner_session == sid:
+                await self.store.delete_map(tenant, rec.id)
+            raise
+        self.metrics.session_created()
+        return self._out(state)
+
+    async def get_session(self, tenant: str, sid: str) -> s.SessionOut:
+        return await self.store.mutate(tenant, sid, self._out, offload=False)
+
+    async def delete_session(self, tenant: str, sid: str, if_match: int | None) -> None:
+        await self.store.delete_session(tenant, sid, expected_version=if_match)
+
+    async def update_obstacles(
+        self,
+        tenant: str,
+        sid: str,
+        body: s.ObstacleUpdate,
+        if_match: int | None = None,
+        origin: str | None = None,
+    ) -> s.ObstacleUpdateOut:
+        def apply(st: SessionState) -> s.ObstacleUpdateOut:
+            net, now = st.network, time.time()
+            # Validate everything first, so a bad update changes nothing.
+            g = net.grid
+            for i, ob in enumerate(body.upsert):
+                for j, c in enumerate(ob.cells):
+                    if not g.in_bounds(_cell(c)):
+                        msg = f"cell {c} of obstacle {ob.id!r} is outside the {g.width}x{g.height}"
+                        raise PlannerInputError(
+                            OutOfBoundsError(msg, value=c), ("body", "upsert", i, "cells", j)
+                        )
+            net.expire(now=now)
+            if body.clear:
+                net.clear_obstacles()
+            for oid in body.remove:
+                net.remove_obstacle(oid)
+            for ob in body.upsert:
+                net.upsert_obstacle(ob.id, [_cell(c) for c in ob.cells], ob.ttl_s, now=now)
+            return s.ObstacleUpdateOut(version=st.version, obstacles=len(net.obstacles))
+
+        return await self.store.mutate(
+            tenant, sid, apply, expected_version=if_match, event="obstacles", origin=origin
+        )
+
+    async def set_goal(
+        self,
+        tenant: str,
+        sid: str,
+        body: s.GoalUpdate,
+        if_match: int | None = None,
+        origin: str | None = None,
+    ) -> s.SessionOut:
+        def apply(st: SessionState) -> s.SessionOut:
+            with located("body"):
+                cell = _cell(body.goal)
+                if not st.network.grid.in_bounds(cell):
+                    g = st.network.grid
+                    raise GoalOutsideMapError(
+                        f"goal {cell} is outside the {g.width}x{g.height} map",
+                        field="goal",
+                        value=list(cell),
+                    )
+                st.network.set_goal(cell)
+            st.status = "arrived" if _position(st.network) == cell else "waiting"
+            return self._out(st)
+
+        return await self.store.mutate(
+            tenant, sid, apply, expected_version=if_match, event="goal", origin=origin
+        )
+
+    def _converge(self, net: Network, deadline: float, iterations_left: int) -> tuple[int, bool]:
+        budget = deadline - time.monotonic()
+        if budget <= 0 or iterations_left <= 0:
+            return 0, bool(net.converged)
+        r = net.converge(
+            max_iterations=min(net.params.max_iterations, iterations_left), time_budget=budget
+        )
+        self.metrics.convergence(float(r.seconds), int(r.iterations))
+        return int(r.iterations), bool(r.converged)
+
+    async def step(
+        self,
+        tenant: str,
+        sid: str,
+        body: s.StepRequest,
+        if_match: int | None = None,
+        origin: str | None = None,
+    ) -> s.StepOut:
+        cap = self.settings.max_iterations_per_request
+        if body.moves > self.settings.max_moves_per_request:
+            raise TooBig(
+                f"moves={body.moves} exceeds the limit of "
+                f"{self.settings.max_moves_per_request} per request"
+            )
+        if body.iterations is not None and body.iterations * body.moves > cap:
+            raise TooBig(f"moves x iterations exceeds the limit of {cap} iterations per request")
+
+        def apply(st: SessionState) -> s.StepOut:
+            net = st.network
+            deadline = time.monotonic() + self.settings.request_time_budget_s
+            iters = body.iterations if body.iterations is not None else st.iterations_per_step
+            if iters is not None and iters * body.moves > cap:
+                raise TooBig(f"moves x iterations exceeds the limit of {cap} per request")
+            left, converged, commands = cap, True, []
+            status, position = st.status, _position(net)
+            for _ in range(body.moves):
+                now = time.time()
+                if iters is None:
+                    net.expire(now=now)
+                    ran, converged = self._converge(net, deadline, left)
+                    left -= ran
+                    results = net.advance(1, 0, now=now)
+                else:
+                    before = net.iteration
+                    results = net.advance(1, iters, now=now)
+                    self.metrics.iterations(int(net.iteration) - int(before))
+                    converged = bool(net.converged)
+                for r in results:
+                    commands.append(list(_cell(r.command)))
+                    status, position = str(r.status), _cell(r.position)
+                if status == "arrived" or time.monotonic() >= deadline:
+                    break
+            st.status = status
+            if not commands:
+                commands.append(list(position))
+            return s.StepOut(
+                command=commands[0],
+                position=list(position),
+                status=status,  # type: ignore[arg-type]
+                iteration=int(net.iteration),
+                version=st.version,
+                converged=converged,
+                commands=commands if body.moves > 1 else None,
+                pose=_pose(net.grid, position),
+            )
+
+        return await self.store.mutate(
+            tenant, sid, apply, expected_version=if_match, event="step", origin=origin
+        )
+
+    async def path(self, tenant: str, sid: str) -> s.PathOut:
+        def run(st: SessionState) -> s.PathOut:
+            net = st.network
+            deadline = time.monotonic() + self.settings.request_time_budget_s
+            net.expire(now=time.time())
+            ran, _ = self._converge(net, deadline, self.settings.max_iterations_per_request)
+            p = net.plan_path(time_budget=max(0.0, deadline - time.monotonic()))
+            converged = bool(net.converged)
+            if str(p.status) == "unreachable":
+                raise NoPathError(
+                    p.reason or f"goal {tuple(net.goal)} cannot be reached from {net.position}",
+                    field="goal",
+                )
+            return s.PathOut(
+                status=str(p.status),  # type: ignore[arg-type]
+                path=[list(_cell(c)) for c in p.path],
+                length=float(p.length),
+                length_m=_finite_or_none(p.length_m),
+                turns=int(p.turns),
+                min_clearance=_finite_or_none(p.min_clearance),
+                mean_clearance=_finite_or_none(p.mean_clearance),
+                iterations=ran + int(p.iterations),
+                converged=converged,
+                reason=p.reason,
+            )
+
+        return await self.store.mutate(tenant, sid, run)
+
+    async def activity(self, tenant: str, sid: str) -> ActivitySnapshot:
+        def run(st: SessionState) -> ActivitySnapshot:
+            net = st.network
+            blocked = np.asarray(net.grid.blocked, dtype=bool)
+            return ActivitySnapshot(
+                log_activity=np.array(net.activity(), dtype=np.float64),
+                blocked=blocked.copy(),
+                dynamic=np.asarray(net.blocked_now(), dtype=bool) & ~blocked,
+                virtual=np.array(net.virtual(), dtype=bool),
+                position=_position(net),
+                goal=_cell(net.goal),
+                iteration=int(net.iteration),
+            )
+
+        return await self.store.mutate(tenant, sid, run)
+
+    async def expire_idle(self) -> int:
+        n = len(await self.store.expire_idle())
+        if n:
+            self.metrics.sessions_expired(n)
+        return n
+
+
+def stream_origin() -> str:
+    return "ws-" + uuid.uuid4().hex[:12]

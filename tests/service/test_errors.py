@@ -1,0 +1,200 @@
+"""Every documented error code, produced by a real bad request."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import pytest
+from conftest import SMALL
+from fastapi.testclient import TestClient
+
+PROBLEM_KEYS = {"type", "title", "status", "detail", "code"}
+
+
+def problem(resp: Any, status: int, code: str) -> dict[str, Any]:
+    assert resp.status_code == status, resp.text
+    assert resp.headers["content-type"].startswith("application/problem+json")
+    body: dict[str, Any] = resp.json()
+    assert PROBLEM_KEYS <= body.keys()
+    assert body["code"] == code and body["status"] == status
+    assert body["type"].endswith(code)
+    return body
+
+
+def session(client: TestClient, **overrides: Any) -> Any:
+    body = {"map": {"rows": SMALL}, "start": [0, 0], "goal": [7, 4], **overrides}
+    return client.post("/v1/sessions", json=body)
+
+
+@pytest.mark.parametrize(
+    ("overrides", "code", "loc"),
+    [
+        ({"map": {"rows": ["...", ".x."]}}, "InvalidMap", ["body", "map", "rows[1]"]),
+        ({"map": {"rows": ["....", ".."]}}, "InvalidMap", ["body", "map", "rows[1]"]),
+        ({"start": [8, 0]}, "StartOutsideMap", ["body", "start"]),
+        ({"start": [-1, 0]}, "StartOutsideMap", ["body", "start"]),
+        ({"goal": [0, 5]}, "GoalOutsideMap", ["body", "goal"]),
+        ({"start": [2, 1]}, "StartOccupied", ["body", "start"]),
+        ({"goal": [6, 2]}, "GoalOccupied", ["body", "goal"]),
+        ({"params": {"gamma": -1}}, "ValidationError", ["body", "params", "gamma"]),
+        ({"params": {"radius": 9}}, "ValidationError", ["body", "params", "radius"]),
+    ],
+)
+def test_session_input_errors(
+    client: TestClient, overrides: dict[str, Any], code: str, loc: list[Any]
+) -> None:
+    body = problem(session(client, **overrides), 422, code)
+    assert body["errors"][0]["loc"] == loc
+    assert body["detail"]
+
+
+def test_no_valid_path(client: TestClient) -> None:
+    walled = {"rows": ["..#..", "..#..", "..#.."]}
+    sid = session(client, map=walled, start=[0, 0], goal=[4, 2]).json()["id"]
+    body = problem(client.get(f"/v1/sessions/{sid}/path"), 422, "NoValidPath")
+    assert body["detail"]
+    step = client.post(f"/v1/sessions/{sid}/step", json={}).json()
+    assert step["status"] == "unreachable" and step["position"] == [0, 0]
+
+
+def test_validation_error_replaces_fastapi_default(client: TestClient) -> None:
+    body = problem(client.post("/v1/sessions", json={"start": [0], "goal": "x"}), 422,
+                   "ValidationError")
+    locs = [e["loc"] for e in body["errors"]]
+    assert ["body", "start"] in locs and ["body", "goal"] in locs
+    assert all(set(e) >= {"loc", "msg"} for e in body["errors"])
+    assert "detail" in body and isinstance(body["detail"], str)
+
+
+def test_bad_json_is_validation_error(client: TestClient) -> None:
+    resp = client.post("/v1/sessions", content=b"{not json",
+                       headers={"content-type": "application/json"})
+    problem(resp, 422, "ValidationError")
+
+
+def test_both_or_neither_map(client: TestClient) -> None:
+    problem(client.post("/v1/sessions", json={"start": [0, 0], "goal": [1, 1]}), 422,
+            "ValidationError")
+
+
+def test_session_not_found(client: TestClient) -> None:
+    for method, path in [("GET", ""), ("DELETE", ""), ("POST", "/step"), ("GET", "/path"),
+                         ("GET", "/activity"), ("POST", "/obstacles"), ("PUT", "/goal")]:
+        body: dict[str, Any] | None = {"goal": [1, 1]} if path == "/goal" else {}
+        resp = client.request(method, f"/v1/sessions/nope{path}",
+                              json=body if method != "GET" and method != "DELETE" else None)
+        problem(resp, 404, "SessionNotFound")
+
+
+def test_map_not_found_and_in_use(client: TestClient) -> None:
+    problem(client.get("/v1/maps/nope"), 404, "MapNotFound")
+    problem(session(client, map=None, map_id="nope"), 404, "MapNotFound")
+    mid = client.post("/v1/maps", json={"rows": SMALL}).json()["id"]
+    sid = session(client, map=None, map_id=mid).json()["id"]
+    problem(client.delete(f"/v1/maps/{mid}"), 409, "MapInUse")
+    assert client.delete(f"/v1/sessions/{sid}").status_code == 204
+    assert client.delete(f"/v1/maps/{mid}").status_code == 204
+    problem(client.get(f"/v1/maps/{mid}"), 404, "MapNotFound")
+
+
+def test_version_conflict(client: TestClient) -> None:
+    s = session(client).json()
+    sid, v = s["id"], s["version"]
+    ok = client.post(f"/v1/sessions/{sid}/obstacles", json={"upsert": []},
+                     headers={"If-Match": str(v)})
+    assert ok.status_code == 200 and ok.json()["version"] == v + 1
+    assert ok.headers["etag"] == f'"{v + 1}"'
+    stale = client.post(f"/v1/sessions/{sid}/obstacles", json={"upsert": []},
+                        headers={"If-Match": f'"{v}"'})
+    problem(stale, 409, "VersionConflict")
+    problem(client.put(f"/v1/sessions/{sid}/goal", json={"goal": [7, 0]},
+                       headers={"If-Match": "1"}), 409, "VersionConflict")
+    problem(client.delete(f"/v1/sessions/{sid}", headers={"If-Match": "1"}), 409,
+            "VersionConflict")
+    problem(client.post(f"/v1/sessions/{sid}/step", json={}, headers={"If-Match": "abc"}), 422,
+            "ValidationError")
+    assert client.get(f"/v1/sessions/{sid}").json()["version"] == v + 1
+
+
+def test_too_big_body(make_client: Callable[..., TestClient]) -> None:
+    c = make_client(max_body_bytes=4096)
+    rows = ["." * 100] * 100  # ~10 kB of JSON
+    body = problem(c.post("/v1/maps", json={"rows": rows}), 413, "TooBig")
+    assert "4096" in body["detail"]
+
+    def chunks() -> Any:  # no Content-Length: counted as it streams
+        for _ in range(10):
+            yield b" " * 1000
+
+    problem(c.post("/v1/maps", content=chunks(), headers={"content-type": "application/json"}),
+            413, "TooBig")
+
+
+def test_too_big_map(make_client: Callable[..., TestClient]) -> None:
+    c = make_client(max_cells=100)
+    problem(c.post("/v1/maps", json={"width": 11, "height": 10}), 413, "TooBig")
+    problem(c.post("/v1/maps", json={"width": 2**31 - 1, "height": 2**31 - 1}), 413, "TooBig")
+    problem(c.post("/v1/maps", json={"rows": ["." * 11] * 10}), 413, "TooBig")
+    assert c.post("/v1/maps", json={"width": 10, "height": 10}).status_code == 201
+
+
+def test_too_many_iterations(make_client: Callable[..., TestClient]) -> None:
+    c = make_client(max_iterations_per_request=50)
+    sid = session(c).json()["id"]
+    problem(c.post(f"/v1/sessions/{sid}/step", json={"moves": 2, "iterations": 30}), 413,
+            "TooBig")
+    assert c.post(f"/v1/sessions/{sid}/step", json={"moves": 1, "iterations": 30}).status_code \
+        == 200
+
+
+def test_too_many_sessions(make_client: Callable[..., TestClient]) -> None:
+    c = make_client(max_sessions=2)
+    assert session(c).status_code == 201
+    assert session(c).status_code == 201
+    problem(session(c), 429, "TooManySessions")
+
+
+def test_obstacle_outside_map_changes_nothing(client: TestClient) -> None:
+    sid = session(client).json()["id"]
+    resp = client.post(f"/v1/sessions/{sid}/obstacles", json={"upsert": [
+        {"id": "a", "cells": [[1, 1]]}, {"id": "b", "cells": [[0, 0], [99, 0]]}]})
+    body = problem(resp, 422, "OutOfBounds")
+    assert body["errors"][0]["loc"] == ["body", "upsert", 1, "cells", 1]
+    s = client.get(f"/v1/sessions/{sid}").json()
+    assert s["obstacles"] == 0 and s["version"] == 1
+
+
+def test_goal_errors(client: TestClient) -> None:
+    sid = session(client).json()["id"]
+    problem(client.put(f"/v1/sessions/{sid}/goal", json={"goal": [99, 0]}), 422, "GoalOutsideMap")
+    problem(client.put(f"/v1/sessions/{sid}/goal", json={"goal": [2, 1]}), 422, "GoalOccupied")
+
+
+def test_http_errors_are_problems(client: TestClient) -> None:
+    problem(client.get("/v1/nothing"), 404, "NotFound")
+    resp = client.patch("/v1/maps")
+    problem(resp, 405, "MethodNotAllowed")
+    assert "allow" in resp.headers
+
+
+def test_websocket_errors_are_problems(client: TestClient) -> None:
+    sid = session(client).json()["id"]
+    with client.websocket_connect(f"/v1/sessions/{sid}/stream") as ws:
+        assert ws.receive_json()["type"] == "state"
+        for bad, code in [("{oops", "ValidationError"), ('{"type": "fly"}', "ValidationError"),
+                          ('{"type": "goal", "goal": [99, 99]}', "GoalOutsideMap"),
+                          ('{"type": "step", "version": 999}', "VersionConflict")]:
+            ws.send_text(bad)
+            msg = ws.receive_json()
+            assert msg["type"] == "error" and msg["code"] == code, msg
+            assert PROBLEM_KEYS <= msg.keys()
+        ws.send_json({"type": "step", "id": 7})
+        reply = ws.receive_json()
+        assert reply["type"] == "command" and reply["id"] == 7  # still open
+
+
+def test_websocket_unknown_session(client: TestClient) -> None:
+    with client.websocket_connect("/v1/sessions/nope/stream") as ws:
+        msg = ws.receive_json()
+        assert msg["type"] == "error" and msg["code"] == "SessionNotFound"

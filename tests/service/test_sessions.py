@@ -1,0 +1,167 @@
+"""The v1 HTTP API in-process: maps, sessions, obstacles, goal, step, path, activity."""
+
+from __future__ import annotations
+
+import base64
+import io
+import struct
+import zlib
+
+import numpy as np
+import pytest
+from conftest import SMALL
+from fastapi.testclient import TestClient
+
+from service.client import ApiError, PlannerClient
+
+
+def pgm(rows: list[str]) -> bytes:
+    """A P5 image, top image row = y = height - 1 (map_server's convention)."""
+    h, w = len(rows), len(rows[0])
+    pixels = bytes(0 if c == "#" else 254 for row in reversed(rows) for c in row)
+    return f"P5\n{w} {h}\n255\n".encode() + pixels
+
+
+@pytest.mark.parametrize(
+    "body",
+    [
+        {"rows": SMALL, "resolution": 0.5, "origin": [1.0, 2.0]},
+        {"width": 8, "height": 5, "resolution": 0.5, "origin": [1.0, 2.0, 0.0],
+         "obstacles": [[2, 1], [3, 1], [2, 2], [3, 2], [6, 2], [6, 3]]},
+        {"info": {"width": 8, "height": 5, "resolution": 0.5,
+                  "origin": {"position": {"x": 1.0, "y": 2.0}}},
+         "data": [100 if c == "#" else 0 for row in SMALL for c in row]},
+        {"image_data": base64.b64encode(pgm(SMALL)).decode(), "image": "small.pgm",
+         "resolution": 0.5, "origin": [1.0, 2.0, 0.0]},
+    ],
+    ids=["rows", "cells", "occupancy", "ros"],
+)
+def test_map_formats_agree(api: PlannerClient, body: dict[str, object]) -> None:
+    m = api.create_map(body)
+    assert (m["width"], m["height"], m["resolution"]) == (8, 5, 0.5)
+    assert m["origin"][:2] == [1.0, 2.0] and m["blocked_cells"] == 6
+    assert api.get_map(m["id"]) == {**m, "sessions": 0}
+    s = api.create_session(map_id=m["id"], start=[0, 0], goal=[7, 4])
+    assert s["map"] == {"id": m["id"], "width": 8, "height": 5}
+    assert s["pose"] == {"x": 1.25, "y": 2.25} and s["goal_pose"] == {"x": 4.75, "y": 4.25}
+
+
+def test_session_lifecycle(api: PlannerClient) -> None:
+    s = api.create_session(map={"rows": SMALL}, start=[0, 0], goal=[7, 4])
+    assert s["status"] == "waiting" and s["position"] == [0, 0] and s["goal"] == [7, 4]
+    assert s["version"] == 1 and s["pose"] is None
+    p = s["params"]
+    assert (p["model"], p["gamma"], p["E"], p["beta"]) == ("discrete", 3.0, 200.0, 0.01)
+    assert (p["safety_margin"], p["safety_mode"], p["corner_cutting"]) == (0, "hard", False)
+    assert p["iterations_per_step"] == "converge"
+    assert api.get_session(s["id"])["id"] == s["id"]
+
+    path = api.path(s["id"])
+    assert path["status"] in ("moving", "arrived") and path["converged"]
+    assert path["path"][0] == [0, 0] and path["path"][-1] == [7, 4]
+    assert path["length"] > 0 and path["turns"] >= 0
+    assert api.get_session(s["id"])["position"] == [0, 0]  # the path does not move the vehicle
+
+    step = api.step(s["id"])
+    assert step["status"] == "moving" and step["command"] == step["position"]
+    assert step["position"] == path["path"][1] and step["version"] == 2
+    assert "commands" not in step or step["commands"] is None
+
+    many = api.step(s["id"], moves=50)
+    assert many["status"] == "arrived" and many["position"] == [7, 4]
+    assert many["commands"][-1] == [7, 4] and many["commands"][0] == path["path"][2]
+    assert api.get_session(s["id"])["status"] == "arrived"
+
+    api.delete_session(s["id"])
+    with pytest.raises(ApiError) as err:
+        api.get_session(s["id"])
+    assert err.value.code == "SessionNotFound" and err.value.status == 404
+
+
+def test_inline_map_is_freed_with_its_session(api: PlannerClient) -> None:
+    s = api.create_session(map={"rows": SMALL}, start=[0, 0], goal=[7, 4])
+    assert api.get_map(s["map"]["id"])["sessions"] == 1
+    with pytest.raises(ApiError) as err:
+        api.delete_map(s["map"]["id"])
+    assert err.value.code == "MapInUse"
+    api.delete_session(s["id"])
+    with pytest.raises(ApiError):
+        api.get_map(s["map"]["id"])
+
+
+def test_obstacles_replace_cells_and_steer(api: PlannerClient) -> None:
+    s = api.create_session(map={"rows": ["......"] * 3}, start=[0, 1], goal=[5, 1])
+    out = api.update_obstacles(s["id"], upsert=[{"id": "car-7", "cells": [[2, 1]]},
+                                                {"id": "car-3", "cells": [[4, 0]]}])
+    assert out == {"version": 2, "obstacles": 2}
+    out = api.update_obstacles(s["id"], upsert=[{"id": "car-7", "cells": [[3, 1], [3, 0]]}],
+                               remove=["car-3"])
+    assert out == {"version": 3, "obstacles": 1}
+    path = api.path(s["id"])["path"]
+    assert [3, 1] not in path and [3, 0] not in path
+    assert api.update_obstacles(s["id"], clear=True)["obstacles"] == 0
+    assert [3, 1] in api.path(s["id"])["path"]
+
+
+def test_obstacle_ttl_expires(api: PlannerClient) -> None:
+    s = api.create_session(map={"rows": ["......"] * 3}, start=[0, 1], goal=[5, 1])
+    api.update_obstacles(s["id"], upsert=[{"id": "blip", "cells": [[2, 1]], "ttl_s": 0.05}])
+    import time
+
+    time.sleep(0.1)
+    assert [2, 1] in api.path(s["id"])["path"]
+    assert api.get_session(s["id"])["obstacles"] == 0
+
+
+def test_moving_goal(api: PlannerClient) -> None:
+    s = api.create_session(map={"rows": SMALL}, start=[0, 0], goal=[7, 4])
+    api.step(s["id"])
+    g = api.set_goal(s["id"], [0, 4])
+    assert g["goal"] == [0, 4] and g["version"] == 3
+    assert api.step(s["id"], moves=30)["position"] == [0, 4]
+
+
+def test_real_time_mode(api: PlannerClient) -> None:
+    s = api.create_session(map={"rows": ["." * 20]}, start=[0, 0], goal=[19, 0],
+                           params={"iterations_per_step": 1})
+    assert s["params"]["iterations_per_step"] == 1
+    first = api.step(s["id"])
+    assert first["status"] == "waiting" and first["position"] == [0, 0]  # no activity yet
+    assert first["iteration"] == 1
+    moves = [api.step(s["id"]) for _ in range(60)]
+    assert moves[-1]["status"] == "arrived"
+    xs = [m["position"][0] for m in moves]
+    assert xs == sorted(xs)
+
+
+def test_activity_encodings(client: TestClient, api: PlannerClient) -> None:
+    s = api.create_session(map={"rows": SMALL}, start=[0, 0], goal=[7, 4])
+    api.path(s["id"])
+    a = api.activity(s["id"])
+    assert (a["encoding"], a["width"], a["height"]) == ("log", 8, 5)
+    assert a["data"][4][7] == pytest.approx(0.0, abs=1e-9)  # log(1) at the goal
+    assert a["data"][1][2] is None  # obstacles are -inf
+    arr = np.load(io.BytesIO(api.activity(s["id"], "npy")))
+    assert arr.shape == (5, 8) and np.isneginf(arr[1, 2])
+    png = client.get(f"/v1/sessions/{s['id']}/activity", params={"format": "png"})
+    assert png.headers["content-type"] == "image/png"
+    data = png.content
+    assert data[:8] == b"\x89PNG\r\n\x1a\n"
+    w, h = struct.unpack(">II", data[16:24])
+    assert (w, h) == (8 * 16, 5 * 16)
+    assert zlib.decompress(data[41:-12])  # IDAT is the single data chunk
+
+
+def test_health_and_metrics(client: TestClient, api: PlannerClient) -> None:
+    assert client.get("/healthz").json() == {"status": "ok"}
+    assert client.get("/readyz").json() == {"status": "ok"}
+    s = api.create_session(map={"rows": SMALL}, start=[0, 0], goal=[7, 4])
+    api.step(s["id"])
+    text = client.get("/metrics").text
+    assert "planner_sessions 1" in text
+    assert 'planner_http_requests_total{method="POST",route="/v1/sessions/{session_id}/step",' \
+           'status="200"} 1' in text
+    assert "planner_convergence_seconds_count 1" in text
+    iterations = next(line for line in text.splitlines()
+                      if line.startswith("planner_iterations_total"))
+    assert int(iterations.split()[1]) > 0
