@@ -239,7 +239,8 @@ class PlannerClient:
         """The session's WebSocket stream (a real server only; not through a TestClient)."""
         from websockets.sync.client import connect
 
-        return SyncStream(connect(_ws_url(self.base_url, sid), open_timeout=open_timeout))
+        cm = connect(_ws_url(self.base_url, sid), open_timeout=open_timeout)
+        return SyncStream(cm.__enter__(), cm)
 
 
 class AsyncPlannerClient:
@@ -350,8 +351,8 @@ def _msg(kind: str, **fields: Any) -> str:
 class SyncStream:
     """A session's stream: send typed messages, read ``{"type": ...}`` replies."""
 
-    def __init__(self, ws: Any) -> None:
-        self._ws = ws
+    def __init__(self, ws: Any, cm: Any = None) -> None:
+        self._ws, self._cm = ws, cm
 
     def __enter__(self) -> SyncStream:
         return self
@@ -360,7 +361,11 @@ class SyncStream:
         self.close()
 
     def close(self) -> None:
-        self._ws.close()
+        if self._cm is not None:
+            self._cm.__exit__(None, None, None)
+            self._cm = None
+        else:
+            self._ws.close()
 
     def send(self, message: Json) -> None:
         self._ws.send(json.dumps(message))

@@ -1,0 +1,177 @@
+"""Against a real ``python -m service`` (uvicorn) on 127.0.0.1."""
+
+from __future__ import annotations
+
+import asyncio
+import time
+
+import httpx
+import pytest
+from conftest import SMALL, Server
+from scenarios import blocked_cells, scenario
+
+from service.client import ApiError, AsyncPlannerClient, PlannerClient
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.mark.parametrize("name", ["double_u", "room"])
+def test_scenarios_over_http(server: Server, name: str) -> None:
+    rows, start, goal, extra = scenario(name)
+    blocked = blocked_cells(rows)
+    with PlannerClient(server.url) as api:
+        m = api.create_map({"rows": rows, "resolution": 0.1})
+        s = api.create_session(map_id=m["id"], start=start, goal=goal, params=extra)
+        assert s["pose"] is not None
+        for _ in range(500):
+            out = api.step(s["id"])
+            assert tuple(out["command"]) not in blocked
+            if out["status"] == "arrived":
+                break
+        assert out["position"] == goal
+        api.delete_session(s["id"])
+        api.delete_map(m["id"])
+
+
+def test_moving_obstacle_crossing_the_path_over_the_stream(server: Server) -> None:
+    """A car sweeps up and down across the corridor; the vehicle is never on one of its cells."""
+    width, height = 24, 7
+    rows = ["." * width] * height
+    with PlannerClient(server.url) as api:
+        s = api.create_session(map={"rows": rows}, start=[0, 3], goal=[width - 1, 3])
+        with api.stream(s["id"]) as st:
+            assert st.recv(timeout=10)["type"] == "state"
+            position, t, seen_block = [0, 3], 0, False
+            while position != [width - 1, 3]:
+                t += 1
+                assert t < 200, "did not arrive"
+                y = abs((t % 12) - 6)  # 0..6..0: the car crosses the vehicle's row
+                car = [[11, y], [12, y]]
+                st.obstacles(upsert=[{"id": "car", "cells": car}])
+                ack = st.recv(timeout=10)
+                assert ack["type"] == "ack" and ack["obstacles"] == 1
+                st.step()
+                cmd = st.recv(timeout=10)
+                assert cmd["type"] == "command", cmd
+                position = cmd["position"]
+                assert position not in car, f"hit the car at t={t}: {position}"
+                seen_block = seen_block or (y == 3 and position[0] in (10, 13))
+            assert position == [width - 1, 3]
+
+
+def test_subscribe_over_the_stream(server: Server) -> None:
+    with PlannerClient(server.url) as api:
+        s = api.create_session(map={"rows": SMALL}, start=[0, 0], goal=[7, 4])
+        with api.stream(s["id"]) as st:
+            st.recv(timeout=10)
+            st.subscribe(hz=20)
+            assert st.recv(timeout=10)["for"] == "subscribe"
+            t0 = time.monotonic()
+            statuses = []
+            while not statuses or statuses[-1] != "arrived":
+                msg = st.recv(timeout=10)
+                if msg["type"] == "command":
+                    statuses.append(msg["status"])
+            elapsed = time.monotonic() - t0
+            assert elapsed >= (len(statuses) - 1) / 20 * 0.8  # on the server's clock
+
+
+def test_async_stream(server: Server) -> None:
+    async def main() -> None:
+        async with AsyncPlannerClient(server.url) as api:
+            s = await api.create_session(map={"rows": SMALL}, start=[0, 0], goal=[7, 4])
+            st = await api.stream(s["id"])
+            async with st:
+                assert (await st.recv())["type"] == "state"
+                await st.step(moves=20)
+                msg = await st.recv()
+                assert msg["type"] == "command" and msg["status"] == "arrived"
+
+    asyncio.run(main())
+
+
+def test_concurrent_updates_all_land(server: Server) -> None:
+    async def main() -> None:
+        async with AsyncPlannerClient(server.url) as api:
+            s = await api.create_session(map={"rows": ["." * 40] * 40}, start=[0, 0],
+                                         goal=[39, 39])
+            n = 40
+            outs = await asyncio.gather(*[
+                api.update_obstacles(s["id"], upsert=[{"id": f"o{i}", "cells": [[i, 20]]}])
+                for i in range(n)
+            ])
+            assert sorted(o["version"] for o in outs) == list(range(2, n + 2))
+            state = await api.get_session(s["id"])
+            assert state["obstacles"] == n and state["version"] == n + 1
+
+            # With If-Match on the same version exactly one wins.
+            v = state["version"]
+            results = await asyncio.gather(*[
+                api.update_obstacles(s["id"], remove=[f"o{i}"], if_match=v) for i in range(10)
+            ], return_exceptions=True)
+            wins = [r for r in results if not isinstance(r, BaseException)]
+            conflicts = [r for r in results if isinstance(r, ApiError)]
+            assert len(wins) == 1 and len(conflicts) == 9
+            assert {c.code for c in conflicts} == {"VersionConflict"}
+
+    asyncio.run(main())
+
+
+def serpentine(n: int) -> list[str]:
+    rows = []
+    for y in range(n):
+        if y % 4 == 1:
+            rows.append("." + "#" * (n - 1))
+        elif y % 4 == 3:
+            rows.append("#" * (n - 1) + ".")
+        else:
+            rows.append("." * n)
+    return rows
+
+
+@pytest.fixture(scope="module")
+def tight_server() -> Server:
+    srv = Server({"PLANNER_REQUEST_TIME_BUDGET_S": "0.5", "PLANNER_MAX_CELLS": "5000000"})
+    try:
+        yield srv  # type: ignore[misc]
+    finally:
+        srv.stop()
+
+
+def test_time_budget_returns_unconverged(tight_server: Server) -> None:
+    with PlannerClient(tight_server.url, timeout=120) as api:
+        n = 2000
+        s = api.create_session(map={"rows": serpentine(n)}, start=[n - 1, n - 1], goal=[0, 0])
+        t0 = time.monotonic()
+        out = api.step(s["id"])
+        elapsed = time.monotonic() - t0
+        assert out["converged"] is False and out["position"] == [n - 1, n - 1]
+        assert elapsed < 15  # the solver checks its budget once per chunk
+        path = api.path(s["id"])
+        assert path["converged"] is False and path["status"] == "waiting"
+
+
+@pytest.mark.xfail(reason="planner_core's numba kernels hold the GIL (need nogil=True)",
+                   strict=False)
+def test_big_session_does_not_stall_small_ones(tight_server: Server) -> None:
+    n = 2000
+    with PlannerClient(tight_server.url, timeout=120) as api:
+        big = api.create_session(map={"rows": serpentine(n)}, start=[n - 1, n - 1], goal=[0, 0])
+        small = api.create_session(map={"rows": SMALL}, start=[0, 0], goal=[7, 4])
+        api.step(small["id"])  # warm
+
+    async def main() -> float:
+        async with httpx.AsyncClient(base_url=tight_server.url, timeout=120) as c:
+            heavy = asyncio.create_task(c.post(f"/v1/sessions/{big['id']}/path".replace(
+                "/path", "/step"), json={"moves": 3}))
+            await asyncio.sleep(0.05)
+            worst = 0.0
+            while not heavy.done():
+                t0 = time.monotonic()
+                r = await c.get(f"/v1/sessions/{small['id']}")
+                assert r.status_code == 200
+                worst = max(worst, time.monotonic() - t0)
+            await heavy
+            return worst
+
+    assert asyncio.run(main()) < 0.25

@@ -1,0 +1,89 @@
+"""The WebSocket stream in-process (TestClient.websocket_connect)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from conftest import SMALL
+from fastapi.testclient import TestClient
+
+
+def new_session(client: TestClient, **params: Any) -> str:
+    body = {"map": {"rows": SMALL}, "start": [0, 0], "goal": [7, 4], "params": params}
+    sid: str = client.post("/v1/sessions", json=body).json()["id"]
+    return sid
+
+
+def test_calls_over_the_stream(client: TestClient) -> None:
+    sid = new_session(client)
+    with client.websocket_connect(f"/v1/sessions/{sid}/stream") as ws:
+        state = ws.receive_json()
+        assert state["type"] == "state" and state["id"] == sid and state["version"] == 1
+        ws.send_json({"type": "obstacles", "upsert": [{"id": "c", "cells": [[1, 1]]}], "id": 1})
+        assert ws.receive_json() == {"type": "ack", "for": "obstacles", "version": 2,
+                                     "obstacles": 1, "id": 1}
+        ws.send_json({"type": "path"})
+        path = ws.receive_json()
+        assert path["type"] == "path" and [1, 1] not in path["path"]
+        ws.send_json({"type": "step", "moves": 2})
+        cmd = ws.receive_json()
+        assert cmd["type"] == "command" and len(cmd["commands"]) == 2
+        ws.send_json({"type": "goal", "goal": [0, 4]})
+        assert ws.receive_json()["goal"] == [0, 4]
+        ws.send_json({"type": "state"})
+        assert ws.receive_json()["version"] == 4  # obstacles, step, goal
+
+
+def test_http_updates_are_pushed(client: TestClient) -> None:
+    sid = new_session(client)
+    with client.websocket_connect(f"/v1/sessions/{sid}/stream") as ws:
+        ws.receive_json()
+        client.post(f"/v1/sessions/{sid}/obstacles",
+                    json={"upsert": [{"id": "car", "cells": [[4, 4]]}]})
+        pushed = ws.receive_json()
+        assert pushed["type"] == "state" and pushed["event"] == "obstacles"
+        assert pushed["version"] == 2 and pushed["obstacles"] == 1
+        ws.send_json({"type": "path"})
+        assert [4, 4] not in ws.receive_json()["path"]  # the stream sees the HTTP update
+
+
+def test_subscribe_steps_until_arrival(client: TestClient) -> None:
+    sid = new_session(client)
+    with client.websocket_connect(f"/v1/sessions/{sid}/stream") as ws:
+        ws.receive_json()
+        ws.send_json({"type": "subscribe", "hz": 100})
+        assert ws.receive_json() == {"type": "ack", "for": "subscribe", "hz": 100}
+        statuses = []
+        while not statuses or statuses[-1] != "arrived":
+            msg = ws.receive_json()
+            assert msg["type"] == "command"
+            statuses.append(msg["status"])
+        assert msg["position"] == [7, 4] and len(statuses) >= 7
+        ws.send_json({"type": "state"})
+        assert ws.receive_json()["status"] == "arrived"  # the ticker stopped
+
+
+def test_unsubscribe(client: TestClient) -> None:
+    sid = new_session(client, iterations_per_step=0)  # never moves: the ticker runs on
+    with client.websocket_connect(f"/v1/sessions/{sid}/stream") as ws:
+        ws.receive_json()
+        ws.send_json({"type": "subscribe", "hz": 200})
+        ws.receive_json()
+        assert ws.receive_json()["status"] == "waiting"
+        ws.send_json({"type": "unsubscribe", "id": "u"})
+        while (msg := ws.receive_json())["type"] == "command":
+            pass
+        assert msg == {"type": "ack", "for": "unsubscribe", "id": "u"}
+        ws.send_json({"type": "state"})
+        assert ws.receive_json()["type"] == "state"
+
+
+def test_deleted_session_closes_the_stream(client: TestClient) -> None:
+    sid = new_session(client)
+    with client.websocket_connect(f"/v1/sessions/{sid}/stream") as ws:
+        ws.receive_json()
+        assert client.delete(f"/v1/sessions/{sid}").status_code == 204
+        msg = ws.receive_json()
+        assert msg["type"] == "error" and msg["code"] == "SessionNotFound"
+        closed = ws.receive()
+        assert closed["type"] == "websocket.close" and closed["code"] == 4404
