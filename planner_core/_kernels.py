@@ -49,29 +49,61 @@ def _connected(x, y, k, W, H, kind, cdx, cdy, mptr, mdx, mdy):
     return ny * W + nx
 
 
+@nb.njit(cache=True, inline="always")
+def _lse_add(v, top, acc):
+    if v == NEG:
+        return top, acc
+    if v <= top:
+        return top, acc + math.exp(v - top)
+    return v, acc * math.exp(top - v) + 1.0
+
+
+@nb.njit(cache=True)
+def _lateral8(i, L, kind, W, H, clw, cc):
+    """The default 8-neighbour table (straight before diagonal), unrolled for speed."""
+    x = i % W
+    y = i // W
+    n = y > 0 and kind[i - W] != OBSTACLE
+    s = y < H - 1 and kind[i + W] != OBSTACLE
+    w = x > 0 and kind[i - 1] != OBSTACLE
+    e = x < W - 1 and kind[i + 1] != OBSTACLE
+    top = NEG
+    acc = 0.0
+    if n:
+        top, acc = _lse_add(L[i - W] + clw[0], top, acc)
+    if w:
+        top, acc = _lse_add(L[i - 1] + clw[1], top, acc)
+    if e:
+        top, acc = _lse_add(L[i + 1] + clw[2], top, acc)
+    if s:
+        top, acc = _lse_add(L[i + W] + clw[3], top, acc)
+    if y > 0 and x > 0 and ((n and w) or (cc and kind[i - W - 1] != OBSTACLE)):
+        top, acc = _lse_add(L[i - W - 1] + clw[4], top, acc)
+    if y > 0 and x < W - 1 and ((n and e) or (cc and kind[i - W + 1] != OBSTACLE)):
+        top, acc = _lse_add(L[i - W + 1] + clw[5], top, acc)
+    if y < H - 1 and x > 0 and ((s and w) or (cc and kind[i + W - 1] != OBSTACLE)):
+        top, acc = _lse_add(L[i + W - 1] + clw[6], top, acc)
+    if y < H - 1 and x < W - 1 and ((s and e) or (cc and kind[i + W + 1] != OBSTACLE)):
+        top, acc = _lse_add(L[i + W + 1] + clw[7], top, acc)
+    return NEG if top == NEG else top + math.log(acc)
+
+
 @nb.njit(cache=True)
 def _excitation(i, L, kind, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts):
     """log of the lateral input sum_j w_ij [x_j]+, plus E at the target."""
-    x = i % W
-    y = i // W
-    K = cdx.shape[0]
-    top = NEG
-    for k in range(K):
-        j = _connected(x, y, k, W, H, kind, cdx, cdy, mptr, mdx, mdy)
-        if j >= 0:
-            v = L[j] + clw[k]
-            if v > top:
-                top = v
-    s = NEG
-    if top > NEG:
+    if consts[8] >= 0.0:
+        s = _lateral8(i, L, kind, W, H, clw, consts[8] > 0.0)
+    else:
+        x = i % W
+        y = i // W
+        # One pass of a streaming logsumexp over the generic connection table.
+        top = NEG
         acc = 0.0
-        for k in range(K):
+        for k in range(cdx.shape[0]):
             j = _connected(x, y, k, W, H, kind, cdx, cdy, mptr, mdx, mdy)
             if j >= 0:
-                v = L[j] + clw[k]
-                if v > NEG:
-                    acc += math.exp(v - top)
-        s = top + math.log(acc)
+                top, acc = _lse_add(L[j] + clw[k], top, acc)
+        s = NEG if top == NEG else top + math.log(acc)
     if kind[i] == GOAL:
         le = consts[2]
         if s == NEG:

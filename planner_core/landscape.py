@@ -148,8 +148,16 @@ def _segment_meets_square(ox: int, oy: int, cx: int, cy: int, *, closed: bool) -
     return lo <= hi if closed else lo < hi
 
 
-def model_constants(params: Params) -> NDArray[np.float64]:
-    """Kernel constants: ``[model, log beta, log E, log A, log B, A, E, dt]``."""
+# The 8-neighbour table as Connections.build orders it; the kernels unroll this case.
+_EIGHT = ((0, -1), (-1, 0), (1, 0), (0, 1), (-1, -1), (1, -1), (-1, 1), (1, 1))
+
+
+def model_constants(params: Params, conn: Connections) -> NDArray[np.float64]:
+    """Kernel constants: ``[model, log beta, log E, log A, log B, A, E, dt, eight]``.
+
+    ``eight`` is 1 (corner cutting) or 0 for the plain 8-neighbour table, -1 otherwise.
+    """
+    eight = list(zip(conn.dx.tolist(), conn.dy.tolist(), strict=True)) == list(_EIGHT)
     return np.array(
         [
             0.0 if params.model == "discrete" else 1.0,
@@ -160,6 +168,7 @@ def model_constants(params: Params) -> NDArray[np.float64]:
             params.A,
             params.e_input,
             params.dt,
+            (1.0 if params.corner_cutting else 0.0) if eight else -1.0,
         ],
         dtype=np.float64,
     )

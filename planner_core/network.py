@@ -111,7 +111,7 @@ class Network:
         self._grid = grid
         self._params = params if params is not None else Params()
         self._conn = Connections.build(self._params)
-        self._consts = model_constants(self._params)
+        self._consts = model_constants(self._params, self._conn)
         self._margin = Margin.from_params(self._params, grid.resolution)
         h, w = grid.shape
         self._goal = self._check_cell(goal, "goal", GoalOutsideMapError, GoalOccupiedError)
