@@ -27,7 +27,8 @@ __all__ = [
 ]
 
 DEFAULT_TENANT = "default"
-_ETAG = re.compile(r'^\s*(?:W/)?"?(\d{1,18})"?\s*$')
+_VERSION = r'^\s*(?:W/)?"?(\d{1,18})"?\s*$'
+_ETAG = re.compile(_VERSION)
 
 
 def get_planner(conn: HTTPConnection) -> Planner:
@@ -54,7 +55,10 @@ def get_tenant() -> str:
 def get_if_match(
     if_match: Annotated[
         str | None,
-        Header(description="the session version the change expects; 409 VersionConflict if stale"),
+        Header(
+            description="the session version the change expects; 409 VersionConflict if stale",
+            pattern=_VERSION,
+        ),
     ] = None,
 ) -> int | None:
     return parse_version(if_match)

@@ -16,6 +16,7 @@ from fastapi.exceptions import RequestValidationError, WebSocketRequestValidatio
 from pydantic import ValidationError as PydanticValidationError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.responses import JSONResponse
+from starlette.routing import Match
 
 from planner_core import errors as core
 
@@ -177,6 +178,10 @@ def problem_body(exc: BaseException) -> dict[str, Any]:
     if isinstance(exc, PydanticValidationError):
         errs = _validation_errors(exc.errors())
         return _problem(422, "ValidationError", "Validation error", _summary(errs), errs)
+    if isinstance(exc, StarletteHTTPException) and exc.status_code == 400:
+        # FastAPI's "error parsing the body" (e.g. not UTF-8): invalid JSON, as json_invalid.
+        errs = [{"loc": ["body"], "msg": str(exc.detail), "type": "json_invalid"}]
+        return _problem(422, "ValidationError", "Validation error", _summary(errs), errs)
     if isinstance(exc, StarletteHTTPException):
         code, title = _HTTP_CODES.get(exc.status_code, (f"HTTP{exc.status_code}", "HTTP error"))
         return _problem(exc.status_code, code, title, str(exc.detail))
@@ -195,13 +200,25 @@ def _summary(errs: list[dict[str, Any]]) -> str:
 def problem_response(exc: BaseException, headers: dict[str, str] | None = None) -> JSONResponse:
     body = problem_body(exc)
     if isinstance(exc, StarletteHTTPException) and exc.headers:
-        headers = {**(headers or {}), **exc.headers}
+        headers = {**exc.headers, **(headers or {})}
     return JSONResponse(body, status_code=body["status"], media_type=PROBLEM_JSON, headers=headers)
+
+
+def _allowed(request: Request) -> str:
+    """Every method some route serves at this path (starlette names only the first route's)."""
+    methods: set[str] = set()
+    for route in request.app.routes:
+        match, _ = route.matches({**request.scope, "method": "\x00"})
+        if match != Match.NONE:
+            methods |= set(getattr(route, "methods", None) or ())
+    return ", ".join(sorted(methods))
 
 
 async def _handle(request: Request, exc: Exception) -> JSONResponse:
     if problem_body(exc)["status"] >= 500:
         log.exception("unhandled error on %s %s", request.method, request.url.path, exc_info=exc)
+    if isinstance(exc, StarletteHTTPException) and exc.status_code == 405:
+        return problem_response(exc, headers={"Allow": _allowed(request)})
     return problem_response(exc)
 
 

@@ -43,7 +43,7 @@ Finite = Annotated[float, Field(allow_inf_nan=False)]
 
 
 class _In(BaseModel):
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, strict=True)
 
 
 # --- maps -----------------------------------------------------------------------------------

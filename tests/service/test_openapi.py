@@ -1,0 +1,50 @@
+"""The committed openapi/openapi.json is the app's spec; ids and error responses are stable."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+from conftest import ROOT
+
+from service.app import create_app
+from service.settings import Settings
+
+OPERATIONS = {
+    "create_map", "get_map", "delete_map", "create_session", "get_session", "delete_session",
+    "update_obstacles", "set_goal", "step_session", "get_path", "get_activity", "healthz",
+    "readyz", "metrics",
+}
+
+
+def spec() -> dict[str, object]:
+    return create_app(Settings()).openapi()
+
+
+def test_committed_spec_is_current() -> None:
+    committed = (ROOT / "openapi" / "openapi.json").read_text()
+    assert committed == json.dumps(spec(), indent=2, sort_keys=True) + "\n", (
+        "openapi/openapi.json is stale: run python scripts/export_openapi.py"
+    )
+    check = subprocess.run([sys.executable, str(ROOT / "scripts" / "export_openapi.py"),
+                            "--check"], capture_output=True, check=False)
+    assert check.returncode == 0, check.stderr
+
+
+def test_operation_ids_and_problem_responses() -> None:
+    s = spec()
+    ops = {op["operationId"]: op for item in s["paths"].values()  # type: ignore[attr-defined]
+           for op in item.values()}
+    assert set(ops) == OPERATIONS
+    for name, op in ops.items():
+        for status, resp in op["responses"].items():
+            if status[0] in "45":
+                assert list(resp["content"]) == ["application/problem+json"], (name, status)
+                assert resp["content"]["application/problem+json"]["schema"]["$ref"].endswith(
+                    "/Problem")
+    for name in ("create_session", "update_obstacles", "set_goal", "step_session"):
+        assert "422" in ops[name]["responses"] and "404" in ops[name]["responses"] or \
+            name == "create_session"
+    assert "409" in ops["update_obstacles"]["responses"]
+    assert "HTTPValidationError" not in s["components"]["schemas"]  # type: ignore[index]
