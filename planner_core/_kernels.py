@@ -168,7 +168,8 @@ def _significant(old, new, tol):
 # -- Jacobi iterations ---------------------------------------------------------------------
 
 
-@nb.njit(cache=True)
+# nogil: the service converges in worker threads; other requests must keep running.
+@nb.njit(cache=True, nogil=True)
 def jacobi(L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts, active, k, tol, flags):
     """Run up to ``k`` synchronous iterations from the active cells.
 
@@ -281,7 +282,7 @@ def _pop(hkey, hid, pos, n):
 # -- the fixed-point solver ---------------------------------------------------------------
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def solve(
     L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts,
     seeds, tol, drop_tol, max_updates,
