@@ -7,8 +7,7 @@ import time
 
 import httpx
 import pytest
-from conftest import SMALL, Server
-from scenarios import blocked_cells, scenario
+from service_support import SMALL, Server, blocked_cells, scenario
 
 from service.client import ApiError, AsyncPlannerClient, PlannerClient
 

@@ -6,8 +6,8 @@ from collections.abc import Callable
 from typing import Any
 
 import pytest
-from conftest import SMALL
 from fastapi.testclient import TestClient
+from service_support import SMALL
 
 PROBLEM_KEYS = {"type", "title", "status", "detail", "code"}
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 
-from conftest import SMALL
 from fastapi.testclient import TestClient
+from service_support import SMALL
 
 
 def test_idle_session_expires(make_client: Callable[..., TestClient]) -> None:

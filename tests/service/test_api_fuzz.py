@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 import schemathesis
-from conftest import Server
 from hypothesis import HealthCheck, settings
+from service_support import Server
 
 from service.app import create_app
 from service.settings import Settings

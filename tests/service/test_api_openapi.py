@@ -6,7 +6,7 @@ import json
 import subprocess
 import sys
 
-from conftest import ROOT
+from service_support import ROOT
 
 from service.app import create_app
 from service.settings import Settings

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import pytest
-from scenarios import blocked_cells, scenario
+from service_support import blocked_cells, scenario
 
 from service.client import PlannerClient
 

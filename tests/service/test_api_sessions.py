@@ -9,8 +9,8 @@ import zlib
 
 import numpy as np
 import pytest
-from conftest import SMALL
 from fastapi.testclient import TestClient
+from service_support import SMALL
 
 from service.client import ApiError, PlannerClient
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from typing import Any
 
-from conftest import SMALL
 from fastapi.testclient import TestClient
+from service_support import SMALL
 
 
 def new_session(client: TestClient, **params: Any) -> str:
