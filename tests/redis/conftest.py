@@ -1,0 +1,208 @@
+"""Fixtures: a redis-server of our own on a free 127.0.0.1 port (never a system one), and
+``python -m service`` replicas pointed at it. Everything started here is stopped here."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Iterator
+from typing import Any
+from pathlib import Path
+
+import httpx
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+REDIS_SERVER = shutil.which("redis-server")
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    skip = pytest.mark.skip(reason="redis-server is not installed")
+    for item in items:
+        if "redis" in item.keywords and REDIS_SERVER is None:
+            item.add_marker(skip)
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port: int = s.getsockname()[1]
+        return port
+
+
+class RedisServer:
+    """A throw-away ``redis-server``: no RDB/AOF, its own directory, its own port."""
+
+    def __init__(self, *, persist: bool = False) -> None:
+        self.persist = persist  # AOF with fsync on every write: survives a SIGKILL
+        self.port = free_port()
+        self.dir = tempfile.mkdtemp(prefix="planner-redis-")
+        self.url = f"redis://127.0.0.1:{self.port}/0"
+        self.proc: subprocess.Popen[bytes] | None = None
+        self.start()
+
+    def start(self) -> None:
+        assert REDIS_SERVER is not None
+        self.proc = subprocess.Popen(
+            [REDIS_SERVER, "--port", str(self.port), "--bind", "127.0.0.1", "--save", "",
+             "--appendonly", "yes" if self.persist else "no", "--appendfsync", "always",
+             "--dir", self.dir, "--daemonize", "no", "--loglevel", "warning"],
+            stdout=subprocess.DEVNULL,
+        )  # fmt: skip
+        deadline = time.monotonic() + 10
+        while True:
+            try:
+                with socket.create_connection(("127.0.0.1", self.port), timeout=0.2) as s:
+                    s.sendall(b"PING\r\n")
+                    if s.recv(16).startswith(b"+PONG"):
+                        return
+            except OSError:
+                pass
+            if self.proc.poll() is not None or time.monotonic() > deadline:
+                raise RuntimeError(f"redis-server on port {self.port} did not start")
+            time.sleep(0.02)
+
+    def stop(self) -> None:
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGKILL)  # an outage, not a shutdown
+            self.proc.wait(timeout=10)
+        self.proc = None
+
+    def close(self) -> None:
+        self.stop()
+        shutil.rmtree(self.dir, ignore_errors=True)
+
+
+@pytest.fixture
+def redis_server() -> Iterator[RedisServer]:
+    """A fresh redis-server per test; stopped (and its directory removed) afterwards."""
+    srv = RedisServer()
+    try:
+        yield srv
+    finally:
+        srv.close()
+
+
+@pytest.fixture
+def durable_redis() -> Iterator[RedisServer]:
+    """A redis-server with an fsync-always AOF, for outage-and-restart tests."""
+    srv = RedisServer(persist=True)
+    try:
+        yield srv
+    finally:
+        srv.close()
+
+
+class Replica:
+    """``python -m service`` (the image's entry command) on a free port."""
+
+    def __init__(self, env: dict[str, str]) -> None:
+        self.port = free_port()
+        self.url = f"http://127.0.0.1:{self.port}"
+        self.env = {**os.environ, **env, "PYTHONPATH": str(ROOT), "PLANNER_PORT": str(self.port)}
+        self.proc = subprocess.Popen(
+            [*entry_command(), "--log-level", "warning"], cwd=ROOT, env=self.env
+        )
+        deadline = time.monotonic() + 30
+        while True:
+            if self.proc.poll() is not None:
+                raise RuntimeError(f"replica exited with {self.proc.returncode}")
+            try:
+                if httpx.get(self.url + "/healthz", timeout=1).status_code == 200:
+                    return
+            except httpx.TransportError:
+                pass
+            if time.monotonic() > deadline:
+                self.kill()
+                raise RuntimeError("replica did not start in 30 s")
+            time.sleep(0.1)
+
+    def kill(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait(timeout=10)
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                self.kill()
+
+
+@pytest.fixture
+def replicas(redis_server: RedisServer) -> Iterator[list[Replica]]:
+    """Two replicas sharing ``redis_server``."""
+    env = {
+        "PLANNER_STORE_URL": redis_server.url,
+        "PLANNER_HOST": "127.0.0.1",
+        "PLANNER_MAX_SESSIONS": "200",
+        "PLANNER_REQUEST_TIME_BUDGET_S": "20",
+    }
+    started: list[Replica] = []
+    try:
+        for _ in range(2):
+            started.append(Replica(env))
+        yield started
+    finally:
+        for r in started:
+            r.stop()
+
+
+def service_is_wired() -> bool:
+    """Whether ``python -m service`` itself takes ``redis://`` and ``PLANNER_API_KEYS``."""
+    import service.settings as ss
+
+    return "redis://" in getattr(ss, "_SCHEMES", ()) and "api_keys" in ss.Settings.model_fields
+
+
+def launch() -> None:
+    """``python -m service`` with the Redis store and API keys wired in from outside.
+
+    Used until the app factory does this itself (then the replicas run the plain entry)."""
+    import service.app as app_mod
+    import service.settings as ss
+    import service.store as store_mod
+    from service import deps
+    from service.__main__ import main
+    from service.auth import Authenticator, AuthSettings, check_exposure, require_tenant
+    from service.redis_store import RedisStore
+
+    ss._SCHEMES = (*ss._SCHEMES, "redis://")  # type: ignore[attr-defined]
+    memory_open = store_mod.open_store
+
+    def open_store(url: str, **kw: Any) -> Any:
+        return RedisStore.from_url(url, **kw) if url.startswith("redis://") else memory_open(url, **kw)
+
+    app_mod.open_store = open_store  # type: ignore[assignment]
+    factory = app_mod.create_app
+
+    def create_app(settings: Any = None) -> Any:
+        app = factory(settings)
+        auth_settings = AuthSettings()
+        auth = Authenticator.from_settings(auth_settings)
+        check_exposure(settings.host, auth.keys, auth_settings.allow_open)
+        app.state.auth = auth
+        app.dependency_overrides[deps.get_tenant] = require_tenant
+        return app
+
+    app_mod.create_app = create_app  # type: ignore[assignment]
+    raise SystemExit(main(sys.argv[1:]))
+
+
+def entry_command() -> list[str]:
+    """What the image runs (``python -m service``), or the same through :func:`launch`."""
+    if service_is_wired():
+        return [sys.executable, "-m", "service"]
+    code = f"import sys; sys.path.insert(0, {str(Path(__file__).parent)!r}); import conftest; conftest.launch()"
+    return [sys.executable, "-c", code]

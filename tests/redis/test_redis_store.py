@@ -1,0 +1,390 @@
+"""RedisStore against a real redis-server started by the fixture (never a system one)."""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from collections.abc import Awaitable, Callable
+from typing import Any, TypeVar
+
+import pytest
+import redis
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from planner_core.grid import GridMap
+from planner_core.network import Network
+from service.errors import MapInUse, MapNotFound, SessionNotFound, TooManyMaps, VersionConflict
+from service.redis_store import (
+    RedisStore,
+    StoreUnavailableError,
+    decode_grid,
+    decode_session,
+    encode_grid,
+    encode_session,
+)
+from service.store import SessionEvent, SessionState, new_id
+
+RedisServer = Any  # the conftest fixture type
+
+T = TypeVar("T")
+ROWS = ["........", "..##....", "..##..#.", "......#.", "........"]
+
+
+def run(coro: Awaitable[T]) -> T:
+    return asyncio.run(coro)  # type: ignore[arg-type]
+
+
+def make_store(srv: RedisServer, **kw: Any) -> RedisStore:
+    base: dict[str, Any] = {"max_sessions": 100, "max_maps": 100, "session_ttl_s": 60.0}
+    return RedisStore.from_url(srv.url, **{**base, **kw})
+
+
+def state_on(grid: GridMap, tenant: str, map_id: str, **kw: Any) -> SessionState:
+    net = Network(grid, (7, 4), (0, 0))
+    return SessionState(id=new_id(), tenant=tenant, map_id=map_id, network=net,
+                        iterations_per_step=kw.pop("ips", None), **kw)  # fmt: skip
+
+
+async def with_stores(srv: RedisServer, n: int, body: Callable[..., Awaitable[T]], **kw: Any) -> T:
+    stores = [make_store(srv, **kw) for _ in range(n)]
+    try:
+        return await body(*stores)
+    finally:
+        for s in stores:
+            await s.close()
+
+
+# -- the binary forms -------------------------------------------------------------------
+
+
+@st.composite
+def networks(draw: st.DrawFn) -> Network:
+    w, h = draw(st.integers(2, 12)), draw(st.integers(2, 12))
+    cells = [(x, y) for y in range(h) for x in range(w)]
+    start, goal = draw(st.sampled_from(cells)), draw(st.sampled_from(cells))
+    blocked = draw(st.sets(st.sampled_from(cells), max_size=len(cells) // 3)) - {start, goal}
+    res = draw(st.none() | st.floats(0.01, 10, allow_nan=False))
+    origin = tuple(draw(st.floats(-1e6, 1e6, allow_nan=False)) for _ in range(3))
+    grid = GridMap.from_cells(w, h, sorted(blocked), resolution=res, origin=origin)
+    net = Network(grid, goal, start)
+    for i in range(draw(st.integers(0, 3))):
+        obs = draw(st.lists(st.sampled_from(cells), min_size=1, max_size=4))
+        ttl = draw(st.none() | st.floats(1, 100))
+        net.upsert_obstacle(f"o{i}", obs, ttl, now=1000.0)
+    net.step(draw(st.integers(0, 30)))
+    return net
+
+
+@given(net=networks(), status=st.sampled_from(["waiting", "moving", "arrived"]),
+       ips=st.none() | st.integers(1, 50), version=st.integers(1, 10**12))  # fmt: skip
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+def test_session_and_grid_round_trip(
+    net: Network, status: str, ips: int | None, version: int
+) -> None:
+    grid = decode_grid(encode_grid(net.grid))
+    assert grid == net.grid and grid.digest == net.grid.digest
+    assert grid.resolution == net.grid.resolution and grid.origin == net.grid.origin
+    state = SessionState(id=new_id(), tenant="t", map_id="m", network=net,
+                         iterations_per_step=ips, status=status, version=version)  # fmt: skip
+    back = decode_session(encode_session(state), grid, version=version, touched_at=5.0)
+    assert back.network.to_bytes() == net.to_bytes()
+    assert (back.id, back.tenant, back.map_id, back.iterations_per_step, back.status) == (
+        state.id, state.tenant, state.map_id, ips, status,
+    )  # fmt: skip
+    assert back.version == version and back.created_at == state.created_at
+    # the restored network evolves exactly as the original
+    assert back.network.step(5) == net.step(5)
+    assert back.network.to_bytes() == net.to_bytes()
+
+
+def test_formats_are_versioned() -> None:
+    from planner_core.errors import StateFormatError
+
+    blob = encode_grid(GridMap.from_rows(ROWS))
+    assert blob[:4] == b"TMPG"
+    with pytest.raises(StateFormatError):
+        decode_grid(blob[:4] + b"\x09\x00" + blob[6:])
+    with pytest.raises(StateFormatError):
+        decode_grid(b"nope" + blob[4:])
+
+
+# -- maps -------------------------------------------------------------------------------
+
+
+@pytest.mark.redis
+def test_maps_are_stored_once_and_per_tenant(redis_server: RedisServer) -> None:
+    async def body(a: RedisStore, b: RedisStore) -> None:
+        grid = GridMap.from_rows(ROWS, resolution=0.5)
+        rec = await a.put_map("t1", grid)
+        assert len(rec.id) == 32
+        got = await b.get_map("t1", rec.id)  # another replica, empty cache
+        assert got.grid == grid and got.owner_session is None
+        with pytest.raises(MapNotFound):
+            await b.get_map("t2", rec.id)
+        s1, s2 = state_on(grid, "t1", rec.id), state_on(grid, "t1", rec.id)
+        await a.add_session(s1)
+        await b.add_session(s2)
+        assert await a.map_usage("t1", rec.id) == 2
+        r = redis.Redis(port=redis_server.port)
+        try:
+            assert r.hget(f"planner:sess:{s1.id}", "rec") is not None
+            assert len(r.keys("planner:map:*")) == 1  # one copy, two sessions
+        finally:
+            r.close()
+        with pytest.raises(MapInUse):
+            await b.delete_map("t1", rec.id)
+        with pytest.raises(MapNotFound):
+            await b.delete_map("t2", rec.id)
+        await a.delete_session("t1", s1.id)
+        await a.delete_session("t1", s2.id)
+        assert await a.map_usage("t1", rec.id) == 0
+        await b.delete_map("t1", rec.id)
+        with pytest.raises(MapNotFound):
+            await a.get_map("t1", rec.id)
+
+    run(with_stores(redis_server, 2, body))
+
+
+@pytest.mark.redis
+def test_map_limit_and_inline_maps(redis_server: RedisServer) -> None:
+    async def body(a: RedisStore) -> None:
+        grid = GridMap.from_rows(ROWS)
+        await a.put_map("t", grid)
+        with pytest.raises(TooManyMaps):
+            await a.put_map("t", grid)
+        sid = new_id()
+        inline = await a.put_map("t", grid, owner_session=sid)  # inline maps are not counted
+        st_ = state_on(grid, "t", inline.id)
+        st_.id = sid
+        await a.add_session(st_)
+        with pytest.raises(MapInUse):
+            await a.delete_map("t", inline.id)
+        await a.delete_session("t", sid)
+        with pytest.raises(MapNotFound):  # freed with its session
+            await a.get_map("t", inline.id)
+
+    run(with_stores(redis_server, 1, body, max_maps=1))
+
+
+# -- sessions ---------------------------------------------------------------------------
+
+
+@pytest.mark.redis
+def test_mutate_versions_events_and_isolation(redis_server: RedisServer) -> None:
+    async def body(a: RedisStore, b: RedisStore) -> None:
+        grid = GridMap.from_rows(ROWS)
+        rec = await a.put_map("t1", grid)
+        s = state_on(grid, "t1", rec.id)
+        await a.add_session(s)
+        events: list[SessionEvent] = []
+
+        async def listen() -> None:
+            async for ev in a.subscribe("t1", s.id):
+                events.append(ev)
+
+        listener = asyncio.create_task(listen())
+        await asyncio.sleep(0.2)
+
+        def upsert(state: SessionState) -> int:
+            state.network.upsert_obstacle("x", [(5, 0)])
+            return state.version
+
+        assert await b.mutate("t1", s.id, upsert, event="obstacles", origin="me") == 2
+        got = await a.mutate("t1", s.id, lambda st: (st.version, dict(st.network.obstacles)))
+        assert got[0] == 2 and "x" in got[1]
+        with pytest.raises(VersionConflict):
+            await a.mutate("t1", s.id, upsert, expected_version=1, event="obstacles")
+        for fn in (
+            lambda: a.mutate("t2", s.id, upsert, event="obstacles"),
+            lambda: a.mutate("t2", s.id, lambda st: st.version),
+            lambda: a.delete_session("t2", s.id),
+        ):
+            with pytest.raises(SessionNotFound):
+                await fn()
+        with pytest.raises(SessionNotFound):
+            async for _ in b.subscribe("t2", s.id):
+                pass
+        # a failing change commits nothing
+        def boom(state: SessionState) -> None:
+            state.network.clear_obstacles()
+            raise RuntimeError("boom")
+
+        with pytest.raises(RuntimeError):
+            await b.mutate("t1", s.id, boom, event="obstacles")
+        assert await a.mutate("t1", s.id, lambda st: (st.version, len(st.network.obstacles))) == (
+            2, 1,
+        )  # fmt: skip
+        with pytest.raises(VersionConflict):
+            await b.delete_session("t1", s.id, expected_version=1)
+        await b.delete_session("t1", s.id, expected_version=2)
+        await asyncio.wait_for(listener, 5)
+        assert [(e.kind, e.version, e.origin) for e in events] == [
+            ("obstacles", 2, "me"), ("deleted", 2, None),
+        ]  # fmt: skip
+        with pytest.raises(SessionNotFound):
+            await a.mutate("t1", s.id, lambda st: st.version)
+
+    run(with_stores(redis_server, 2, body))
+
+
+@pytest.mark.redis
+def test_concurrent_changes_from_two_replicas_are_all_kept(redis_server: RedisServer) -> None:
+    n_tasks, per_task = 8, 10
+
+    async def body(a: RedisStore, b: RedisStore) -> None:
+        grid = GridMap.from_rows(["." * 40] * 30)
+        rec = await a.put_map("t", grid)
+        s = state_on(grid, "t", rec.id)
+        await a.add_session(s)
+
+        async def worker(store: RedisStore, k: int) -> None:
+            for i in range(per_task):
+                oid = f"w{k}-{i}"
+                cell = (k * per_task + i) % 40, (k * per_task + i) // 40
+
+                def apply(state: SessionState, oid: str = oid, cell: Any = cell) -> None:
+                    state.network.upsert_obstacle(oid, [cell])
+                    state.network.step(1)
+
+                await store.mutate("t", s.id, apply, event="obstacles")
+
+        await asyncio.gather(*(worker(a if k % 2 else b, k) for k in range(n_tasks)))
+        version, n_obs = await b.mutate(
+            "t", s.id, lambda st: (st.version, len(st.network.obstacles))
+        )
+        assert n_obs == n_tasks * per_task
+        assert version == 1 + n_tasks * per_task
+
+    run(with_stores(redis_server, 2, body))
+
+
+@pytest.mark.redis
+def test_a_crashed_holders_lock_expires(redis_server: RedisServer) -> None:
+    async def body(a: RedisStore) -> None:
+        grid = GridMap.from_rows(ROWS)
+        rec = await a.put_map("t", grid)
+        s = state_on(grid, "t", rec.id)
+        await a.add_session(s)
+        # a holder that died: its token is not ours and nobody renews it
+        await a.client.set(f"planner:lock:{s.id}", "dead-holder", px=600)
+        t0 = time.monotonic()
+        v = await a.mutate("t", s.id, lambda st: st.version, event="goal")
+        waited = time.monotonic() - t0
+        assert v == 2 and 0.4 < waited < 3
+        assert await a.client.exists(f"planner:lock:{s.id}") == 0  # released after use
+
+    run(with_stores(redis_server, 1, body))
+
+
+@pytest.mark.redis
+def test_a_stale_holder_cannot_overwrite_a_newer_version(redis_server: RedisServer) -> None:
+    """If a lock expires under a slow holder and another commits, the CAS makes it retry."""
+
+    async def body(a: RedisStore) -> None:
+        grid = GridMap.from_rows(ROWS)
+        rec = await a.put_map("t", grid)
+        s = state_on(grid, "t", rec.id)
+        await a.add_session(s)
+        sync = redis.Redis(port=redis_server.port)
+        calls = []
+
+        def apply(state: SessionState) -> int:
+            calls.append(state.version)
+            if len(calls) == 1:  # someone else commits meanwhile (version 1 -> 2)
+                sync.hset(f"planner:sess:{s.id}", "version", 2)
+            state.network.upsert_obstacle(f"o{len(calls)}", [(0, 4)])
+            return state.version
+
+        try:
+            assert await a.mutate("t", s.id, apply, event="obstacles") == 3
+        finally:
+            sync.close()
+        assert calls == [2, 3]
+
+    run(with_stores(redis_server, 1, body))
+
+
+@pytest.mark.redis
+def test_idle_ttl_is_redis_expiry_refreshed_on_access(redis_server: RedisServer) -> None:
+    async def body(a: RedisStore) -> None:
+        grid = GridMap.from_rows(ROWS)
+        inline_sid = new_id()
+        rec = await a.put_map("t", grid, owner_session=inline_sid)
+        s = state_on(grid, "t", rec.id)
+        s.id = inline_sid
+        await a.add_session(s)
+        key = f"planner:sess:{s.id}"
+        assert 0 < await a.client.pttl(key) <= 1000
+        for _ in range(4):  # accesses keep it alive past its TTL
+            await asyncio.sleep(0.4)
+            await a.mutate("t", s.id, lambda st: st.version)
+        assert await a.count_sessions() == 1
+        await asyncio.sleep(1.2)
+        assert await a.client.exists(key) == 0
+        assert await a.client.exists(f"planner:map:t:{rec.id}") == 0  # its inline map too
+        with pytest.raises(SessionNotFound):
+            await a.mutate("t", s.id, lambda st: st.version)
+        assert await a.count_sessions() == 0
+        assert await a.expire_idle() == [s.id]  # the index entry is swept
+        assert await a.expire_idle() == []
+
+    run(with_stores(redis_server, 1, body, session_ttl_s=1.0))
+
+
+@pytest.mark.redis
+def test_expire_idle_frees_and_notifies(redis_server: RedisServer) -> None:
+    async def body(a: RedisStore, b: RedisStore) -> None:
+        grid = GridMap.from_rows(ROWS)
+        rec = await a.put_map("t", grid)
+        s = state_on(grid, "t", rec.id)
+        await a.add_session(s)
+        seen: list[str] = []
+
+        async def listen() -> None:
+            async for ev in a.subscribe("t", s.id):
+                seen.append(ev.kind)
+
+        task = asyncio.create_task(listen())
+        await asyncio.sleep(0.2)
+        assert await b.expire_idle() == []
+        assert await b.expire_idle(now=time.time() + 120) == [s.id]
+        await asyncio.wait_for(task, 5)
+        assert seen == ["expired"]
+        assert await a.map_usage("t", rec.id) == 0
+
+    run(with_stores(redis_server, 2, body))
+
+
+@pytest.mark.redis
+def test_redis_down_is_store_unavailable_quickly_then_recovers(
+    durable_redis: RedisServer,
+) -> None:
+    async def body(a: RedisStore) -> None:
+        grid = GridMap.from_rows(ROWS)
+        rec = await a.put_map("t", grid)
+        s = state_on(grid, "t", rec.id)
+        await a.add_session(s)
+        await a.mutate("t", s.id, lambda st: st.network.upsert_obstacle("k", [(1, 1)]),
+                       event="obstacles")  # fmt: skip
+        durable_redis.stop()
+        for call in (
+            a.ping,
+            lambda: a.mutate("t", s.id, lambda st: st.version),
+            lambda: a.mutate("t", s.id, lambda st: st.version, event="step"),
+            lambda: a.put_map("t", grid),
+            a.count_sessions,
+        ):
+            t0 = time.monotonic()
+            with pytest.raises(StoreUnavailableError):
+                await call()
+            assert time.monotonic() - t0 < 3
+        assert a.metrics.errors() >= 5
+        assert 'planner_store_errors_total{op="ping"' in a.metrics.render()
+        durable_redis.start()
+        await a.ping()
+        assert await a.mutate("t", s.id, lambda st: (st.version, sorted(st.network.obstacles))) == (
+            2, ["k"],
+        )  # fmt: skip
+
+    run(with_stores(durable_redis, 1, body))
