@@ -1,0 +1,246 @@
+"""The command line, run as a real process: ``python -m planner_core ...``."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+
+ROWS = [
+    "..........",
+    "..........",
+    "..#####...",
+    "......#...",
+    "......#...",
+    "..........",
+]
+JSON_KEYS = {"status", "path", "length", "turns", "min_clearance", "iterations"}
+
+
+def run(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(ROOT), env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
+    return subprocess.run(
+        [sys.executable, "-m", "planner_core", *args],
+        cwd=cwd, env=env, capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+
+
+def write_txt(tmp_path: Path) -> Path:
+    path = tmp_path / "map.txt"
+    path.write_text("\n".join(ROWS) + "\n", encoding="utf-8")
+    return path
+
+
+def write_json_rows(tmp_path: Path) -> Path:
+    path = tmp_path / "rows.json"
+    path.write_text(json.dumps({"rows": ROWS}), encoding="utf-8")
+    return path
+
+
+def write_json_cells(tmp_path: Path) -> Path:
+    obstacles = [[x, y] for y, row in enumerate(ROWS) for x, ch in enumerate(row) if ch == "#"]
+    path = tmp_path / "cells.json"
+    path.write_text(
+        json.dumps({"width": len(ROWS[0]), "height": len(ROWS), "obstacles": obstacles}),
+        encoding="utf-8",
+    )
+    return path
+
+
+def write_yaml(tmp_path: Path) -> Path:
+    # map_server: black (0) occupied, white (254) free; the top image row is y = height-1.
+    h, w = len(ROWS), len(ROWS[0])
+    pixels = [" ".join("0" if ch == "#" else "254" for ch in ROWS[h - 1 - r]) for r in range(h)]
+    (tmp_path / "map.pgm").write_text(f"P2\n{w} {h}\n255\n" + "\n".join(pixels) + "\n")
+    path = tmp_path / "map.yaml"
+    path.write_text(
+        "image: map.pgm\nresolution: 0.5\norigin: [0.0, 0.0, 0.0]\nnegate: 0\n"
+        "occupied_thresh: 0.65\nfree_thresh: 0.196\n",
+        encoding="utf-8",
+    )
+    return path
+
+
+WRITERS = [write_txt, write_json_rows, write_json_cells, write_yaml]
+
+
+@pytest.mark.parametrize("writer", WRITERS, ids=lambda f: f.__name__)
+def test_plan_json_for_every_map_format(tmp_path: Path, writer) -> None:  # type: ignore[no-untyped-def]
+    path = writer(tmp_path)
+    proc = run("plan", str(path), "--start", "3,0", "--goal", "3,4", "--json", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stderr == ""
+    doc = json.loads(proc.stdout)
+    assert JSON_KEYS <= set(doc)
+    assert doc["status"] == "arrived"
+    assert doc["path"][0] == [3, 0] and doc["path"][-1] == [3, 4]
+    assert all(isinstance(c, list) and len(c) == 2 for c in doc["path"])
+    assert all(ROWS[y][x] == "." for x, y in doc["path"])
+    # Consecutive cells are 8-neighbours.
+    for (ax, ay), (bx, by) in zip(doc["path"], doc["path"][1:], strict=False):
+        assert max(abs(ax - bx), abs(ay - by)) == 1
+    assert isinstance(doc["length"], float) and doc["length"] > 4
+    assert isinstance(doc["turns"], int)
+    assert isinstance(doc["min_clearance"], float) and doc["min_clearance"] >= 1.0
+    assert isinstance(doc["iterations"], int) and doc["iterations"] >= 1
+    if writer is write_yaml:
+        assert doc["length_m"] == pytest.approx(doc["length"] * 0.5)
+    else:
+        assert doc["length_m"] is None
+
+
+OPTIONS = [
+    [],
+    ["--model", "shunting"],
+    ["--safety-margin", "1"],
+    ["--safety-margin", "1", "--safety-mode", "soft"],
+    ["--corner-cutting"],
+]
+
+
+def test_plan_options(tmp_path: Path) -> None:
+    path = write_txt(tmp_path)
+    base = ("plan", str(path), "--start", "3,0", "--goal", "3,4", "--json")
+    with ThreadPoolExecutor(max_workers=4) as pool:
+        procs = list(pool.map(lambda extra: run(*base, *extra, cwd=tmp_path), OPTIONS))
+    results = {}
+    for extra, proc in zip(OPTIONS, procs, strict=True):
+        assert proc.returncode == 0, (extra, proc.stderr)
+        doc = json.loads(proc.stdout)
+        assert doc["status"] == "arrived", extra
+        results[" ".join(extra)] = doc
+    assert results["--safety-margin 1"]["min_clearance"] > results[""]["min_clearance"]
+    assert results["--model shunting"]["path"][-1] == [3, 4]
+
+
+def test_plan_unreachable_is_not_an_error(tmp_path: Path) -> None:
+    path = tmp_path / "walled.txt"
+    path.write_text("..#..\n..#..\n..#..\n", encoding="utf-8")
+    proc = run("plan", str(path), "--start", "0,0", "--goal", "4,2", "--json", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    doc = json.loads(proc.stdout)
+    assert doc["status"] == "unreachable"
+    assert doc["path"] == [[0, 0]]
+    assert doc["reason"]
+
+
+def test_plan_human_output_draws_the_path(tmp_path: Path) -> None:
+    path = write_txt(tmp_path)
+    proc = run("plan", str(path), "--start", "3,0", "--goal", "3,4", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    lines = proc.stdout.splitlines()
+    assert "status: arrived" in proc.stdout
+    drawing = lines[-len(ROWS) :]
+    assert drawing[0][3] == "S" and drawing[4][3] == "G"
+    assert sum(row.count("*") for row in drawing) >= 4
+    for row, original in zip(drawing, ROWS, strict=True):
+        for ch, orig in zip(row, original, strict=True):
+            assert (ch == "#") == (orig == "#")
+
+
+BAD_CASES = [
+    ("missing-file", ["plan", "nope.txt", "--start", "0,0", "--goal", "1,1"], "nope.txt"),
+    ("ragged-rows", ["plan", "ragged.txt", "--start", "0,0", "--goal", "1,0"], "rows[1]"),
+    ("bad-char", ["plan", "char.txt", "--start", "0,0", "--goal", "1,0"], "character"),
+    ("bad-json", ["plan", "broken.json", "--start", "0,0", "--goal", "1,0"], "JSON"),
+    ("json-keys", ["plan", "keys.json", "--start", "0,0", "--goal", "1,0"], "rows"),
+    ("bad-yaml", ["plan", "broken.yaml", "--start", "0,0", "--goal", "1,0"], "YAML"),
+    ("yaml-no-image", ["plan", "noimage.yaml", "--start", "0,0", "--goal", "1,0"], "image"),
+    ("suffix", ["plan", "map.bmp", "--start", "0,0", "--goal", "1,0"], ".bmp"),
+    ("start-outside", ["plan", "map.txt", "--start", "10,0", "--goal", "1,0"], "start"),
+    ("goal-outside", ["plan", "map.txt", "--start", "0,0", "--goal", "0,6"], "goal"),
+    ("start-blocked", ["plan", "map.txt", "--start", "2,2", "--goal", "1,0"], "start"),
+    ("goal-blocked", ["plan", "map.txt", "--start", "0,0", "--goal", "6,3"], "goal"),
+    ("start-syntax", ["plan", "map.txt", "--start", "1;2", "--goal", "1,0"], "--start"),
+    ("goal-syntax", ["plan", "map.txt", "--start", "0,0", "--goal", "1,2,3"], "--goal"),
+    ("goal-float", ["plan", "map.txt", "--start", "0,0", "--goal", "1.5,2"], "--goal"),
+    ("no-goal", ["plan", "map.txt", "--start", "0,0"], "--goal"),
+    ("model", ["plan", "map.txt", "--start", "0,0", "--goal", "1,0", "--model", "x"], "--model"),
+    ("margin", ["plan", "map.txt", "--start", "0,0", "--goal", "1,0", "--safety-margin", "-1"],
+     "--safety-margin"),
+    ("margin-big", ["plan", "map.txt", "--start", "0,0", "--goal", "1,0", "--safety-margin",
+                    "100"], "safety_margin"),
+    ("mode", ["plan", "map.txt", "--start", "0,0", "--goal", "1,0", "--safety-mode", "x"],
+     "--safety-mode"),
+    ("unknown-option", ["plan", "map.txt", "--start", "0,0", "--goal", "1,0", "--fast"], "--fast"),
+    ("no-command", [], "COMMAND"),
+    ("bad-command", ["fly"], "fly"),
+]  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def bad_runs(
+    tmp_path_factory: pytest.TempPathFactory,
+) -> dict[str, subprocess.CompletedProcess[str]]:
+    """Every bad-input case, run concurrently once (each process pays numba's import)."""
+    tmp_path = tmp_path_factory.mktemp("bad")
+    write_txt(tmp_path)
+    (tmp_path / "ragged.txt").write_text("...\n..\n", encoding="utf-8")
+    (tmp_path / "char.txt").write_text("..x\n...\n", encoding="utf-8")
+    (tmp_path / "broken.json").write_text('{"rows": [', encoding="utf-8")
+    (tmp_path / "keys.json").write_text('{"cells": []}', encoding="utf-8")
+    (tmp_path / "broken.yaml").write_text("image: [\n", encoding="utf-8")
+    (tmp_path / "noimage.yaml").write_text(
+        "image: missing.pgm\nresolution: 0.1\norigin: [0, 0, 0]\nnegate: 0\n"
+        "occupied_thresh: 0.65\nfree_thresh: 0.196\n",
+        encoding="utf-8",
+    )
+    (tmp_path / "map.bmp").write_bytes(b"BM")
+    with ThreadPoolExecutor(max_workers=4) as pool:
+        futures = {name: pool.submit(run, *args, cwd=tmp_path) for name, args, _ in BAD_CASES}
+        return {name: f.result() for name, f in futures.items()}
+
+
+@pytest.mark.parametrize(
+    ("name", "needle"), [(c[0], c[2]) for c in BAD_CASES], ids=[c[0] for c in BAD_CASES]
+)
+def test_bad_input_exits_2_with_one_line(
+    bad_runs: dict[str, subprocess.CompletedProcess[str]], name: str, needle: str
+) -> None:
+    proc = bad_runs[name]
+    assert proc.returncode == 2, (proc.stdout, proc.stderr)
+    assert proc.stdout == ""
+    lines = proc.stderr.splitlines()
+    assert len(lines) == 1, proc.stderr
+    assert "error" in lines[0] and needle in lines[0], lines[0]
+    assert "Traceback" not in proc.stderr
+
+
+def test_help(tmp_path: Path) -> None:
+    proc = run("--help", cwd=tmp_path)
+    assert proc.returncode == 0
+    assert "plan" in proc.stdout and "figures" in proc.stdout
+    proc = run("plan", "--help", cwd=tmp_path)
+    assert proc.returncode == 0
+    for option in ("--start", "--goal", "--model", "--safety-margin", "--safety-mode",
+                   "--corner-cutting", "--json"):  # fmt: skip
+        assert option in proc.stdout
+
+
+def test_importing_the_cli_does_not_import_matplotlib(tmp_path: Path) -> None:
+    code = (
+        "import sys, planner_core, planner_core.cli, planner_core.figures, "
+        "planner_core.scenarios; assert 'matplotlib' not in sys.modules, 'matplotlib'"
+    )
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    proc = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env,
+                          capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+
+
+def test_figures_command(tmp_path: Path) -> None:
+    pytest.importorskip("matplotlib")
+    out = tmp_path / "figs"
+    proc = run("figures", "--out", str(out), cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert "| figure | scenario |" in proc.stdout
+    assert (out / "figures.md").is_file()
+    assert len(list(out.glob("*.png"))) == 5
