@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from planner_core import Network, Params, Status
+from planner_core import GridMap, Network, Params, Status
 from planner_core.errors import InvalidParameterError
 from planner_core.scenarios import SCENARIOS, Scenario, city_grid, double_u, four_doors_room
 
@@ -69,8 +69,6 @@ def test_four_doors_are_gaps_in_walls() -> None:
         blocked = np.array(sc.grid.blocked)
         for x, y in cells:
             blocked[y, x] = True
-        from planner_core import GridMap
-
         closed = GridMap.from_array(blocked)
         result = Network(closed, sc.goal, sc.start).plan_path()
         assert result.status == Status.UNREACHABLE, name
