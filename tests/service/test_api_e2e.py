@@ -150,8 +150,8 @@ def test_time_budget_returns_unconverged(tight_server: Server) -> None:
         assert path["converged"] is False and path["status"] == "waiting"
 
 
-@pytest.mark.xfail(reason="planner_core's numba kernels hold the GIL (need nogil=True)",
-                   strict=False)
+@pytest.mark.xfail(reason="~0.9 s stalls remain on a 4M-cell map although the kernels are "
+                          "nogil: GIL-holding work outside them, to profile", strict=False)
 def test_big_session_does_not_stall_small_ones(tight_server: Server) -> None:
     n = 2000
     with PlannerClient(tight_server.url, timeout=120) as api:
@@ -161,8 +161,9 @@ def test_big_session_does_not_stall_small_ones(tight_server: Server) -> None:
 
     async def main() -> float:
         async with httpx.AsyncClient(base_url=tight_server.url, timeout=120) as c:
-            heavy = asyncio.create_task(c.post(f"/v1/sessions/{big['id']}/path".replace(
-                "/path", "/step"), json={"moves": 3}))
+            heavy = asyncio.create_task(
+                c.post(f"/v1/sessions/{big['id']}/step", json={"moves": 3})
+            )
             await asyncio.sleep(0.05)
             worst = 0.0
             while not heavy.done():
