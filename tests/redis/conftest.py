@@ -11,7 +11,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from typing import Any
 from pathlib import Path
 
@@ -141,22 +141,37 @@ class Replica:
 
 
 @pytest.fixture
-def replicas(redis_server: RedisServer) -> Iterator[list[Replica]]:
-    """Two replicas sharing ``redis_server``."""
-    env = {
-        "PLANNER_STORE_URL": redis_server.url,
-        "PLANNER_HOST": "127.0.0.1",
-        "PLANNER_MAX_SESSIONS": "200",
-        "PLANNER_REQUEST_TIME_BUDGET_S": "20",
-    }
+def start_replicas() -> Iterator[Callable[..., list[Replica]]]:
+    """``start(redis, n=2, **env)``: replicas sharing one Redis; all stopped afterwards."""
     started: list[Replica] = []
+
+    def start(redis: RedisServer, n: int = 2, **env: str) -> list[Replica]:
+        base = {
+            "PLANNER_STORE_URL": redis.url,
+            "PLANNER_HOST": "127.0.0.1",
+            "PLANNER_MAX_SESSIONS": "200",
+            "PLANNER_REQUEST_TIME_BUDGET_S": "20",
+            "PLANNER_API_KEYS": "",
+        }
+        out = []
+        for _ in range(n):
+            out.append(Replica({**base, **env}))
+            started.append(out[-1])
+        return out
+
     try:
-        for _ in range(2):
-            started.append(Replica(env))
-        yield started
+        yield start
     finally:
         for r in started:
             r.stop()
+
+
+@pytest.fixture
+def replicas(
+    redis_server: RedisServer, start_replicas: Callable[..., list[Replica]]
+) -> list[Replica]:
+    """Two open replicas sharing ``redis_server``."""
+    return start_replicas(redis_server)
 
 
 def service_is_wired() -> bool:
@@ -206,3 +221,9 @@ def entry_command() -> list[str]:
         return [sys.executable, "-m", "service"]
     code = f"import sys; sys.path.insert(0, {str(Path(__file__).parent)!r}); import conftest; conftest.launch()"
     return [sys.executable, "-c", code]
+
+
+@pytest.fixture
+def entry() -> tuple[list[str], Path]:
+    """The replicas' entry command and the directory it runs in."""
+    return entry_command(), ROOT
