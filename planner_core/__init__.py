@@ -24,8 +24,11 @@ from .navigation import PathResult, Status, StepResult
 from .network import ConvergeResult, Network
 from .obstacles import DynamicObstacle
 from .params import Params
+from .scenarios import SCENARIOS, Car, Scenario, city_grid, double_u, four_doors_room
 
 __all__ = [
+    "SCENARIOS",
+    "Car",
     "ConvergeResult",
     "DynamicObstacle",
     "GoalOccupiedError",
@@ -41,9 +44,13 @@ __all__ = [
     "Params",
     "PathResult",
     "PlannerError",
+    "Scenario",
     "StartOccupiedError",
     "StartOutsideMapError",
     "StateFormatError",
     "Status",
     "StepResult",
+    "city_grid",
+    "double_u",
+    "four_doors_room",
 ]

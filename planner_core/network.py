@@ -50,8 +50,10 @@ Cell = tuple[int, int]
 # A cell whose value falls by more than this (log units) is rebuilt from its neighbours
 # rather than left to decay geometrically; see planner_core._kernels.solve.
 _DROP_TOL = 0.5
-# Cell updates per kernel call, between checks of the time budget.
+# Cell updates per kernel call: between calls the time budget is checked. A budgeted call
+# uses smaller chunks (~0.2 s each here); each restart loses the pass order, so not tiny.
 _CHUNK = 2_000_000
+_BUDGET_CHUNK = 500_000
 
 
 @dataclass(frozen=True)
@@ -308,12 +310,13 @@ class Network:
         passes = updates = 0
         c = self._conn
         h, w = self._grid.shape
+        chunk = _CHUNK if time_budget is None else _BUDGET_CHUNK
         while seeds.size:
             ws = self._workspace()
             p, u, seeds = _kernels.solve(
                 self._L.reshape(-1), self._kind.reshape(-1), self._pen.reshape(-1), w, h,
                 c.dx, c.dy, c.log_w, c.mid_ptr, c.mid_dx, c.mid_dy, self._consts,
-                seeds, self._params.tolerance, _DROP_TOL, _CHUNK,
+                seeds, self._params.tolerance, _DROP_TOL, chunk,
                 ws.flags, ws.pos, ws.hkey, ws.hid, ws.order, ws.fifo,
             )  # fmt: skip
             passes += int(p)
