@@ -12,8 +12,8 @@ import sys
 import tempfile
 import time
 from collections.abc import Callable, Iterator
-from typing import Any
 from pathlib import Path
+from typing import Any
 
 import httpx
 import pytest
@@ -197,7 +197,9 @@ def launch() -> None:
     memory_open = store_mod.open_store
 
     def open_store(url: str, **kw: Any) -> Any:
-        return RedisStore.from_url(url, **kw) if url.startswith("redis://") else memory_open(url, **kw)
+        if url.startswith("redis://"):
+            return RedisStore.from_url(url, **kw)
+        return memory_open(url, **kw)
 
     app_mod.open_store = open_store  # type: ignore[assignment]
     factory = app_mod.create_app
@@ -219,7 +221,8 @@ def entry_command() -> list[str]:
     """What the image runs (``python -m service``), or the same through :func:`launch`."""
     if service_is_wired():
         return [sys.executable, "-m", "service"]
-    code = f"import sys; sys.path.insert(0, {str(Path(__file__).parent)!r}); import conftest; conftest.launch()"
+    here = str(Path(__file__).parent)
+    code = f"import sys; sys.path.insert(0, {here!r}); import conftest; conftest.launch()"
     return [sys.executable, "-c", code]
 
 

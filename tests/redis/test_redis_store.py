@@ -42,8 +42,14 @@ def make_store(srv: RedisServer, **kw: Any) -> RedisStore:
 
 def state_on(grid: GridMap, tenant: str, map_id: str, **kw: Any) -> SessionState:
     net = Network(grid, (7, 4), (0, 0))
-    return SessionState(id=new_id(), tenant=tenant, map_id=map_id, network=net,
-                        iterations_per_step=kw.pop("ips", None), **kw)  # fmt: skip
+    return SessionState(
+        id=new_id(),
+        tenant=tenant,
+        map_id=map_id,
+        network=net,
+        iterations_per_step=kw.pop("ips", None),
+        **kw,
+    )
 
 
 async def with_stores(srv: RedisServer, n: int, body: Callable[..., Awaitable[T]], **kw: Any) -> T:
@@ -76,8 +82,12 @@ def networks(draw: st.DrawFn) -> Network:
     return net
 
 
-@given(net=networks(), status=st.sampled_from(["waiting", "moving", "arrived"]),
-       ips=st.none() | st.integers(1, 50), version=st.integers(1, 10**12))  # fmt: skip
+@given(
+    net=networks(),
+    status=st.sampled_from(["waiting", "moving", "arrived"]),
+    ips=st.none() | st.integers(1, 50),
+    version=st.integers(1, 10**12),
+)
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 def test_session_and_grid_round_trip(
     net: Network, status: str, ips: int | None, version: int
@@ -85,13 +95,24 @@ def test_session_and_grid_round_trip(
     grid = decode_grid(encode_grid(net.grid))
     assert grid == net.grid and grid.digest == net.grid.digest
     assert grid.resolution == net.grid.resolution and grid.origin == net.grid.origin
-    state = SessionState(id=new_id(), tenant="t", map_id="m", network=net,
-                         iterations_per_step=ips, status=status, version=version)  # fmt: skip
+    state = SessionState(
+        id=new_id(),
+        tenant="t",
+        map_id="m",
+        network=net,
+        iterations_per_step=ips,
+        status=status,
+        version=version,
+    )
     back = decode_session(encode_session(state), grid, version=version, touched_at=5.0)
     assert back.network.to_bytes() == net.to_bytes()
     assert (back.id, back.tenant, back.map_id, back.iterations_per_step, back.status) == (
-        state.id, state.tenant, state.map_id, ips, status,
-    )  # fmt: skip
+        state.id,
+        state.tenant,
+        state.map_id,
+        ips,
+        status,
+    )
     assert back.version == version and back.created_at == state.created_at
     # the restored network evolves exactly as the original
     assert back.network.step(5) == net.step(5)
@@ -205,6 +226,7 @@ def test_mutate_versions_events_and_isolation(redis_server: RedisServer) -> None
         with pytest.raises(SessionNotFound):
             async for _ in b.subscribe("t2", s.id):
                 pass
+
         # a failing change commits nothing
         def boom(state: SessionState) -> None:
             state.network.clear_obstacles()
@@ -213,15 +235,17 @@ def test_mutate_versions_events_and_isolation(redis_server: RedisServer) -> None
         with pytest.raises(RuntimeError):
             await b.mutate("t1", s.id, boom, event="obstacles")
         assert await a.mutate("t1", s.id, lambda st: (st.version, len(st.network.obstacles))) == (
-            2, 1,
-        )  # fmt: skip
+            2,
+            1,
+        )
         with pytest.raises(VersionConflict):
             await b.delete_session("t1", s.id, expected_version=1)
         await b.delete_session("t1", s.id, expected_version=2)
         await asyncio.wait_for(listener, 5)
         assert [(e.kind, e.version, e.origin) for e in events] == [
-            ("obstacles", 2, "me"), ("deleted", 2, None),
-        ]  # fmt: skip
+            ("obstacles", 2, "me"),
+            ("deleted", 2, None),
+        ]
         with pytest.raises(SessionNotFound):
             await a.mutate("t1", s.id, lambda st: st.version)
 
@@ -365,8 +389,9 @@ def test_redis_down_is_store_unavailable_quickly_then_recovers(
         rec = await a.put_map("t", grid)
         s = state_on(grid, "t", rec.id)
         await a.add_session(s)
-        await a.mutate("t", s.id, lambda st: st.network.upsert_obstacle("k", [(1, 1)]),
-                       event="obstacles")  # fmt: skip
+        await a.mutate(
+            "t", s.id, lambda st: st.network.upsert_obstacle("k", [(1, 1)]), event="obstacles"
+        )
         durable_redis.stop()
         for call in (
             a.ping,
@@ -384,7 +409,8 @@ def test_redis_down_is_store_unavailable_quickly_then_recovers(
         durable_redis.start()
         await a.ping()
         assert await a.mutate("t", s.id, lambda st: (st.version, sorted(st.network.obstacles))) == (
-            2, ["k"],
-        )  # fmt: skip
+            2,
+            ["k"],
+        )
 
     run(with_stores(durable_redis, 1, body))

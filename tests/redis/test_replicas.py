@@ -11,7 +11,7 @@ from typing import Any
 
 import httpx
 import pytest
-from websockets.exceptions import InvalidStatus
+from websockets.exceptions import ConnectionClosed, InvalidStatus
 from websockets.sync.client import ClientConnection, connect
 
 pytestmark = [pytest.mark.redis, pytest.mark.slow]
@@ -65,8 +65,10 @@ def test_cross_replica_create_step_update_and_stream(replicas: list[Any]) -> Non
     assert step["version"] == 2
     with ws(a, s["id"]) as conn:
         assert recv(conn)["type"] == "state"
-        up = httpx.post(b.url + f"/v1/sessions/{s['id']}/obstacles",
-                        json={"upsert": [{"id": "car", "cells": [[8, 3]]}]})  # fmt: skip
+        up = httpx.post(
+            b.url + f"/v1/sessions/{s['id']}/obstacles",
+            json={"upsert": [{"id": "car", "cells": [[8, 3]]}]},
+        )
         assert up.status_code == 200 and up.json()["version"] == 3
         pushed = recv(conn, until="state")
         assert pushed["event"] == "obstacles" and pushed["version"] == 3
@@ -84,8 +86,11 @@ def test_sigkill_mid_stream_loses_nothing(replicas: list[Any]) -> None:
     with ws(a, s["id"]) as conn:
         recv(conn)
         for i in range(6):
-            conn.send(json.dumps({"type": "obstacles", "upsert": [
-                {"id": f"o{i}", "cells": [[4 + i, 6]]}]}))  # fmt: skip
+            conn.send(
+                json.dumps(
+                    {"type": "obstacles", "upsert": [{"id": f"o{i}", "cells": [[4 + i, 6]]}]}
+                )
+            )
             acked.append(recv(conn, until="ack")["version"])
             conn.send(json.dumps({"type": "step"}))
             cmd = recv(conn, until="command")
@@ -116,8 +121,11 @@ def test_concurrent_updates_from_both_replicas_none_lost(replicas: list[Any]) ->
 
     def upsert(i: int) -> int:
         url = (a if i % 2 else b).url
-        r = httpx.post(url + f"/v1/sessions/{s['id']}/obstacles",
-                       json={"upsert": [{"id": f"o{i}", "cells": [[i, 10]]}]}, timeout=60)  # fmt: skip
+        r = httpx.post(
+            url + f"/v1/sessions/{s['id']}/obstacles",
+            json={"upsert": [{"id": f"o{i}", "cells": [[i, 10]]}]},
+            timeout=60,
+        )
         assert r.status_code == 200, r.text
         version: int = r.json()["version"]
         return version
@@ -129,17 +137,21 @@ def test_concurrent_updates_from_both_replicas_none_lost(replicas: list[Any]) ->
     assert final["obstacles"] == n and final["version"] == n + 1
 
 
-def test_redis_outage_503_then_recovery(
-    durable_redis: Any, start_replicas: Any
-) -> None:
+def test_redis_outage_503_then_recovery(durable_redis: Any, start_replicas: Any) -> None:
     (a,) = start_replicas(durable_redis, n=1)
     s = new_session(a.url)
-    up = httpx.post(a.url + f"/v1/sessions/{s['id']}/obstacles",
-                    json={"upsert": [{"id": "k", "cells": [[3, 3]]}]})  # fmt: skip
+    up = httpx.post(
+        a.url + f"/v1/sessions/{s['id']}/obstacles",
+        json={"upsert": [{"id": "k", "cells": [[3, 3]]}]},
+    )
     assert up.json()["version"] == 2
     durable_redis.stop()
-    for method, path in (("GET", f"/v1/sessions/{s['id']}"), ("POST", f"/v1/sessions/{s['id']}/step"),
-                         ("POST", "/v1/maps"), ("GET", "/readyz")):  # fmt: skip
+    for method, path in (
+        ("GET", f"/v1/sessions/{s['id']}"),
+        ("POST", f"/v1/sessions/{s['id']}/step"),
+        ("POST", "/v1/maps"),
+        ("GET", "/readyz"),
+    ):
         t0 = time.monotonic()
         body = {"rows": ROWS} if path == "/v1/maps" else ({} if method == "POST" else None)
         r = httpx.request(method, a.url + path, json=body, timeout=15)
@@ -167,8 +179,13 @@ def keyed(redis_server: Any, start_replicas: Any) -> list[Any]:
 
 def test_bad_keys_are_401(keyed: list[Any]) -> None:
     a, _ = keyed
-    for headers in ({}, bearer("wrong"), {"Authorization": f"Basic {KEY_A}"},
-                    {"Authorization": "Bearer"}, {"Authorization": f"Bearer {sha(KEY_A)}"}):  # fmt: skip
+    for headers in (
+        {},
+        bearer("wrong"),
+        {"Authorization": f"Basic {KEY_A}"},
+        {"Authorization": "Bearer"},
+        {"Authorization": f"Bearer {sha(KEY_A)}"},
+    ):
         r = httpx.post(a.url + "/v1/maps", json={"rows": ROWS}, headers=headers)
         assert r.status_code == 401, headers
         assert r.json()["code"] == "Unauthorized"
@@ -186,30 +203,39 @@ def test_tenant_isolation_on_every_endpoint(keyed: list[Any]) -> None:
     s = new_session(a.url, KEY_A, map_id=m["id"], map=None)
     missing = "0" * 32
     calls = [
-        ("GET", "/v1/maps/{m}", None), ("DELETE", "/v1/maps/{m}", None),
-        ("GET", "/v1/sessions/{s}", None), ("POST", "/v1/sessions/{s}/step", {}),
+        ("GET", "/v1/maps/{m}", None),
+        ("DELETE", "/v1/maps/{m}", None),
+        ("GET", "/v1/sessions/{s}", None),
+        ("POST", "/v1/sessions/{s}/step", {}),
         ("POST", "/v1/sessions/{s}/obstacles", {"upsert": []}),
-        ("PUT", "/v1/sessions/{s}/goal", {"goal": [1, 1]}), ("GET", "/v1/sessions/{s}/path", None),
-        ("GET", "/v1/sessions/{s}/activity", None), ("DELETE", "/v1/sessions/{s}", None),
-    ]  # fmt: skip
+        ("PUT", "/v1/sessions/{s}/goal", {"goal": [1, 1]}),
+        ("GET", "/v1/sessions/{s}/path", None),
+        ("GET", "/v1/sessions/{s}/activity", None),
+        ("DELETE", "/v1/sessions/{s}", None),
+    ]
     for method, path, body in calls:
-        theirs = httpx.request(method, b.url + path.format(m=m["id"], s=s["id"]), json=body,
-                               headers=bearer(KEY_B))  # fmt: skip
-        absent = httpx.request(method, b.url + path.format(m=missing, s=missing), json=body,
-                               headers=bearer(KEY_B))  # fmt: skip
+        theirs = httpx.request(
+            method, b.url + path.format(m=m["id"], s=s["id"]), json=body, headers=bearer(KEY_B)
+        )
+        absent = httpx.request(
+            method, b.url + path.format(m=missing, s=missing), json=body, headers=bearer(KEY_B)
+        )
         assert theirs.status_code == absent.status_code == 404, (path, theirs.text)
         t, n = theirs.json(), absent.json()
         assert t["code"] == n["code"]
         assert t["detail"].replace(m["id"], missing).replace(s["id"], missing) == n["detail"]
     with pytest.raises(httpx.HTTPStatusError):
-        httpx.post(b.url + "/v1/sessions", headers=bearer(KEY_B), json={
-            "map_id": m["id"], "start": [0, 0], "goal": [3, 3]}).raise_for_status()  # fmt: skip
+        httpx.post(
+            b.url + "/v1/sessions",
+            headers=bearer(KEY_B),
+            json={"map_id": m["id"], "start": [0, 0], "goal": [3, 3]},
+        ).raise_for_status()
     closes = []
     for sid in (s["id"], missing):
         with ws(b, sid, KEY_B) as conn:
             err = recv(conn)
             assert err["type"] == "error" and err["code"] == "SessionNotFound"
-            with pytest.raises(Exception):
+            with pytest.raises(ConnectionClosed):
                 conn.recv(timeout=5)
             closes.append(conn.close_code)
     assert closes[0] == closes[1] == 4404
@@ -221,8 +247,13 @@ def test_tenant_isolation_on_every_endpoint(keyed: list[Any]) -> None:
 
 
 def test_rate_limit_per_key(redis_server: Any, start_replicas: Any) -> None:
-    (a,) = start_replicas(redis_server, n=1, PLANNER_API_KEYS=KEYS_ENV,
-                          PLANNER_RATE_LIMIT_PER_S="0.5", PLANNER_RATE_LIMIT_BURST="3")  # fmt: skip
+    (a,) = start_replicas(
+        redis_server,
+        n=1,
+        PLANNER_API_KEYS=KEYS_ENV,
+        PLANNER_RATE_LIMIT_PER_S="0.5",
+        PLANNER_RATE_LIMIT_BURST="3",
+    )
     codes = [httpx.get(a.url + "/v1/maps/x", headers=bearer(KEY_A)) for _ in range(4)]
     assert [r.status_code for r in codes] == [404, 404, 404, 429]
     limited = codes[-1]
@@ -234,11 +265,15 @@ def test_rate_limit_per_key(redis_server: Any, start_replicas: Any) -> None:
 
 def test_refuses_an_open_non_loopback_bind(redis_server: Any, entry: Any) -> None:
     cmd, root = entry
-    env = {"PLANNER_STORE_URL": redis_server.url, "PLANNER_API_KEYS": "",
-           "PLANNER_HOST": "0.0.0.0", "PLANNER_PORT": "0", "PYTHONPATH": str(root),
-           "PATH": "/usr/bin:/bin"}  # fmt: skip
-    p = subprocess.run(cmd, env=env, cwd=root, capture_output=True, text=True,
-                       timeout=60)  # fmt: skip
+    env = {
+        "PLANNER_STORE_URL": redis_server.url,
+        "PLANNER_API_KEYS": "",
+        "PLANNER_HOST": "0.0.0.0",
+        "PLANNER_PORT": "0",
+        "PYTHONPATH": str(root),
+        "PATH": "/usr/bin:/bin",
+    }
+    p = subprocess.run(cmd, env=env, cwd=root, capture_output=True, text=True, timeout=60)
     assert p.returncode != 0
     assert "refusing to bind 0.0.0.0 without API keys" in p.stderr
 
@@ -248,6 +283,11 @@ def test_hash_key_subcommand() -> None:
 
     if "hash-key" not in COMMANDS:
         pytest.skip("python -m service hash-key is not wired in yet")
-    p = subprocess.run([sys.executable, "-m", "service", "hash-key", "--tenant", "a"],
-                       input="secret\n", capture_output=True, text=True, timeout=60)  # fmt: skip
+    p = subprocess.run(
+        [sys.executable, "-m", "service", "hash-key", "--tenant", "a"],
+        input="secret\n",
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert p.returncode == 0 and p.stdout.strip() == f"a:{sha('secret')}"
