@@ -1,0 +1,266 @@
+"""Moving obstacles, TTL expiry, goal changes: warm starts against fresh networks."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from oracle import random_map, step_allowed
+
+from planner_core import GridMap, Network, OutOfBoundsError, Params, Status
+from planner_core.obstacles import DynamicObstacle
+
+
+def city(n: int = 42, pitch: int = 10) -> np.ndarray:
+    """Blocks of buildings between 2-cell-wide streets at x, y = 0, 1 (mod pitch)."""
+    ys, xs = np.mgrid[0:n, 0:n]
+    street = (xs % pitch < 2) | (ys % pitch < 2)
+    return ~street
+
+
+def car_cells(x: int, y: int) -> list[tuple[int, int]]:
+    """A 2x2 car with its top-left cell at (x, y), clipped to the map."""
+    return [(x + dx, y + dy) for dx in (0, 1) for dy in (0, 1)]
+
+
+def assert_same_landscape(a: Network, b: Network, tol: float = 1e-8) -> None:
+    La, Lb = a.activity(), b.activity()
+    assert np.array_equal(np.isneginf(La), np.isneginf(Lb)), "different sets of -inf cells"
+    f = np.isfinite(La)
+    if f.any():
+        err = np.abs(La[f] - Lb[f]).max()
+        assert err <= tol, f"warm vs fresh log activity differs by {err:.3e}"
+
+
+def fresh_like(net: Network) -> Network:
+    """A new network with the same inputs as ``net``, converged from scratch."""
+    other = Network(net.grid, net.goal, None, net.params)
+    if net.position is not None:
+        other = Network(net.grid, net.goal, net.position, net.params)
+    for oid, obst in net.obstacles.items():
+        other.upsert_obstacle(oid, obst.cells, now=0.0)
+    res = other.converge()
+    assert res.converged
+    return other
+
+
+@pytest.mark.parametrize("car_start", [-6, -2, 0, 2, 4, 6])
+def test_vehicle_never_hits_a_car_crossing_its_route(car_start):
+    blocked = city()
+    grid = GridMap.from_array(blocked)
+    start, goal = (0, 20), (41, 21)
+    planned = Network(grid, goal, start).plan_path().path
+    assert all(y in (20, 21) for _, y in planned)  # straight along the street y = 20..21
+    net = Network(grid, goal, start)
+    # The car drives south down the street x = 20..21 and crosses the vehicle's street.
+    t, crossed, waited = 0, False, 0
+    pos = start
+    for t in range(200):
+        y = car_start + t
+        actual = {c for c in car_cells(20, y) if 0 <= c[1] < grid.height}
+        # Perception reports the car with the cells it sweeps in the next tick (a car
+        # that only reported where it is could drive into a vehicle standing in front).
+        reported = actual | {c for c in car_cells(20, y + 1) if 0 <= c[1] < grid.height}
+        assert pos not in actual, f"t={t}: the car ran into the vehicle at {pos}"
+        if reported:
+            net.upsert_obstacle("car", sorted(reported), now=float(t))
+        else:
+            net.remove_obstacle("car")
+        occupied = net.blocked_now()
+        if actual & set(planned):
+            crossed = True
+        (r,) = net.advance(1, now=float(t))
+        new = r.position
+        assert not occupied[new[1], new[0]], f"t={t}: vehicle entered an occupied cell {new}"
+        assert new not in actual
+        assert new == pos or step_allowed(occupied, pos, new, corner_cutting=False), (pos, new)
+        assert r.status in (Status.MOVING, Status.WAITING, Status.ARRIVED, Status.DEADLOCK)
+        waited += new == pos
+        pos = new
+        if r.status == Status.ARRIVED:
+            break
+    assert pos == goal and net.position == goal, f"did not arrive by t={t}"
+    assert crossed, "the car never crossed the planned route: the test proves nothing"
+    if car_start == 2:
+        # This timing puts the car in the crossing just as the vehicle gets there: it must
+        # give way, so it takes longer than the free-road plan.
+        assert t + 1 > len(planned) - 1
+    # Cells the car left are restored: nothing but the static map is blocked at the end.
+    net.remove_obstacle("car")
+    np.testing.assert_array_equal(net.blocked_now(), blocked)
+
+
+def test_car_blocking_the_only_street_then_leaving():
+    """A corridor blocked by a car: the vehicle waits or reports, and goes once it leaves."""
+    grid = GridMap.from_rows(["#" * 12, "." * 12, "#" * 12])
+    net = Network(grid, goal=(11, 1), start=(0, 1))
+    net.upsert_obstacle("car", [(6, 1)], now=0.0)
+    for t in range(12):
+        (r,) = net.advance(1, now=float(t))
+        assert r.position[0] < 6
+    assert net.plan_path().status == Status.UNREACHABLE
+    assert net.remove_obstacle("car") is True
+    assert net.remove_obstacle("car") is False
+    res = net.plan_path()
+    assert res.status == Status.ARRIVED and res.path[-1] == (11, 1)
+
+
+OPS = st.lists(
+    st.one_of(
+        st.tuples(
+            st.just("upsert"), st.sampled_from(["a", "b", "c"]),
+            st.lists(st.tuples(st.integers(0, 30), st.integers(0, 30)), min_size=1, max_size=8),
+            st.one_of(st.none(), st.floats(0.5, 5.0)),
+        ),
+        st.tuples(st.just("remove"), st.sampled_from(["a", "b", "c"])),
+        st.tuples(st.just("clear")),
+        st.tuples(st.just("tick"), st.floats(0.1, 3.0)),
+        st.tuples(st.just("goal"), st.integers(0, 10_000)),
+        st.tuples(st.just("advance"), st.integers(1, 3)),
+        st.tuples(st.just("converge"), st.booleans()),
+    ),
+    min_size=1,
+    max_size=12,
+)  # fmt: skip
+
+PARAMS = [
+    Params(),
+    Params(model="shunting"),
+    Params(safety_margin=1),
+    Params(safety_margin=2, safety_mode="soft"),
+    Params(corner_cutting=True, radius=2.3),
+]
+
+
+def apply_ops(net: Network, ops, now: float = 0.0) -> float:
+    """Apply a random sequence of operations (cells wrapped into the map)."""
+    h, w = net.grid.shape
+    for op in ops:
+        kind = op[0]
+        if kind == "upsert":
+            cells = [(x % w, y % h) for x, y in op[2]]
+            net.upsert_obstacle(op[1], cells, ttl=op[3], now=now)
+        elif kind == "remove":
+            net.remove_obstacle(op[1])
+        elif kind == "clear":
+            net.clear_obstacles()
+        elif kind == "tick":
+            now += op[1]
+            net.expire(now=now)
+        elif kind == "goal":
+            free = np.argwhere(~net.blocked_now())
+            y, x = free[op[1] % len(free)]
+            net.set_goal((int(x), int(y)))
+        elif kind == "advance":
+            if net.position is not None:
+                net.advance(op[1], now=now)
+        elif kind == "converge" and op[1]:
+            net.converge()
+    return now
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.sampled_from(range(len(PARAMS))), OPS)
+def test_warm_start_equals_fresh_network(seed, pi, ops):
+    rng = np.random.default_rng(seed)
+    blocked, start, goal = random_map(rng, int(rng.integers(5, 16)), int(rng.integers(5, 16)), 0.2)
+    net = Network(GridMap.from_array(blocked), goal, start, PARAMS[pi])
+    net.converge()
+    apply_ops(net, ops)
+    res = net.converge()
+    assert res.converged and net.converged
+    assert_same_landscape(net, fresh_like(net))
+    # blocked_now is exactly the static map plus the obstacles' current cells.
+    expect = blocked.copy()
+    for obst in net.obstacles.values():
+        for x, y in obst.cells:
+            expect[y, x] = True
+    np.testing.assert_array_equal(net.blocked_now(), expect)
+
+
+def test_cells_an_obstacle_leaves_are_restored():
+    rng = np.random.default_rng(5)
+    blocked, start, goal = random_map(rng, 20, 20, 0.15)
+    net = Network(GridMap.from_array(blocked), goal, start)
+    net.converge()
+    base = net.activity()
+    free = [tuple(map(int, c[::-1])) for c in np.argwhere(~blocked) if tuple(c[::-1]) != goal]
+    for i in range(15):
+        cells = [free[(7 * i + k) % len(free)] for k in range(4)]
+        net.upsert_obstacle("x", cells, now=0.0)
+        net.converge()
+        assert net.blocked_now()[[c[1] for c in cells], [c[0] for c in cells]].all()
+        assert np.isneginf(net.activity()[[c[1] for c in cells], [c[0] for c in cells]]).all()
+    # Overlapping obstacles: a cell stays blocked until the last one leaves it.
+    net.upsert_obstacle("y", [free[0]], now=0.0)
+    net.upsert_obstacle("z", [free[0]], now=0.0)
+    net.remove_obstacle("y")
+    assert net.blocked_now()[free[0][1], free[0][0]]
+    net.remove_obstacle("x")
+    net.remove_obstacle("z")
+    net.converge()
+    np.testing.assert_array_equal(net.blocked_now(), blocked)
+    L = net.activity()
+    assert np.array_equal(np.isneginf(L), np.isneginf(base))
+    f = np.isfinite(base)
+    assert np.abs(L[f] - base[f]).max() <= 1e-8
+
+
+def test_ttl_expiry_happens_at_the_right_time():
+    grid = GridMap.from_rows(["." * 10, "." * 10, "." * 10])
+    net = Network(grid, goal=(9, 1), start=(0, 1))
+    net.upsert_obstacle("car", [(5, 0), (5, 1), (5, 2)], ttl=5.0, now=100.0)
+    assert net.obstacles["car"] == DynamicObstacle(((5, 0), (5, 1), (5, 2)), 105.0)
+    net.converge()
+    assert net.plan_path().status == Status.UNREACHABLE
+    assert net.expire(now=104.999) == []
+    assert "car" in net.obstacles and net.blocked_now()[:, 5].all()
+    # Refreshing the obstacle restarts its time-to-live.
+    net.upsert_obstacle("car", [(5, 0), (5, 1), (5, 2)], ttl=5.0, now=104.0)
+    assert net.expire(now=105.0) == []
+    assert net.expire(now=109.0) == ["car"]
+    assert "car" not in net.obstacles and not net.blocked_now().any()
+    assert net.plan_path().status == Status.ARRIVED
+    # advance(now=...) expires obstacles before moving.
+    net.upsert_obstacle("wall", [(1, 0), (1, 1), (1, 2)], ttl=1.0, now=0.0)
+    net.upsert_obstacle("forever", [(3, 0)], now=0.0)
+    (r,) = net.advance(1, now=0.5)
+    assert r.position == (0, 1) and "wall" in net.obstacles
+    (r,) = net.advance(1, now=1.0)
+    assert "wall" not in net.obstacles and "forever" in net.obstacles
+    assert r.position == (1, 1) and r.status == Status.MOVING
+    assert_same_landscape(net, fresh_like(net))
+
+
+def test_set_goal_warm_start_and_errors():
+    rng = np.random.default_rng(9)
+    blocked, start, goal = random_map(rng, 18, 18, 0.2)
+    net = Network(GridMap.from_array(blocked), goal, start)
+    net.converge()
+    free = np.argwhere(~blocked)
+    for k in range(6):
+        y, x = free[(k * 37) % len(free)]
+        net.set_goal((int(x), int(y)))
+        assert net.goal == (int(x), int(y))
+        net.converge()
+        assert_same_landscape(net, fresh_like(net))
+    from planner_core import GoalOccupiedError, GoalOutsideMapError
+
+    by, bx = np.argwhere(blocked)[0]
+    with pytest.raises(GoalOccupiedError):
+        net.set_goal((int(bx), int(by)))
+    with pytest.raises(GoalOutsideMapError):
+        net.set_goal((18, 0))
+    # A goal covered by a moving obstacle is rejected too.
+    net.upsert_obstacle("o", [tuple(map(int, free[1][::-1]))], now=0.0)
+    with pytest.raises(GoalOccupiedError):
+        net.set_goal(tuple(map(int, free[1][::-1])))
+
+
+def test_upsert_out_of_bounds_names_the_cell():
+    net = Network(GridMap.from_rows(["...."]), (0, 0))
+    with pytest.raises(OutOfBoundsError) as exc:
+        net.upsert_obstacle("o", [(1, 0), (4, 0)], now=0.0)
+    assert exc.value.field == "cells[1]"
+    assert "o" not in net.obstacles

@@ -1,0 +1,237 @@
+"""Network.plan_path / advance on static maps, checked against an octile Dijkstra oracle."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from oracle import (
+    check_path,
+    csgraph_octile,
+    octile_dijkstra,
+    octile_length,
+    perfect_maze,
+    random_map,
+)
+
+from planner_core import GridMap, Network, Params, Status
+
+# The bound of issue 2 on the octile length of a planned path over the optimum.
+RATIO_BOUND = 1.015
+
+
+def _plan(blocked, start, goal, **params):
+    net = Network(GridMap.from_array(blocked), goal, start, Params(**params))
+    return net, net.plan_path()
+
+
+def _check_against_oracle(blocked, start, goal, *, corner_cutting=False):
+    """Plan, validate the path and return the octile length ratio (None if unreachable)."""
+    _, res = _plan(blocked, start, goal, corner_cutting=corner_cutting)
+    dist = octile_dijkstra(blocked, goal, corner_cutting=corner_cutting)
+    opt = dist[start[1], start[0]]
+    if not np.isfinite(opt):
+        assert res.status == Status.UNREACHABLE, (res.status, res.reason)
+        assert res.path == [start]
+        assert res.reason
+        return None
+    assert res.status == Status.ARRIVED, (res.status, res.reason)
+    check_path(blocked, res.path, start, goal, corner_cutting=corner_cutting)
+    assert math.isclose(res.length, octile_length(res.path), rel_tol=1e-12)
+    # Never shorter than the optimum (that would mean an illegal move slipped through).
+    assert res.length >= opt - 1e-9
+    return res.length / opt if opt > 0 else 1.0
+
+
+# Maps are drawn as (height, width, seed, density) so that hypothesis reports plain numbers.
+map_specs = st.tuples(
+    st.integers(5, 30), st.integers(5, 30), st.integers(0, 2**32 - 1),
+    st.sampled_from([0.1, 0.25, 0.35]),
+)  # fmt: skip
+
+
+def build(spec):
+    h, w, seed, density = spec
+    return random_map(np.random.default_rng(seed), h, w, density)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(map_specs, st.booleans())
+def test_plan_path_valid_and_connected_iff_oracle(spec, corner_cutting):
+    blocked, start, goal = build(spec)
+    ratio = _check_against_oracle(blocked, start, goal, corner_cutting=corner_cutting)
+    # Sanity bound only: eq. (1) sums activity over all paths, so the roll-out can be a few
+    # percent longer than the optimum; the issue's 1.5% bound is checked separately below.
+    assert ratio is None or ratio <= 1.10
+
+
+def _ratio_distribution(n_maps: int, seed: int) -> tuple[np.ndarray, int, list]:
+    rng = np.random.default_rng(seed)
+    ratios, unreachable, worst = [], 0, []
+    for _ in range(n_maps):
+        h, w = int(rng.integers(5, 31)), int(rng.integers(5, 31))
+        blocked, start, goal = random_map(rng, h, w, 0.25)
+        r = _check_against_oracle(blocked, start, goal)
+        if r is None:
+            unreachable += 1
+            continue
+        ratios.append(r)
+        if r > RATIO_BOUND:
+            worst.append((r, GridMap.from_array(blocked).to_rows(), start, goal))
+    return np.array(ratios), unreachable, worst
+
+
+def test_length_ratio_distribution_over_300_seeded_maps():
+    ratios, unreachable, worst = _ratio_distribution(300, seed=1)
+    exact = float(np.mean(ratios <= 1 + 1e-9))
+    print(
+        f"\n[length ratio] maps={len(ratios) + unreachable} connected={len(ratios)} "
+        f"unreachable={unreachable} exactly-optimal={exact:.4f} "
+        f"p50={np.percentile(ratios, 50):.4f} p90={np.percentile(ratios, 90):.4f} "
+        f"p99={np.percentile(ratios, 99):.4f} max={ratios.max():.4f} "
+        f"over-{RATIO_BOUND}={len(worst)}"
+    )
+    assert len(ratios) > 200
+    assert exact > 0.9
+    assert ratios.max() <= RATIO_BOUND, (
+        f"{len(worst)} maps exceed the bound; worst: ratio={max(worst)[0]:.5f} "
+        f"start={max(worst)[2]} goal={max(worst)[3]} rows={max(worst)[1]}"
+    )
+
+
+def test_ratio_bound_on_small_map():
+    """A crop of the worst map of the distribution above (seed 1, map 0).
+
+    The optimum is 10 straight steps (down 3, right 7 along the free row y=4). The roll-out
+    goes over the top: 6 straight + 3 diagonal = 10.243 (2.4% longer). Eq. (1) sums the
+    activity over all paths, so a region with many near-shortest routes outweighs a single
+    shortest one; 1.015 (~ sqrt(2) / (1 + gamma / (ln(1/beta) + gamma))) only bounds the
+    single best path.
+    """
+    rows = [
+        ".....#..",
+        ".#.....#",
+        ".#..#...",
+        ".#...#..",
+        "........",
+        "...#....",
+    ]
+    blocked = GridMap.from_rows(rows).blocked
+    ratio = _check_against_oracle(blocked, (0, 1), (7, 4))
+    assert ratio is not None
+    assert ratio <= RATIO_BOUND, f"ratio {ratio:.5f}"
+
+
+def test_unreachable_returns_start_only():
+    grid = GridMap.from_rows(
+        [
+            "..#..",
+            "..#..",
+            "..#..",
+        ]
+    )
+    net = Network(grid, goal=(4, 1), start=(0, 0))
+    res = net.plan_path()
+    assert res.status == Status.UNREACHABLE
+    assert res.path == [(0, 0)]
+    assert "no free route" in (res.reason or "")
+    # The diagonal-only gap is closed without corner cutting, open with it.
+    diag = GridMap.from_rows([".#", "#."])
+    assert Network(diag, (1, 1), (0, 0)).plan_path().status == Status.UNREACHABLE
+    res = Network(diag, (1, 1), (0, 0), Params(corner_cutting=True)).plan_path()
+    assert res.status == Status.ARRIVED and res.path == [(0, 0), (1, 1)]
+
+
+def test_seeded_loop_with_corner_cutting():
+    rng = np.random.default_rng(11)
+    for _ in range(40):
+        blocked, start, goal = random_map(rng, int(rng.integers(5, 25)), int(rng.integers(5, 25)))
+        for cc in (False, True):
+            r = _check_against_oracle(blocked, start, goal, corner_cutting=cc)
+            assert r is None or r <= 1.10
+
+
+@settings(max_examples=25, deadline=None)
+@given(map_specs)
+def test_advance_step_by_step_matches_plan_path(spec):
+    blocked, start, goal = build(spec)
+    grid = GridMap.from_array(blocked)
+    planned = Network(grid, goal, start).plan_path()
+    net = Network(grid, goal, start)
+    cells = [start]
+    statuses = []
+    for _ in range(grid.n_cells):
+        (r,) = net.advance(1, now=0.0)
+        statuses.append(r.status)
+        if r.status in (Status.ARRIVED, Status.UNREACHABLE):
+            if r.status == Status.ARRIVED:
+                cells.append(r.position)
+            break
+        assert r.status == Status.MOVING, r
+        assert r.command == r.position
+        cells.append(r.position)
+    assert net.position == cells[-1]
+    if planned.status == Status.ARRIVED:
+        assert statuses[-1] == Status.ARRIVED
+        assert cells == planned.path
+    else:
+        assert planned.status == Status.UNREACHABLE
+        assert statuses == [Status.UNREACHABLE]
+        assert cells == [start]
+    # Further advances after arrival report arrival without moving.
+    if planned.status == Status.ARRIVED:
+        (again,) = net.advance(1, now=0.0)
+        assert again.status == Status.ARRIVED and again.position == goal
+
+
+def test_docstring_example_and_goal_equals_start():
+    grid = GridMap.from_rows(["....", ".##.", "...."])
+    res = Network(grid, goal=(3, 2), start=(0, 0)).plan_path()
+    assert res.status == Status.ARRIVED
+    check_path(grid.blocked, res.path, (0, 0), (3, 2))
+    assert res.length == pytest.approx(octile_dijkstra(grid.blocked, (3, 2))[0, 0])
+    same = Network(grid, goal=(1, 0), start=(1, 0)).plan_path()
+    assert same.status == Status.ARRIVED and same.path == [(1, 0)] and same.length == 0
+
+
+# -- large maps ---------------------------------------------------------------------------
+
+
+@pytest.mark.slow
+def test_large_random_600x600():
+    rng = np.random.default_rng(600)
+    blocked = rng.random((600, 600)) < 0.2
+    start, goal = (3, 4), (590, 585)
+    for x, y in (start, goal):
+        blocked[y - 1 : y + 2, x - 1 : x + 2] = False
+    dist = csgraph_octile(blocked, goal)
+    assert np.isfinite(dist[start[1], start[0]])
+    net = Network(GridMap.from_array(blocked), goal, start)
+    res = net.plan_path()
+    assert res.status == Status.ARRIVED, res.reason
+    check_path(blocked, res.path, start, goal)
+    ratio = res.length / dist[start[1], start[0]]
+    print(f"\n[600x600] length={res.length:.3f} optimum={dist[start[1], start[0]]:.3f} "
+          f"ratio={ratio:.5f}")  # fmt: skip
+    assert ratio <= 1.03
+    # The far-corner activity is ~1e-3500: only the log domain represents it.
+    assert net.activity()[start[1], start[0]] < math.log(np.finfo(float).tiny)
+
+
+@pytest.mark.slow
+def test_large_perfect_maze():
+    rng = np.random.default_rng(150)
+    blocked = perfect_maze(rng, 150)  # 301 x 301
+    start, goal = (1, 1), (299, 299)
+    dist = csgraph_octile(blocked, goal)
+    opt = dist[start[1], start[0]]
+    assert np.isfinite(opt) and opt > 500  # winding: far longer than the diagonal
+    res = Network(GridMap.from_array(blocked), goal, start).plan_path()
+    assert res.status == Status.ARRIVED, res.reason
+    check_path(blocked, res.path, start, goal)
+    # A perfect maze has one simple path between two cells: it must be exactly that one.
+    assert res.length == pytest.approx(opt, rel=1e-12)
+    print(f"\n[maze 301x301] path cells={len(res.path)} optimum={opt:.1f}")

@@ -1,0 +1,265 @@
+"""The converged landscape against textbook iterations of eqs. (1)-(4), and fast vs reference."""
+
+from __future__ import annotations
+
+import math
+import zlib
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from oracle import SQRT2, decimal_log, random_map, textbook_decimal, textbook_float64
+
+from planner_core import GridMap, Network, Params
+from planner_core.landscape import FREE, GOAL, OBSTACLE, Connections, reference_step
+
+TINY = np.finfo(np.float64).tiny  # smallest normal float64
+
+
+def _converged(blocked, goal, start=None, **params):
+    net = Network(GridMap.from_array(blocked), goal, start, Params(**params))
+    res = net.converge()
+    assert res.converged and net.converged
+    return net
+
+
+# -- 2. textbook float64 where it does not underflow ------------------------------------
+
+
+@settings(max_examples=30, deadline=None)
+@given(
+    st.integers(3, 20), st.integers(3, 20), st.integers(0, 2**32 - 1),
+    st.sampled_from([0.0, 0.15, 0.3]), st.booleans(),
+)  # fmt: skip
+def test_log_activity_equals_float64_textbook_iteration(h, w, seed, density, cc):
+    blocked, _, goal = random_map(np.random.default_rng(seed), h, w, density)
+    x, _ = textbook_float64(blocked, goal, corner_cutting=cc)
+    L = _converged(blocked, goal, corner_cutting=cc).activity()
+    # Same support: activity > 0 exactly where the goal is reachable (maps this small
+    # never underflow: at most ~40 cells of path, x > 1e-140).
+    assert np.array_equal(np.isfinite(L), x > 0)
+    assert (x[x > 0] > 1e-200).all()
+    ok = x > TINY
+    np.testing.assert_allclose(np.exp(L[ok]), x[ok], rtol=1e-9, atol=0)
+    assert L.max() == 0.0 and L[goal[1], goal[0]] == 0.0  # the target saturates at 1
+    assert np.isneginf(L[blocked]).all()
+
+
+def test_textbook_seeded_loop_with_parameter_variants():
+    rng = np.random.default_rng(2024)
+    for gamma, beta, E in ((3.0, 0.01, 200.0), (1.0, 0.05, 50.0), (2.0, 0.1, 10.0)):
+        for _ in range(5):
+            blocked, _, goal = random_map(rng, int(rng.integers(4, 16)), int(rng.integers(4, 16)))
+            x, _ = textbook_float64(blocked, goal, gamma=gamma, beta=beta, E=E)
+            L = _converged(blocked, goal, gamma=gamma, beta=beta, E=E).activity()
+            assert np.array_equal(np.isfinite(L), x > 0)
+            ok = x > TINY
+            np.testing.assert_allclose(np.exp(L[ok]), x[ok], rtol=1e-9, atol=0)
+
+
+# -- 2. the long corridor: float64 underflows, the log domain does not --------------------
+
+
+def _corridor_reference(blocked, goal):
+    ref = textbook_decimal(blocked, goal, digits=40, rel_tol="1e-30")
+    return np.array([[-math.inf if v is None or v == 0 else decimal_log(v) for v in row]
+                     for row in ref])  # fmt: skip
+
+
+def test_long_corridor_matches_high_precision_reference():
+    blocked = np.zeros((1, 400), dtype=bool)
+    goal = (0, 0)
+    plain, _ = textbook_float64(blocked, goal)
+    # The point of the test: plain float64 underflows to exactly 0 beyond ~90-100 cells.
+    first_zero = int(np.argmax(plain[0] == 0.0))
+    assert 85 <= first_zero <= 110, first_zero
+    assert (plain[0, first_zero:] == 0.0).all()
+    ref = _corridor_reference(blocked, goal)
+    assert np.isfinite(ref).all() and ref[0, -1] < -3000  # ~1e-1320
+    L = _converged(blocked, goal).activity()
+    assert np.isfinite(L).all()
+    err = np.abs(L - ref)
+    # Relative 1e-9 on the activity = absolute 1e-9 on its log, at every cell.
+    assert err.max() <= 1e-9, (
+        f"max |dlog| {err.max():.3e} at x={int(err.argmax())}; "
+        f"at x=100: {err[0, 100]:.2e}, x=200: {err[0, 200]:.2e}, x=399: {err[0, 399]:.2e}"
+    )
+
+
+def test_long_corridor_tight_tolerance_and_jacobi_match_reference():
+    """The same corridor with a tighter tolerance, and by synchronous steps to stationarity."""
+    blocked = np.zeros((1, 400), dtype=bool)
+    ref = _corridor_reference(blocked, (0, 0))
+    L = _converged(blocked, (0, 0), tolerance=1e-13).activity()
+    assert np.abs(L - ref).max() <= 1e-9
+    net = Network(GridMap.from_array(blocked), (0, 0))
+    while not net.converged:
+        net.step(500)
+    assert np.abs(net.activity() - ref).max() <= 1e-9
+    # The log activity falls by ln(1/beta) + gamma per cell far from the goal.
+    slope = np.diff(L[0, 100:300])
+    np.testing.assert_allclose(slope, -(math.log(100.0) + 3.0), atol=1e-6)
+
+
+def test_wide_corridor_with_diagonals_matches_high_precision_reference():
+    blocked = np.zeros((3, 220), dtype=bool)
+    blocked[0, 40] = blocked[2, 90] = blocked[1, 150] = True
+    blocked[0, 151] = True  # with (1, 150): only the row-2 way is left there
+    goal = (0, 1)
+    ref = _corridor_reference(blocked, goal)
+    plain, _ = textbook_float64(blocked, goal)
+    assert (plain[:, 120:] == 0).all() and np.isfinite(ref[:, 120:][~blocked[:, 120:]]).all()
+    L = _converged(blocked, goal, tolerance=1e-13).activity()
+    assert np.array_equal(np.isfinite(L), np.isfinite(ref))
+    f = np.isfinite(ref)
+    assert np.abs(L[f] - ref[f]).max() <= 1e-9
+
+
+# -- 2. shunting model: equilibrium residual and negative obstacles ------------------------
+
+
+def _shunting_residual(net, blocked, goal, corner_cutting):
+    """Max relative residual of x_i = B e_i / (A + e_i) over free cells, linear domain."""
+    p = net.params
+    x = np.exp(net.activity())
+    h, w = blocked.shape
+    worst = 0.0
+    for y in range(h):
+        for xx in range(w):
+            if blocked[y, xx]:
+                continue
+            e = p.e_input if (xx, y) == goal else 0.0
+            for dx in (-1, 0, 1):
+                for dy in (-1, 0, 1):
+                    nx, ny = xx + dx, y + dy
+                    if (dx == 0 and dy == 0) or not (0 <= nx < w and 0 <= ny < h):
+                        continue
+                    if dx and dy and not corner_cutting and (blocked[y, nx] or blocked[ny, xx]):
+                        continue
+                    if not blocked[ny, nx]:
+                        e += p.mu / (SQRT2 if dx and dy else 1.0) * x[ny, nx]
+            eq = p.B * e / (p.A + e)
+            if eq == 0.0:
+                assert x[y, xx] == 0.0
+                continue
+            worst = max(worst, abs(x[y, xx] - eq) / eq)
+    return worst
+
+
+@settings(max_examples=20, deadline=None)
+@given(st.integers(3, 18), st.integers(3, 18), st.integers(0, 2**32 - 1), st.booleans())
+def test_shunting_fixed_point_is_equilibrium(h, w, seed, cc):
+    blocked, _, goal = random_map(np.random.default_rng(seed), h, w, 0.25)
+    net = _converged(blocked, goal, model="shunting", corner_cutting=cc)
+    assert _shunting_residual(net, blocked, goal, cc) <= 1e-8
+    v = net.values()
+    assert (v[blocked] < 0).all(), "shunting obstacles must hold negative activity"
+    assert (v[~blocked] >= 0).all()
+    assert v.max() == pytest.approx(v[goal[1], goal[0]])
+    assert 0 < v[goal[1], goal[0]] < net.params.B
+
+
+def test_discrete_values_are_linear_activity_and_obstacles_zero():
+    blocked, _, goal = random_map(np.random.default_rng(3), 12, 12)
+    net = _converged(blocked, goal)
+    v = net.values()
+    assert (v[blocked] == 0).all()
+    np.testing.assert_array_equal(v, np.exp(net.activity()))
+
+
+# -- 3. fast kernels vs the reference step ------------------------------------------------
+
+
+def _kind(net):
+    kind = np.where(net.blocked_now() | net.virtual(), OBSTACLE, FREE).astype(np.uint8)
+    gx, gy = net.goal
+    kind[gy, gx] = GOAL
+    return kind
+
+
+def _reference_converge(L, kind, params, cap=50_000):
+    conn = Connections.build(params)
+    for _ in range(cap):
+        new = reference_step(L, kind, None, conn, params)
+        fin = np.isfinite(new)
+        if np.array_equal(fin, np.isfinite(L)) and (
+            not fin.any() or np.abs(new[fin] - L[fin]).max() < 1e-14
+        ):
+            return new
+        L = new
+    raise AssertionError("the reference iteration did not settle")
+
+
+RADII = [math.sqrt(2.0), 1.0, 2.3]
+
+
+@pytest.mark.parametrize("model", ["discrete", "shunting"])
+@pytest.mark.parametrize("radius", RADII, ids=["r8", "r4", "r2.3"])
+@pytest.mark.parametrize("cc", [False, True], ids=["nocut", "cut"])
+def test_converge_equals_reference_iteration(model, radius, cc):
+    rng = np.random.default_rng(zlib.crc32(repr((model, radius, cc)).encode()))
+    params = Params(model=model, radius=radius, corner_cutting=cc)
+    for _ in range(4):
+        blocked, start, goal = random_map(rng, int(rng.integers(4, 18)), int(rng.integers(4, 18)))
+        net = Network(GridMap.from_array(blocked), goal, start, params)
+        L0, kind = net.activity(), _kind(net)
+        net.converge()
+        ref = _reference_converge(L0, kind, params)
+        got = net.activity()
+        assert np.array_equal(np.isneginf(got), np.isneginf(ref))
+        f = np.isfinite(ref)
+        assert np.abs(got[f] - ref[f]).max() <= 1e-8
+
+
+@pytest.mark.parametrize("model", ["discrete", "shunting"])
+@pytest.mark.parametrize("radius", RADII, ids=["r8", "r4", "r2.3"])
+@pytest.mark.parametrize("tolerance", [1e-15, None], ids=["tol1e-15", "default-tol"])
+def test_step_k_equals_k_reference_steps(model, radius, tolerance):
+    rng = np.random.default_rng(zlib.crc32(repr((model, radius, tolerance)).encode()))
+    extra = {} if tolerance is None else {"tolerance": tolerance}
+    params = Params(model=model, radius=radius, **extra)
+    conn = Connections.build(params)
+    worst = 0.0
+    for _ in range(8):
+        blocked, start, goal = random_map(rng, int(rng.integers(4, 20)), int(rng.integers(4, 20)))
+        net = Network(GridMap.from_array(blocked), goal, start, params)
+        kind = _kind(net)
+        net.step(int(rng.integers(0, 25)))  # from some intermediate state
+        L = net.activity()
+        k = int(rng.integers(1, 25))
+        ran = net.step(k)
+        for _ in range(ran):
+            L = reference_step(L, kind, None, conn, params)
+        got = net.activity()
+        assert np.array_equal(np.isneginf(got), np.isneginf(L))
+        f = np.isfinite(L)
+        if f.any():
+            worst = max(worst, float(np.abs(got[f] - L[f]).max()))
+        if ran < k:  # stationary: one more reference step changes nothing beyond tolerance
+            nxt = reference_step(L, kind, None, conn, params)
+            assert np.array_equal(np.isfinite(nxt), f)
+            assert np.abs(nxt[f] - L[f]).max() <= 10 * params.tolerance + 1e-12
+    # With a negligible tolerance the active-set Jacobi is the synchronous iteration to
+    # rounding. With the default one, cells whose neighbours all changed by less than the
+    # tolerance are not recomputed, so step(k) may lag the reference by about that much.
+    bound = 1e-12 if tolerance is not None else 100 * params.tolerance
+    assert worst <= bound, f"step(k) differs from k reference steps by {worst:.3e}"
+
+
+def test_step_zero_and_negative():
+    net = Network(GridMap.from_rows(["...."]), (0, 0))
+    before = net.activity()
+    assert net.step(0) == 0
+    np.testing.assert_array_equal(net.activity(), before)
+    assert not net.converged
+    from planner_core import PlannerError
+
+    with pytest.raises(PlannerError):
+        net.step(-1)
+    # One step: only the goal has activity (Fig. 2: everything starts at zero).
+    assert net.step(1) == 1
+    L = net.activity()
+    assert L[0, 0] == 0.0 and np.isneginf(L[0, 1:]).all()
+    assert net.step(1) == 1
+    assert net.activity()[0, 1] == pytest.approx(math.log(0.01) - 3.0, abs=1e-12)

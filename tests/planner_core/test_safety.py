@@ -1,0 +1,203 @@
+"""Safety margin (virtual obstacles, Fig. 3), hard and soft modes, and corner cutting."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from oracle import check_path, octile_dijkstra, random_map
+from scipy import ndimage
+
+from planner_core import GridMap, InvalidParameterError, Network, Params, Status
+
+
+def double_u() -> tuple[GridMap, tuple[int, int], tuple[int, int]]:
+    """A 40x40 double-U map like the paper's Fig. 5: S(15, 6) and G(15, 27) are each
+    inside a U whose open side faces away from the other."""
+    b = np.zeros((40, 40), dtype=bool)
+    b[10, 8:23] = True  # U1 around the start, open towards y = 0
+    b[3:11, 8] = True
+    b[3:11, 22] = True
+    b[22, 8:23] = True  # U2 around the goal, open towards y = 39
+    b[22:31, 8] = True
+    b[22:31, 22] = True
+    return GridMap.from_array(b), (15, 6), (15, 27)
+
+
+def band(blocked: np.ndarray, margin: int) -> np.ndarray:
+    """Free cells within Chebyshev distance ``margin`` of a blocked cell."""
+    near = ndimage.binary_dilation(blocked, structure=np.ones((3, 3), bool), iterations=margin)
+    return near & ~blocked
+
+
+def test_margin_increases_clearance_on_double_u():
+    grid, start, goal = double_u()
+    plain = Network(grid, goal, start).plan_path()
+    safe = Network(grid, goal, start, Params(safety_margin=1)).plan_path()
+    for res in (plain, safe):
+        assert res.status == Status.ARRIVED, res.reason
+        check_path(grid.blocked, res.path, start, goal)
+    assert plain.min_clearance is not None and safe.min_clearance is not None
+    assert plain.min_clearance == pytest.approx(1.0)  # margin 0 hugs the U's corners
+    assert safe.min_clearance >= 2.0 - 1e-12
+    assert safe.min_clearance > plain.min_clearance
+    assert safe.mean_clearance > plain.mean_clearance
+    # The margin costs length, never saves it.
+    assert safe.length >= plain.length
+    # No path cell of the safe plan lies in the margin band.
+    b = band(grid.blocked, 1)
+    assert not any(b[y, x] for x, y in safe.path)
+
+
+@pytest.mark.parametrize("margin", [1, 2])
+def test_virtual_is_exactly_the_band_when_start_and_goal_are_clear(margin):
+    grid, start, goal = double_u()
+    net = Network(grid, goal, start, Params(safety_margin=margin))
+    np.testing.assert_array_equal(net.virtual(), band(grid.blocked, margin))
+    assert not net.blocked_now()[net.virtual()].any()  # virtual cells are free cells
+
+
+@pytest.mark.parametrize("mode", ["hard", "soft"])
+def test_virtual_never_covers_vehicle_or_goal(mode):
+    rng = np.random.default_rng(17)
+    for _ in range(25):
+        blocked, start, goal = random_map(rng, int(rng.integers(6, 18)), int(rng.integers(6, 18)))
+        margin = int(rng.integers(1, 3))
+        net = Network(GridMap.from_array(blocked), goal, start,
+                      Params(safety_margin=margin, safety_mode=mode))  # fmt: skip
+        v = net.virtual()
+        assert not v[start[1], start[0]] and not v[goal[1], goal[0]]
+        assert not (v & ~band(blocked, margin)).any(), "virtual cells outside the band"
+        for _ in range(30):
+            (r,) = net.advance(1, now=0.0)
+            v = net.virtual()
+            x, y = r.position
+            assert not v[y, x] and not v[goal[1], goal[0]]
+            assert not blocked[y, x]
+            if r.status in (Status.ARRIVED, Status.UNREACHABLE):
+                break
+
+
+def test_vehicle_starting_inside_margin_next_to_a_wall():
+    """Minimal case: a wall at x = 0, the vehicle at (1, 3) inside a 2-cell margin."""
+    b = np.zeros((7, 7), dtype=bool)
+    b[:, 0] = True
+    grid = GridMap.from_array(b)
+    for start in [(1, 3), (1, 0), (2, 5)]:
+        res = Network(grid, (6, 3), start, Params(safety_margin=2)).plan_path()
+        assert res.status == Status.ARRIVED, (start, res.status, res.reason)
+        check_path(b, res.path, start, (6, 3))
+
+
+def test_vehicle_starting_inside_margin_leaves_and_arrives():
+    grid, _, goal = double_u()
+    start = (9, 5)  # right next to U1's left leg: deep inside a margin of 2
+    assert band(grid.blocked, 2)[start[1], start[0]]
+    net = Network(grid, goal, start, Params(safety_margin=2))
+    assert not net.virtual()[start[1], start[0]]
+    res = net.plan_path()
+    assert res.status == Status.ARRIVED, res.reason
+    check_path(grid.blocked, res.path, start, goal)
+    # Driving it: every position is free, and once out of the band it stays out.
+    b = band(grid.blocked, 2)
+    left = False
+    for _ in range(400):
+        (r,) = net.advance(1, now=0.0)
+        x, y = r.position
+        assert not grid.blocked[y, x]
+        if not b[y, x]:
+            left = True
+        elif left:
+            raise AssertionError(f"re-entered the margin band at {(x, y)}")
+        if r.status == Status.ARRIVED:
+            break
+    assert net.position == goal and left
+
+
+def door_map(door: int) -> tuple[GridMap, tuple[int, int], tuple[int, int]]:
+    """A 20x12 room split by a wall at y = 6 with one door ``door`` cells wide."""
+    b = np.zeros((12, 20), dtype=bool)
+    b[6, :] = True
+    b[6, 9 : 9 + door] = False
+    return GridMap.from_array(b), (10, 1), (10, 10)
+
+
+@pytest.mark.parametrize("door", [1, 2])
+def test_door_narrower_than_margin(door):
+    grid, start, goal = door_map(door)
+    base = Network(grid, goal, start).plan_path()
+    assert base.status == Status.ARRIVED
+    hard = Network(grid, goal, start, Params(safety_margin=1)).plan_path()
+    assert hard.status == Status.UNREACHABLE
+    assert hard.path == [start]
+    assert hard.reason is not None and "margin" in hard.reason
+    soft = Network(grid, goal, start, Params(safety_margin=1, safety_mode="soft")).plan_path()
+    assert soft.status == Status.ARRIVED, soft.reason
+    check_path(grid.blocked, soft.path, start, goal)
+    assert any(y == 6 for _, y in soft.path)  # through the door
+
+
+def test_door_as_wide_as_needed_stays_open_in_hard_mode():
+    grid, start, goal = door_map(3)  # the middle door cell is 2 cells from the jambs
+    res = Network(grid, goal, start, Params(safety_margin=1)).plan_path()
+    assert res.status == Status.ARRIVED
+    assert (10, 6) in res.path
+    assert res.min_clearance >= 2.0 - 1e-12
+
+
+def l_corridor() -> tuple[GridMap, tuple[int, int], tuple[int, int]]:
+    """A 9-cell-wide L-shaped corridor; the shortest path cuts its inner corner."""
+    b = np.ones((30, 30), dtype=bool)
+    b[3:27, 3:12] = False  # vertical leg
+    b[18:27, 3:27] = False  # horizontal leg
+    return GridMap.from_array(b), (7, 4), (25, 22)
+
+
+def test_soft_margin_keeps_to_the_middle_of_a_wide_corridor():
+    grid, start, goal = l_corridor()
+    plain = Network(grid, goal, start).plan_path()
+    soft = Network(grid, goal, start, Params(safety_margin=3, safety_mode="soft")).plan_path()
+    for res in (plain, soft):
+        assert res.status == Status.ARRIVED, res.reason
+        check_path(grid.blocked, res.path, start, goal)
+    assert plain.min_clearance == pytest.approx(1.0)
+    assert soft.mean_clearance > plain.mean_clearance + 0.5
+    assert soft.min_clearance > plain.min_clearance
+    # Soft mode never blocks a cell: no virtual obstacles are reported as blocked.
+    net = Network(grid, goal, start, Params(safety_margin=3, safety_mode="soft"))
+    assert not net.blocked_now()[~grid.blocked].any()
+
+
+def test_corner_cutting_allows_diagonal_past_blocked_corner():
+    grid = GridMap.from_rows([".#", ".."])
+    strict = Network(grid, (1, 1), (0, 0)).plan_path()
+    assert strict.path == [(0, 0), (0, 1), (1, 1)] and strict.length == 2
+    cut = Network(grid, (1, 1), (0, 0), Params(corner_cutting=True)).plan_path()
+    assert cut.path == [(0, 0), (1, 1)]
+    assert cut.length == pytest.approx(math.sqrt(2))
+    # And on random maps the corner-cutting plan is never longer than the oracle allows.
+    rng = np.random.default_rng(3)
+    for _ in range(10):
+        blocked, start, goal = random_map(rng, 12, 12, 0.35)
+        d = octile_dijkstra(blocked, goal, corner_cutting=True)[start[1], start[0]]
+        res = Network(GridMap.from_array(blocked), goal, start,
+                      Params(corner_cutting=True)).plan_path()  # fmt: skip
+        if np.isfinite(d):
+            check_path(blocked, res.path, start, goal, corner_cutting=True)
+        else:
+            assert res.status == Status.UNREACHABLE
+
+
+def test_metre_margin_needs_a_resolution():
+    grid, start, goal = double_u()
+    with pytest.raises(InvalidParameterError) as exc:
+        Network(grid, goal, start, Params(robot_radius=0.5))
+    assert exc.value.field == "robot_radius"
+    # With a 0.25 m resolution, robot_radius 0.5 m = 2 cells (Euclidean).
+    metric = GridMap.from_array(grid.blocked, resolution=0.25)
+    net = Network(metric, goal, start, Params(robot_radius=0.5))
+    res = net.plan_path()
+    assert res.status == Status.ARRIVED
+    assert res.length_m == pytest.approx(res.length * 0.25)
+    assert res.min_clearance > 2.0

@@ -1,0 +1,202 @@
+"""Network.to_bytes / from_bytes: exact round trips and rejection of bad data."""
+
+from __future__ import annotations
+
+import json
+import struct
+import subprocess
+import sys
+import textwrap
+import zlib
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from oracle import random_map
+from test_dynamic import OPS, PARAMS, apply_ops
+
+from planner_core import GridMap, Network, Params, PlannerError, StateFormatError
+
+ROOT = Path(__file__).resolve().parents[2]
+
+EXTRA_OPS = st.lists(
+    st.one_of(
+        st.tuples(st.just("step"), st.integers(0, 6)),
+        st.tuples(st.just("advance"), st.integers(1, 3)),
+        st.tuples(st.just("tick"), st.floats(0.1, 3.0)),
+    ),
+    max_size=4,
+)
+
+
+def _apply_with_steps(net: Network, ops, now: float) -> float:
+    for op in ops:
+        if op[0] == "step":
+            net.step(op[1])
+        else:
+            now = apply_ops(net, [op], now)
+    return now
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    st.integers(0, 2**32 - 1), st.sampled_from(range(len(PARAMS))), OPS, EXTRA_OPS,
+    st.integers(1, 4), st.booleans(),
+)  # fmt: skip
+def test_round_trip_is_exact_and_continues_identically(seed, pi, ops, extra, moves, with_map):
+    rng = np.random.default_rng(seed)
+    blocked, start, goal = random_map(rng, int(rng.integers(4, 14)), int(rng.integers(4, 14)), 0.2)
+    grid = GridMap.from_array(blocked)
+    net = Network(grid, goal, start, PARAMS[pi])
+    now = apply_ops(net, ops)
+    now = _apply_with_steps(net, extra, now)
+    data = net.to_bytes(include_map=with_map)
+    assert data == net.to_bytes(include_map=with_map)  # to_bytes does not change the state
+    copy = Network.from_bytes(data, None if with_map else grid)
+    assert copy.to_bytes(include_map=with_map) == data
+    assert copy.goal == net.goal and copy.position == net.position
+    assert copy.iteration == net.iteration and copy.converged == net.converged
+    assert dict(copy.obstacles) == dict(net.obstacles)
+    assert copy.params == net.params and copy.grid == net.grid
+    np.testing.assert_array_equal(copy.activity(), net.activity())
+    np.testing.assert_array_equal(copy.blocked_now(), net.blocked_now())
+    np.testing.assert_array_equal(copy.virtual(), net.virtual())
+    # The two continue identically: moves, TTL expiry, landscape and state bytes.
+    t = now + 0.7
+    assert copy.advance(moves, now=t) == net.advance(moves, now=t)
+    assert copy.step(3) == net.step(3)
+    np.testing.assert_array_equal(copy.activity(), net.activity())
+    assert copy.plan_path() == net.plan_path()
+    assert copy.to_bytes() == net.to_bytes()
+
+
+def _sample_state() -> tuple[Network, bytes]:
+    grid = GridMap.from_rows(["......", ".##...", "......", "...#.."])
+    net = Network(grid, (5, 3), (0, 0), Params(safety_margin=1))
+    net.upsert_obstacle("car", [(4, 0), (4, 1)], ttl=3.0, now=10.0)
+    net.advance(2, now=10.5)
+    return net, net.to_bytes()
+
+
+def test_truncated_or_corrupt_bytes_raise_state_format_error():
+    _, data = _sample_state()
+    bad = [
+        b"", b"TMP", data[:6], data[:-1], data[: len(data) // 2], b"XXXX" + data[4:],
+        data[:4] + struct.pack("<H", 99) + data[6:], "not bytes", None,
+    ]  # fmt: skip
+    rng = np.random.default_rng(0)
+    for _ in range(40):  # random single-byte corruption of the compressed body
+        i = int(rng.integers(6, len(data)))
+        b = bytearray(data)
+        b[i] ^= int(rng.integers(1, 256))
+        bad.append(bytes(b))
+    for blob in bad:
+        with pytest.raises(StateFormatError):
+            Network.from_bytes(blob)  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("cut", [4, 5])
+def test_magic_without_version_raises_state_format_error(cut):
+    """b"TMPN" (or one more byte) and nothing else: the version field is missing."""
+    _, data = _sample_state()
+    with pytest.raises(StateFormatError):
+        Network.from_bytes(data[:cut])
+
+
+def test_trailing_garbage_after_the_stream_is_rejected():
+    _, data = _sample_state()
+    with pytest.raises(StateFormatError):
+        Network.from_bytes(data + b"x")
+
+
+def _rewrite(data: bytes, edit) -> bytes:
+    """Decode the documented layout, let ``edit`` change (header, body), encode again."""
+    payload = zlib.decompress(data[6:])
+    (n,) = struct.unpack("<I", payload[:4])
+    header = json.loads(payload[4 : 4 + n])
+    header, body = edit(header, payload[4 + n :])
+    head = json.dumps(header).encode()
+    return data[:6] + zlib.compress(struct.pack("<I", len(head)) + head + body)
+
+
+def test_well_formed_but_inconsistent_states_are_rejected():
+    _, data = _sample_state()
+    assert Network.from_bytes(_rewrite(data, lambda h, b: (h, b))).to_bytes() == data
+
+    def drop(key):
+        return lambda h, b: ({k: v for k, v in h.items() if k != key}, b)
+
+    for edit in (drop("goal"), drop("map"), drop("params"),
+                 lambda h, b: ({**h, "map": {**h["map"], "width": 7}}, b),
+                 lambda h, b: (h, b[:-3])):  # fmt: skip
+        with pytest.raises(StateFormatError):
+            Network.from_bytes(_rewrite(data, edit))
+    # Semantically impossible values must at least be refused with a planner error.
+    for edit in (lambda h, b: ({**h, "goal": [99, 99]}, b),
+                 lambda h, b: ({**h, "obstacles": [["x", [[99, 0]], None]]}, b),
+                 lambda h, b: ({**h, "params": {**h["params"], "beta": -1}}, b)):  # fmt: skip
+        with pytest.raises(PlannerError):
+            Network.from_bytes(_rewrite(data, edit))
+
+
+def test_out_of_range_pending_cells_are_rejected_not_crashing():
+    """A state whose pending cell indices lie outside the map must raise StateFormatError.
+
+    Run in a subprocess: the compiled kernels do not bounds-check, so accepting such a state
+    crashes the interpreter (SIGSEGV) on the next converge.
+    """
+    code = textwrap.dedent(
+        """
+        import json, struct, zlib
+        import numpy as np
+        from planner_core import GridMap, Network, StateFormatError
+        net = Network(GridMap.from_rows(["....", "...."]), (3, 1), (0, 0))
+        data = net.to_bytes()
+        payload = zlib.decompress(data[6:])
+        (n,) = struct.unpack("<I", payload[:4])
+        header = json.loads(payload[4 : 4 + n])
+        body, off, out = payload[4 + n :], 0, b""
+        for entry in header["arrays"]:
+            name, dt, shape = entry
+            size = int(np.prod(shape)) * np.dtype(dt).itemsize
+            chunk = body[off : off + size]
+            if name == "pending":
+                chunk = np.array([10**7], np.int64).tobytes()
+                entry[2] = [1]
+            out += chunk
+            off += size
+        head = json.dumps(header).encode()
+        bad = data[:6] + zlib.compress(struct.pack("<I", len(head)) + head + out)
+        try:
+            copy = Network.from_bytes(bad)
+        except StateFormatError:
+            print("rejected")
+        else:
+            copy.converge()
+            print("accepted")
+        """
+    )
+    proc = subprocess.run(
+        [sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120
+    )
+    assert proc.returncode == 0, f"crashed with return code {proc.returncode}: {proc.stderr[-500:]}"
+    assert proc.stdout.strip() == "rejected"
+
+
+def test_wrong_or_missing_grid_raises_state_format_error():
+    net, _ = _sample_state()
+    data = net.to_bytes(include_map=False)
+    with pytest.raises(StateFormatError):
+        Network.from_bytes(data)  # no map in the state and none given
+    other = GridMap.from_rows(["......", ".#....", "......", "...#.."])
+    with pytest.raises(StateFormatError):
+        Network.from_bytes(data, other)
+    with pytest.raises(StateFormatError):
+        Network.from_bytes(net.to_bytes(), other)  # a map inside, but not this one
+    shifted = GridMap.from_array(net.grid.blocked, resolution=0.5)  # same cells, other metadata
+    with pytest.raises(StateFormatError):
+        Network.from_bytes(data, shifted)
+    ok = Network.from_bytes(data, GridMap.from_rows(net.grid.to_rows()))
+    assert ok.to_bytes(include_map=False) == data
