@@ -37,13 +37,21 @@ def unpack(data: bytes) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     """Inverse of :func:`pack`; raises StateFormatError on anything it cannot read."""
     if not isinstance(data, (bytes, bytearray, memoryview)) or bytes(data[:4]) != MAGIC:
         raise StateFormatError("not a network state (bad magic)", field="state", value=None)
+    if len(data) < 6:
+        raise StateFormatError(
+            "network state truncated before its version", field="state", value=None
+        )
     (version,) = struct.unpack("<H", bytes(data[4:6]))
     if version != VERSION:
         raise StateFormatError(
             f"state format version {version} is not supported", field="version", value=version
         )
     try:
-        payload = zlib.decompress(bytes(data[6:]))
+        stream = zlib.decompressobj()
+        payload = stream.decompress(bytes(data[6:]))
+        # zlib stops at the end of its stream: anything after it is not ours.
+        if not stream.eof or stream.unused_data:
+            raise ValueError("truncated or trailing bytes around the compressed stream")
         (n,) = struct.unpack("<I", payload[:4])
         header = json.loads(payload[4 : 4 + n])
         offset = 4 + n

@@ -122,6 +122,7 @@ def escape_path(
     if not in_band[sy, sx]:
         return []
     h, w = blocked.shape
+    corner = blocked | in_band
     parent: dict[Cell, Cell | None] = {start: None}
     queue = deque([start])
     while queue:
@@ -133,7 +134,9 @@ def escape_path(
                     continue
                 if blocked[ny, nx] or (nx, ny) in parent:
                     continue
-                if dx and dy and not corner_cutting and (blocked[cy, nx] or blocked[ny, cx]):
+                # Moves refuse a diagonal past a virtual obstacle, so the way out may only
+                # take one between cells that stay free.
+                if dx and dy and not corner_cutting and (corner[cy, nx] or corner[ny, cx]):
                     continue
                 parent[(nx, ny)] = (cx, cy)
                 if not in_band[ny, nx]:

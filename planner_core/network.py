@@ -200,7 +200,10 @@ class Network:
         if self._depth is None:
             return np.zeros(self._real.shape, dtype=bool)
         band = (self._depth > 0) & ~self._real
-        for x, y in self._exempt:
+        keep = set(self._exempt) | {self._goal}
+        if self._position is not None:
+            keep.add(self._position)
+        for x, y in keep:
             band[y, x] = False
         return np.asarray(band, dtype=bool)
 
@@ -541,6 +544,11 @@ class Network:
             net._heading = None if heading is None else (int(heading[0]), int(heading[1]))
             net._iteration = int(header["iteration"])
             pending = arrays["pending"].astype(np.int64)
+            # The kernels index with these unchecked: refuse any outside the map.
+            if pending.size and (pending.min() < 0 or pending.max() >= h * w):
+                raise StateFormatError(
+                    "pending cells outside the map", field="pending", value=int(pending.max())
+                )
             net._pending = [pending] if pending.size else []
         except (KeyError, TypeError, ValueError, IndexError) as exc:
             if isinstance(exc, PlannerError):

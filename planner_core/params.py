@@ -84,7 +84,7 @@ class Params:
     corner_cutting: bool = False
     turn_tolerance: float = 1e-6
     soft_attenuation: float | None = None
-    tolerance: float = 1e-10
+    tolerance: float = 1e-12
     max_iterations: int = 1_000_000
 
     def __post_init__(self) -> None:
