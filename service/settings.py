@@ -9,7 +9,7 @@ from pydantic_settings import BaseSettings, SettingsConfigDict
 
 __all__ = ["Settings"]
 
-_SCHEMES = ("memory://",)
+_SCHEMES = ("memory://", "redis://", "rediss://")
 
 
 class Settings(BaseSettings):

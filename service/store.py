@@ -16,8 +16,8 @@ from __future__ import annotations
 import abc
 import asyncio
 import contextlib
+import secrets
 import time
-import uuid
 from collections.abc import AsyncIterator, Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Literal, TypeVar
@@ -34,9 +34,8 @@ from .errors import (
 )
 
 if TYPE_CHECKING:
-    from planner_core.network import Network
-
     from planner_core.grid import GridMap
+    from planner_core.network import Network
 
 __all__ = [
     "MapRecord",
@@ -52,7 +51,8 @@ EventKind = Literal["created", "obstacles", "goal", "step", "deleted", "expired"
 
 
 def new_id() -> str:
-    return uuid.uuid4().hex
+    # 128 random bits: ids are unguessable (uuid4 carries only 122).
+    return secrets.token_hex(16)
 
 
 @dataclass
@@ -334,9 +334,15 @@ def _offer(q: asyncio.Queue[SessionEvent | None], item: SessionEvent | None) -> 
 def open_store(
     url: str, *, max_sessions: int, max_maps: int, session_ttl_s: float
 ) -> SessionStore:
-    """The store named by ``url`` (``memory://``)."""
+    """The store named by ``url`` (``memory://`` or ``redis://``)."""
     if url.startswith("memory://"):
         return MemoryStore(
             max_sessions=max_sessions, max_maps=max_maps, session_ttl_s=session_ttl_s
+        )
+    if url.startswith(("redis://", "rediss://")):
+        from .redis_store import RedisStore
+
+        return RedisStore.from_url(
+            url, max_sessions=max_sessions, max_maps=max_maps, session_ttl_s=session_ttl_s
         )
     raise ValueError(f"unsupported store_url {url!r}")
