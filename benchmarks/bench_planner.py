@@ -53,6 +53,9 @@ from planner_core.landscape import reference_step  # noqa: E402
 
 Cell = tuple[int, int]
 STEP_K = 50
+# Gauss-Seidel passes allowed to any one converge (a healthy converge needs < 10). A pass
+# cap, not a time budget: with time_budget planner_core switches to 500k-update chunks.
+MAX_PASSES = 150
 SQRT2 = math.sqrt(2.0)
 
 
@@ -120,6 +123,7 @@ def workspace_bytes(net: Network) -> int:
 def converge_peaks(grid: GridMap, goal: Cell, start: Cell) -> tuple[float, float]:
     """(peak RSS growth, tracemalloc peak) in bytes during one converge from scratch.
 
+    Each converge is capped at MAX_PASSES // 5 passes (the workspace is allocated first).
     RSS: VmHWM is reset (/proc/self/clear_refs) after construction, so the figure is the
     high-water mark during converge minus the RSS before it. tracemalloc sees numpy
     allocations (the workspace) but not numba's internal ones (leftover arrays).
@@ -129,14 +133,14 @@ def converge_peaks(grid: GridMap, goal: Cell, start: Cell) -> tuple[float, float
     rss0 = _status_kb("VmRSS")
     rss_peak = float("nan")
     if rss0 is not None and _reset_hwm():
-        net.converge()
+        net.converge(max_iterations=MAX_PASSES // 5)
         hwm = _status_kb("VmHWM")
         if hwm is not None:
             rss_peak = float(max(0, hwm - rss0) * 1024)
     net = Network(grid, goal, start)
     gc.collect()
     tracemalloc.start()
-    net.converge()
+    net.converge(max_iterations=MAX_PASSES // 5)
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
     return rss_peak, float(peak)
@@ -250,23 +254,27 @@ def bench_map(name: str, blocked: np.ndarray, start: Cell, goal: Cell, repeats: 
         t0 = time.perf_counter()
         net = Network(grid, goal, start)
         t1 = time.perf_counter()
-        res = net.converge()
+        res = net.converge(max_iterations=MAX_PASSES)
         t2 = time.perf_counter()
-        pres = net.plan_path()
+        left = None if res.converged else 0.0  # else roll out on what was reached
+        pres = net.plan_path(time_budget=left)
         t3 = time.perf_counter()
-        net.plan_path()
+        net.plan_path(time_budget=left)
         t4 = time.perf_counter()
         ctor_t.append(t1 - t0)
         conv_t.append(res.seconds)
         path_t.append(t3 - t2)
         path2_t.append(t4 - t3)
         cold_t.append(t3 - t0)
+        if not res.converged:
+            break  # one bounded attempt is enough to report it
     assert net is not None and res is not None and pres is not None
     reached = int(np.isfinite(net._L).sum())
     r.update(
         ctor=med(ctor_t), conv=med(conv_t), path=med(path_t), path2=med(path2_t),
         cold=med(cold_t), its=res.iterations, updates=res.updates, reached=reached,
         status=str(pres.status), plen=pres.length, plen_cells=len(pres.path),
+        converged=res.converged,
     )  # fmt: skip
     log(f"[{name}] converge {r['conv']:.3f}s its={res.iterations} path={pres.status}")
 
@@ -283,24 +291,26 @@ def bench_map(name: str, blocked: np.ndarray, start: Cell, goal: Cell, repeats: 
     r["tm_b"] = tm / n
 
     # replanning after moving one obstacle on the path
-    a, b = replan_cells(net, pres.path)
-    re1, re2, st1, st2 = [], [], "", ""
-    for _ in range(reps):
+    a, b = replan_cells(net, pres.path) if len(pres.path) > 3 else ((0, 0), (0, 0))
+    re1, re2, st1, st2 = [float("nan")], [float("nan")], "not run", "not converged"
+    for _ in range(reps if res.converged else 0):
+        if st1 == "not run":
+            re1, re2 = [], []
         net.upsert_obstacle("o", [a])
         t0 = time.perf_counter()
-        net.converge()
+        net.converge(max_iterations=MAX_PASSES)
         p1 = net.plan_path()
         t1 = time.perf_counter()
         net.upsert_obstacle("o", [b])
         t2 = time.perf_counter()
-        net.converge()
+        net.converge(max_iterations=MAX_PASSES)
         p2 = net.plan_path()
         t3 = time.perf_counter()
         re1.append(t1 - t0)
         re2.append(t3 - t2)
         st1, st2 = str(p1.status), str(p2.status)
         net.remove_obstacle("o")
-        net.converge()
+        net.converge(max_iterations=MAX_PASSES)
     r.update(re1=med(re1), re2=med(re2), re_status=f"{st1}/{st2}")
 
     # peers
@@ -334,6 +344,9 @@ def table(results: list[dict]) -> str:
     def opt(key: str, f: Callable[[float], str]) -> Callable[[dict], str]:
         return lambda r: f(r[key]) if key in r else "-"
 
+    def gt(r: dict) -> str:
+        return "" if r["converged"] else "> "
+
     def pair(a: str, b: str) -> Callable[[dict], str]:
         return lambda r: f"{ms(r[a])} / {ms(r[b])}"
 
@@ -345,14 +358,16 @@ def table(results: list[dict]) -> str:
         row(f"step: ms per sync iteration (fresh, k={STEP_K})", lambda r: ms(r["step"])),
         row("reference_step: ms per full-grid call", opt("ref", ms)),
         row("converge: iterations (GS passes)", lambda r: str(r["its"])),
-        row("converge from scratch: ms", lambda r: ms(r["conv"])),
+        row("converge from scratch: ms",
+            lambda r: ms(r["conv"]) if r["converged"] else f"NOT converged in {ms(r['conv'])}"),
         row("updates per reached cell", lambda r: f"{r['updates'] / max(1, r['reached']):.2f}"),
         row("plan_path on converged net: ms (1st / 2nd call)", pair("path", "path2")),
         row("cold: construct+converge+path ms", lambda r: ms(r["cold"])),
         row("replan, obstacle on path: ms (move 1 / move 2)", pair("re1", "re2")),
         row("replan path status", lambda r: r["re_status"]),
         row("converge-from-scratch / replan (move 1 / 2)",
-            lambda r: f"{r['conv'] / r['re1']:.1f}x / {r['conv'] / r['re2']:.1f}x"),
+            lambda r: f"{r['conv'] / r['re1']:.1f}x / {r['conv'] / r['re2']:.1f}x"
+            if r["converged"] else "-"),
         row("state bytes/cell (persistent arrays)", lambda r: f"{r['state_b']:.1f}"),
         row("workspace bytes/cell (net._ws)", lambda r: f"{r['ws_b']:.1f}"),
         row("converge peak bytes/cell: RSS growth / tracemalloc",
@@ -362,8 +377,9 @@ def table(results: list[dict]) -> str:
             lambda r: f"{ms(r['dij'])} ({ms(r['csr_build'])})"),
         row("pyastar2d astar_path ms", lambda r: ms(r["astar"])),
         row("**planner (converge+path) / MCP**",
-            lambda r: f"**{(r['conv'] + r['path']) / r['mcp']:.2f}**"),
-        row("planner cold / MCP", lambda r: f"{r['cold'] / r['mcp']:.2f}"),
+            lambda r: f"**{gt(r)}{(r['conv'] + r['path']) / r['mcp']:.2f}**"),
+        row("planner cold / MCP",
+            lambda r: f"{gt(r)}{r['cold'] / r['mcp']:.2f}"),
         row("path length octile: planner", lambda r: f"{r['plen']:.1f} ({r['status']})"),
         row("  MCP (corner cut) / Dijkstra (no cut, optimum) / A* (cut, Chebyshev)",
             lambda r: f"{r['mcp_len']:.1f} / {r['dij_len']:.1f} / {r['astar_len']:.1f}"),
@@ -411,7 +427,10 @@ def main(argv: list[str] | None = None) -> int:
                          "and 3 above 2M cells)")  # fmt: skip
     ap.add_argument("--quick", action="store_true",
                     help="40,256,1024,maze511 with 3 repeats (under ~2 minutes)")  # fmt: skip
+    ap.add_argument("--max-passes", type=int, default=MAX_PASSES,
+                    help=f"pass cap per converge call (default {MAX_PASSES})")  # fmt: skip
     args = ap.parse_args(argv)
+    globals()["MAX_PASSES"] = args.max_passes
     if args.quick:
         sizes = args.sizes or "40,256,1024,maze511"
         repeats = args.repeats or 3
