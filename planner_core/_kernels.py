@@ -291,7 +291,8 @@ def solve(
     """Bring the landscape to its fixed point after the inputs of ``seeds`` changed.
 
     Returns ``(passes, updates, leftover)``. ``leftover`` is empty when the fixed point was
-    reached; otherwise (``max_updates`` cell updates spent) it lists the cells from which a
+    reached; otherwise (``max_updates`` cell updates spent, checked after the ordered pass
+    and between refinement passes) it lists the cells from which a
     later call must continue. The workspace arrays (``flags`` zero, ``pos`` -1) are left as
     they were found.
     """
@@ -379,12 +380,12 @@ def solve(
                 flags[j] |= ACTIVE
             else:
                 n = _push(hkey, hid, pos, n, v + clw[kk], j)
-        if updates >= max_updates:
-            break
     # Phase 2: Gauss-Seidel passes in that order over the cells still changing.
     passes = 1
     pending = True
-    while n == 0 and pending and updates < max_updates:
+    # The budget is checked only between passes: a run stopped inside phase 1 would hand
+    # back every cell it had reached, and the next run would spend its budget redoing them.
+    while pending and updates < max_updates:
         pending = False
         t = 0
         while t < norder:

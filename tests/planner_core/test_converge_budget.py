@@ -1,0 +1,47 @@
+"""converge() with a time budget: it works in chunks, and each chunk must make progress."""
+
+import numpy as np
+import pytest
+
+import planner_core.network as network_module
+from planner_core import GridMap, Network
+
+
+def _random_map(n, seed):
+    rng = np.random.default_rng(seed)
+    blocked = rng.random((n, n)) < 0.2
+    blocked[:2, :2] = blocked[-2:, -2:] = False
+    return GridMap.from_array(blocked)
+
+
+def test_budgeted_converge_in_small_chunks_reaches_the_same_fixed_point(monkeypatch):
+    # Regression: a chunk that ended inside the first ordered pass handed back every cell
+    # reached so far; each following chunk redid them and never got further.
+    grid = _random_map(120, seed=3)
+    free = Network(grid, goal=(119, 119), start=(0, 0))
+    free.converge()
+    monkeypatch.setattr(network_module, "_BUDGET_CHUNK", 1000)
+    chunked = Network(grid, goal=(119, 119), start=(0, 0))
+    result = chunked.converge(time_budget=30.0, max_iterations=2000)
+    assert result.converged
+    a, b = free.activity(), chunked.activity()
+    assert np.array_equal(np.isfinite(a), np.isfinite(b))
+    fin = np.isfinite(a)
+    assert np.abs(a[fin] - b[fin]).max() < 1e-8
+
+
+@pytest.mark.parametrize("budget", [0.0, 1e-4])
+def test_spent_budget_returns_unconverged_and_resumes(budget):
+    grid = _random_map(200, seed=4)
+    net = Network(grid, goal=(199, 199), start=(0, 0))
+    first = net.converge(time_budget=budget)
+    # One ordered pass always completes, so the vehicle already has a gradient.
+    assert first.iterations >= 1
+    rest = net.converge()
+    assert rest.converged and net.converged
+    reference = Network(grid, goal=(199, 199), start=(0, 0))
+    reference.converge()
+    a, b = reference.activity(), net.activity()
+    fin = np.isfinite(a)
+    assert np.array_equal(fin, np.isfinite(b))
+    assert np.abs(a[fin] - b[fin]).max() < 1e-8
