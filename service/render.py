@@ -18,6 +18,12 @@ _RAMP = np.array(
      [244, 136, 73], [254, 188, 43], [240, 249, 33]],
     dtype=np.float64,
 )
+# The ramp sampled at 256 levels: the colours heatmap_png looks up.
+_LUT = np.stack(
+    [np.interp(np.linspace(0, len(_RAMP) - 1, 256), np.arange(len(_RAMP)), _RAMP[:, k])
+     for k in range(3)],
+    axis=1,
+).astype(np.uint8)
 _ZERO = (0, 0, 0)          # activity exactly 0 (-inf in log units)
 _STATIC = (40, 40, 40)     # map obstacles
 _DYNAMIC = (220, 30, 30)   # moving obstacles
@@ -50,17 +56,17 @@ def heatmap_png(
 ) -> bytes:
     """An RGB PNG, row y = 0 at the top, each cell a square of up to 16 pixels."""
     h, w = log_activity.shape
-    rgb = np.zeros((h, w, 3), dtype=np.uint8)
+    # Quantise to 256 levels and look the colours up: one take() instead of a per-cell blend.
     finite = np.isfinite(log_activity)
+    level = np.full((h, w), 255, dtype=np.uint8)
     if finite.any():
         lo, hi = float(log_activity[finite].min()), float(log_activity[finite].max())
-        t = np.zeros_like(log_activity)
-        t[finite] = (log_activity[finite] - lo) / (hi - lo) if hi > lo else 1.0
-        pos = t * (len(_RAMP) - 1)
-        i0 = np.clip(np.floor(pos).astype(np.int64), 0, len(_RAMP) - 2)
-        frac = (pos - i0)[..., None]
-        colour = _RAMP[i0] * (1 - frac) + _RAMP[i0 + 1] * frac
-        rgb[finite] = colour[finite].astype(np.uint8)
+        if hi > lo:
+            t = np.where(finite, log_activity, lo)
+            t -= lo
+            t *= 255.0 / (hi - lo)
+            level = t.astype(np.uint8)
+    rgb = _LUT.take(level, axis=0)
     rgb[~finite] = _ZERO
     rgb[virtual & ~blocked] = _VIRTUAL
     rgb[blocked] = _STATIC
@@ -85,6 +91,6 @@ def _png(rgb: npt.NDArray[np.uint8]) -> bytes:
     return (
         b"\x89PNG\r\n\x1a\n"
         + chunk(b"IHDR", header)
-        + chunk(b"IDAT", zlib.compress(raw.tobytes(), 6))
+        + chunk(b"IDAT", zlib.compress(raw.tobytes(), 1))  # level 6: 5x the time, ~same size
         + chunk(b"IEND", b"")
     )
