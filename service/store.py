@@ -199,7 +199,8 @@ class MemoryStore(SessionStore):
     async def delete_map(self, tenant: str, map_id: str) -> None:
         rec = await self.get_map(tenant, map_id)
         users = await self.map_usage(tenant, map_id)
-        if users or rec.owner_session is not None:
+        owner_lives = rec.owner_session is not None and rec.owner_session in self._sessions
+        if users or owner_lives:  # an inline map outlives no session (a failed create's)
             raise MapInUse(f"map {map_id!r} is used by {max(users, 1)} session(s)")
         del self._maps[map_id]
 

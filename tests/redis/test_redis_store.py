@@ -14,7 +14,14 @@ from hypothesis import strategies as st
 
 from planner_core.grid import GridMap
 from planner_core.network import Network
-from service.errors import MapInUse, MapNotFound, SessionNotFound, TooManyMaps, VersionConflict
+from service.errors import (
+    MapInUse,
+    MapNotFound,
+    SessionNotFound,
+    TooManyMaps,
+    TooManySessions,
+    VersionConflict,
+)
 from service.redis_store import (
     RedisStore,
     StoreUnavailableError,
@@ -23,7 +30,7 @@ from service.redis_store import (
     encode_grid,
     encode_session,
 )
-from service.store import SessionEvent, SessionState, new_id
+from service.store import MemoryStore, SessionEvent, SessionState, new_id
 
 RedisServer = Any  # the conftest fixture type
 
@@ -186,6 +193,51 @@ def test_map_limit_and_inline_maps(redis_server: RedisServer) -> None:
             await a.get_map("t", inline.id)
 
     run(with_stores(redis_server, 1, body, max_maps=1))
+
+
+@pytest.mark.parametrize("kind", ["memory", pytest.param("redis", marks=pytest.mark.redis)])
+def test_an_orphaned_inline_map_can_be_deleted(kind: str, request: pytest.FixtureRequest) -> None:
+    """create_session's rollback: the session never got stored, so its map is not in use."""
+
+    async def body() -> None:
+        kw: dict[str, Any] = {"max_sessions": 10, "max_maps": 10, "session_ttl_s": 60.0}
+        store = (
+            MemoryStore(**kw) if kind == "memory"
+            else make_store(request.getfixturevalue("redis_server"), **kw)
+        )  # fmt: skip
+        try:
+            rec = await store.put_map("t", GridMap.from_rows(ROWS), owner_session=new_id())
+            await store.delete_map("t", rec.id)
+            with pytest.raises(MapNotFound):
+                await store.get_map("t", rec.id)
+        finally:
+            await store.close()
+
+    run(body())
+
+
+def test_a_failed_create_reports_its_own_error(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A store refusing the session (a limit hit in a race) is reported as such, not as
+    MapInUse from the rollback, and the inline map is freed."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=".*httpx2.*")
+        from fastapi.testclient import TestClient
+
+    from service.app import create_app
+    from service.settings import Settings
+
+    with TestClient(create_app(Settings())) as c:
+        store = c.app.state.planner.store  # type: ignore[attr-defined]
+
+        async def refuse(state: SessionState) -> None:
+            raise TooManySessions("the store holds its limit")
+
+        monkeypatch.setattr(store, "add_session", refuse)
+        r = c.post("/v1/sessions", json={"map": {"rows": ROWS}, "start": [0, 0], "goal": [7, 4]})
+        assert r.status_code == 429 and r.json()["code"] == "TooManySessions", r.text
+        assert store._maps == {}
 
 
 # -- sessions ---------------------------------------------------------------------------
