@@ -110,19 +110,28 @@ def band_window(
 
 
 def escape_path(
-    start: Cell, in_band: BoolGrid, blocked: BoolGrid, *, corner_cutting: bool
+    start: Cell, depth: NDArray[np.floating], blocked: BoolGrid, *, corner_cutting: bool
 ) -> list[Cell]:
     """Shortest 8-connected way from ``start`` out of the band, through free cells.
 
-    Returns the band cells of that way (``start`` first), or ``[]`` when ``start`` is not
-    in the band. When no cell outside the band can be reached, returns every band cell
-    reachable from ``start`` so the vehicle is never walled in by virtual obstacles alone.
+    ``depth`` is the band depth (> 0 inside the margin band) and ``blocked`` the real
+    obstacles, both shape (h, w). Returns the band cells of that way (``start`` first), or
+    ``[]`` when ``start`` is not in the band. When no cell outside the band can be reached,
+    returns every band cell reachable from ``start``, so the vehicle is never walled in by
+    virtual obstacles alone.
     """
     sx, sy = start
-    if not in_band[sy, sx]:
+
+    # Looked up cell by cell: the search stays inside the band, not the whole map.
+    def in_band(x: int, y: int) -> bool:
+        return bool(depth[y, x] > 0 and not blocked[y, x])
+
+    def corner(x: int, y: int) -> bool:
+        return bool(blocked[y, x] or depth[y, x] > 0)
+
+    if not in_band(sx, sy):
         return []
     h, w = blocked.shape
-    corner = blocked | in_band
     parent: dict[Cell, Cell | None] = {start: None}
     queue = deque([start])
     while queue:
@@ -136,10 +145,10 @@ def escape_path(
                     continue
                 # Moves refuse a diagonal past a virtual obstacle, so the way out may only
                 # take one between cells that stay free.
-                if dx and dy and not corner_cutting and (corner[cy, nx] or corner[ny, cx]):
+                if dx and dy and not corner_cutting and (corner(nx, cy) or corner(cx, ny)):
                     continue
                 parent[(nx, ny)] = (cx, cy)
-                if not in_band[ny, nx]:
+                if not in_band(nx, ny):
                     way: list[Cell] = []
                     node: Cell | None = (cx, cy)
                     while node is not None:

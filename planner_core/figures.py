@@ -147,11 +147,10 @@ def _case(tag: str, sc: Scenario, params: Params, out: Path) -> FigureRow:
     net = Network(sc.grid, sc.goal, sc.start, params)
     trajectory, status = drive(net)
     blocked = sc.grid.blocked
-    clearance = (
-        np.asarray(ndimage.distance_transform_edt(~blocked), dtype=np.float64)
-        if blocked.any()
-        else None
-    )
+    clearance = None
+    if blocked.any():
+        edt = np.asarray(ndimage.distance_transform_edt(~blocked), dtype=np.float64)
+        clearance = edt[[y for _, y in trajectory], [x for x, _ in trajectory]]
     length, turns, min_c, mean_c = path_metrics(trajectory, clearance)
     png = out / f"{tag}_{sc.name}_{params.model}_margin{params.safety_margin}.png"
     _draw(png, tag, sc, params, net, trajectory)

@@ -157,8 +157,8 @@ def path_metrics(
 ) -> tuple[float, int, float | None, float | None]:
     """Octile length (cells), turns, min and mean clearance (cells) of a path.
 
-    ``clearance`` is the distance of each cell to the nearest real obstacle, shape (h, w),
-    or None when there are no obstacles.
+    ``clearance`` is the distance of each path cell to the nearest real obstacle, shape
+    (len(path),), or None when there are no obstacles.
     """
     length = 0.0
     turns = 0
@@ -171,5 +171,4 @@ def path_metrics(
         prev = d
     if clearance is None or not path:
         return length, turns, None, None
-    values = np.array([clearance[y, x] for x, y in path])
-    return length, turns, float(values.min()), float(values.mean())
+    return length, turns, float(clearance.min()), float(clearance.mean())

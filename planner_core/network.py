@@ -650,12 +650,11 @@ class Network:
 
     def _compute_exempt(self) -> frozenset[Cell]:
         assert self._depth is not None
-        in_band = (self._depth > 0) & ~self._real
         cc = self._params.corner_cutting
-        keep = {self._goal, *escape_path(self._goal, in_band, self._real, corner_cutting=cc)}
+        keep = {self._goal, *escape_path(self._goal, self._depth, self._real, corner_cutting=cc)}
         if self._position is not None:
             keep.add(self._position)
-            keep.update(escape_path(self._position, in_band, self._real, corner_cutting=cc))
+            keep.update(escape_path(self._position, self._depth, self._real, corner_cutting=cc))
         return frozenset(keep)
 
     def _refresh_window(self, y0: int, y1: int, x0: int, x1: int) -> None:
@@ -683,26 +682,24 @@ class Network:
             self._pending.append((ys + y0).astype(np.int64) * self._grid.width + xs + x0)
 
     def _clearance(self, path: list[Cell]) -> NDArray[np.float64] | None:
-        """Distance to the nearest real obstacle for the cells of ``path`` (a sparse grid)."""
-        static = self._grid.blocked
-        dyn = self._obstacles.mask()
-        if not static.any() and not dyn.any():
-            return None
+        """Distance from each cell of ``path`` to the nearest real obstacle (None: none)."""
+        moving = [c for o in self._obstacles.values() for c in o.cells]
         if self._static_clearance is None:
+            static = self._grid.blocked
             self._static_clearance = (
                 ndimage.distance_transform_edt(~static)
                 if static.any()
                 else np.full(static.shape, np.inf)
             )
-        out = np.full(static.shape, np.inf)
         xs = np.array([c[0] for c in path])
         ys = np.array([c[1] for c in path])
-        out[ys, xs] = self._static_clearance[ys, xs]
-        if dyn.any():
-            dy, dx = np.nonzero(dyn)
-            dist, _ = cKDTree(np.column_stack([dx, dy])).query(np.column_stack([xs, ys]))
-            out[ys, xs] = np.minimum(out[ys, xs], dist)
-        return out
+        out = self._static_clearance[ys, xs]
+        if moving:
+            dist, _ = cKDTree(np.array(moving)).query(np.column_stack([xs, ys]))
+            out = np.minimum(out, dist)
+        if not np.isfinite(out).any():
+            return None
+        return np.asarray(out, dtype=np.float64)
 
     def _unreachable_reason(self, start: Cell) -> str:
         if self._depth is None or self._params.safety_mode != "hard":
