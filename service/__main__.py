@@ -1,8 +1,10 @@
 """``python -m service [serve] [--host H] [--port P]``: run the API with uvicorn.
 
 Defaults come from the environment (``PLANNER_HOST``, ``PLANNER_PORT``, ...; see
-``service.settings``); flags override them. Subcommands live in ``COMMANDS`` (``serve`` is
-the default; ``hash-key`` is reserved for API-key management).
+``service.settings``); flags override them. Subcommands live in ``COMMANDS``: ``serve`` (the
+default) and ``hash-key`` (``python -m service hash-key --tenant a`` reads a key from stdin
+and prints a ``PLANNER_API_KEYS`` entry). Without API keys the server binds only to
+loopback unless ``PLANNER_ALLOW_OPEN=true`` (exit status 2 otherwise).
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ from collections.abc import Callable, Sequence
 
 from pydantic import ValidationError
 
+from .auth import add_hash_key_arguments, check_exposure, parse_api_keys, run_hash_key
 from .settings import Settings
 
 __all__ = ["COMMANDS", "main"]
@@ -27,7 +30,17 @@ def _serve(args: argparse.Namespace) -> int:
     try:
         settings = Settings(**overrides)
     except ValidationError as exc:
-        print(f"invalid settings:\n{exc}", file=sys.stderr)  # noqa: T201
+        # Without the input values: a misplaced plain-text key must not reach the logs.
+        lines = [
+            f"  PLANNER_{'_'.join(map(str, e['loc'])).upper()}: {e['msg']}"
+            for e in exc.errors(include_input=False, include_url=False)
+        ]
+        print("invalid settings:", *lines, sep="\n", file=sys.stderr)  # noqa: T201
+        return 2
+    try:
+        check_exposure(settings.host, parse_api_keys(settings.api_keys), settings.allow_open)
+    except ValueError as exc:
+        print(exc, file=sys.stderr)  # noqa: T201
         return 2
     uvicorn.run(
         create_app(settings),
@@ -46,12 +59,17 @@ def _add_serve_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--log-level", default="info", choices=["debug", "info", "warning", "error"])
 
 
-# name -> (help, add-arguments, run). Another issue adds "hash-key" here.
+# name -> (help, add-arguments, run)
 COMMANDS: dict[
     str,
     tuple[str, Callable[[argparse.ArgumentParser], None], Callable[[argparse.Namespace], int]],
 ] = {
     "serve": ("run the HTTP/WebSocket API (the default)", _add_serve_flags, _serve),
+    "hash-key": (
+        "print the sha256 of an API key for PLANNER_API_KEYS",
+        add_hash_key_arguments,
+        run_hash_key,
+    ),
 }
 
 

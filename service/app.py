@@ -12,6 +12,7 @@ from fastapi import FastAPI
 from fastapi.openapi.utils import get_openapi
 
 from . import __version__, errors
+from .auth import DEFAULT_TENANT, Authenticator
 from .metrics import Metrics
 from .middleware import BodyLimit, RequestMetrics
 from .routes import health, maps, sessions, stream
@@ -28,6 +29,11 @@ DESCRIPTION = """Neural-dynamics trajectory planning (Luo et al.) as a service.
 A session is one vehicle on one map with one goal; the server keeps its network (activity
 landscape, moving obstacles, position) between calls and evolves it. Positions are `[x, y]`
 cells. Errors are `application/problem+json` with a stable `code`.
+
+When the service has API keys (`PLANNER_API_KEYS`), every `/v1` call and the stream's
+handshake send `Authorization: Bearer <key>`; a key sees only its tenant's maps and sessions
+(others' are 404). Over a key's rate limit the answer is 429 `RateLimited` with
+`Retry-After`.
 """
 
 
@@ -43,6 +49,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             max_maps=settings.max_maps,
             session_ttl_s=settings.session_ttl_s,
         )
+        auth = Authenticator.from_settings(settings, redis_client=getattr(store, "client", None))
+        if auth.open:
+            log.warning("no API keys configured: every caller is tenant %r", DEFAULT_TENANT)
+        app.state.auth = auth
         planner = Planner(store, settings, metrics)
         app.state.planner = planner
         sweeper = asyncio.create_task(_sweep(planner, settings.sweep_interval_s))
@@ -102,4 +112,13 @@ def _problem_media_types(spec: dict[str, Any]) -> dict[str, Any]:
     schemas = spec.get("components", {}).get("schemas", {})
     for unused in ("HTTPValidationError", "ValidationError"):
         schemas.pop(unused, None)
+    # The routes that can answer 401 take the API key as a bearer token; a service without
+    # keys (PLANNER_API_KEYS unset) needs none, hence the empty alternative.
+    spec.setdefault("components", {})["securitySchemes"] = {
+        "apiKey": {"type": "http", "scheme": "bearer", "description": "when the service has keys"}
+    }
+    for item in spec.get("paths", {}).values():
+        for op in item.values():
+            if "401" in op.get("responses", {}):
+                op["security"] = [{"apiKey": []}, {}]
     return spec

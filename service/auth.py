@@ -18,7 +18,6 @@ import getpass
 import hashlib
 import hmac
 import ipaddress
-import logging
 import math
 import re
 import secrets
@@ -27,16 +26,12 @@ import time
 from typing import Any, Protocol
 
 from fastapi import WebSocketException
-from pydantic import Field
-from pydantic_settings import BaseSettings, SettingsConfigDict
-from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.requests import HTTPConnection
 
 from .errors import ServiceError
 
 __all__ = [
     "DEFAULT_TENANT",
-    "AuthSettings",
     "Authenticator",
     "MemoryLimiter",
     "RateLimited",
@@ -50,45 +45,27 @@ __all__ = [
     "run_hash_key",
 ]
 
-log = logging.getLogger("service.auth")
-
 DEFAULT_TENANT = "default"
 _HEX64 = re.compile(r"^[0-9a-f]{64}$")
 _TENANT = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
 
 
-class Unauthorized(ServiceError, StarletteHTTPException):
-    """401 with ``WWW-Authenticate: Bearer`` (the header travels as an HTTPException's)."""
+class Unauthorized(ServiceError):
+    """401 with ``WWW-Authenticate: Bearer``."""
 
     status, code, title = 401, "Unauthorized", "Missing or invalid API key"
-
-    def __init__(self, detail: str) -> None:
-        ServiceError.__init__(self, detail)
-        self.status_code = 401
-        self.headers = {"WWW-Authenticate": 'Bearer realm="planner"'}
+    headers = {"WWW-Authenticate": 'Bearer realm="planner"'}
 
 
-class RateLimited(ServiceError, StarletteHTTPException):
+class RateLimited(ServiceError):
     """429 with ``Retry-After`` (whole seconds, at least 1)."""
 
     status, code, title = 429, "RateLimited", "Too many requests"
 
     def __init__(self, retry_after_s: float) -> None:
         self.retry_after = max(1, math.ceil(retry_after_s))
-        ServiceError.__init__(self, f"rate limit exceeded; retry in {self.retry_after} s")
-        self.status_code = 429
+        super().__init__(f"rate limit exceeded; retry in {self.retry_after} s")
         self.headers = {"Retry-After": str(self.retry_after)}
-
-
-class AuthSettings(BaseSettings):
-    """The auth part of the configuration (``PLANNER_`` prefix), when ``Settings`` lacks it."""
-
-    model_config = SettingsConfigDict(env_prefix="PLANNER_", extra="ignore", frozen=True)
-
-    api_keys: str = ""
-    allow_open: bool = False  # serve without keys on a non-loopback address
-    rate_limit_per_s: float = Field(default=0.0, ge=0)  # 0: no limit
-    rate_limit_burst: int = Field(default=20, ge=1)
 
 
 def hash_key(key: str) -> str:
@@ -127,15 +104,23 @@ def _is_loopback(host: str) -> bool:
 
 
 def check_exposure(host: str, keys: dict[str, str], allow_open: bool) -> None:
-    """Refuse to serve without keys beyond loopback unless allowed; warn when open."""
-    if keys:
-        return
-    if not _is_loopback(host) and not allow_open:
+    """Refuse to serve without keys beyond loopback unless allowed (the app warns when open)."""
+    if not keys and not allow_open and not _is_loopback(host):
         raise ValueError(
             f"refusing to bind {host} without API keys: set PLANNER_API_KEYS "
             "(or PLANNER_ALLOW_OPEN=true to serve unauthenticated on purpose)"
         )
-    log.warning("no API keys configured: the service is open to anyone who reaches %s", host)
+
+
+class AuthConfig(Protocol):
+    """The part of ``Settings`` auth reads (``Settings`` imports this module)."""
+
+    @property
+    def api_keys(self) -> str: ...
+    @property
+    def rate_limit_per_s(self) -> float: ...
+    @property
+    def rate_limit_burst(self) -> int: ...
 
 
 class Limiter(Protocol):
@@ -212,9 +197,8 @@ class Authenticator:
         self.limiter = limiter
 
     @classmethod
-    def from_settings(cls, settings: Any, redis_client: Any = None) -> Authenticator:
-        """From any object with ``api_keys``, ``rate_limit_per_s``, ``rate_limit_burst``
-        (``Settings`` once it has them, else ``AuthSettings()`` from the environment)."""
+    def from_settings(cls, settings: AuthConfig, redis_client: Any = None) -> Authenticator:
+        """From ``Settings``; with a ``redis_client`` the limit is shared by the replicas."""
         keys = parse_api_keys(settings.api_keys)
         limiter: Limiter | None = None
         if settings.rate_limit_per_s > 0:

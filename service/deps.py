@@ -8,6 +8,7 @@ from typing import Annotated, cast
 from fastapi import Depends, Header
 from starlette.requests import HTTPConnection
 
+from .auth import DEFAULT_TENANT, require_tenant
 from .errors import ValidationFailed
 from .metrics import Metrics
 from .sessions import Planner
@@ -26,7 +27,6 @@ __all__ = [
     "get_tenant",
 ]
 
-DEFAULT_TENANT = "default"
 _VERSION = r'^\s*(?:W/)?"?(\d{1,18})"?\s*$'
 _ETAG = re.compile(_VERSION)
 
@@ -47,9 +47,8 @@ def get_metrics(conn: HTTPConnection) -> Metrics:
     return get_planner(conn).metrics
 
 
-def get_tenant() -> str:
-    """The caller's tenant; API-key auth will replace this single dependency."""
-    return DEFAULT_TENANT
+# The caller's tenant from its API key (``default`` when no keys are configured); 401/429.
+get_tenant = require_tenant
 
 
 def get_if_match(
@@ -80,5 +79,5 @@ PlannerDep = Annotated[Planner, Depends(get_planner)]
 StoreDep = Annotated[SessionStore, Depends(get_store)]
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 MetricsDep = Annotated[Metrics, Depends(get_metrics)]
-TenantDep = Annotated[str, Depends(get_tenant)]
+TenantDep = Annotated[str, Depends(require_tenant)]
 IfMatchDep = Annotated[int | None, Depends(get_if_match)]

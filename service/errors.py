@@ -53,6 +53,7 @@ class ServiceError(Exception):
     status = 500
     code = "InternalError"
     title = "Internal error"
+    headers: dict[str, str] | None = None  # sent with the response (WWW-Authenticate, ...)
 
     def __init__(self, detail: str, *, errors: list[dict[str, Any]] | None = None) -> None:
         super().__init__(detail)
@@ -199,8 +200,9 @@ def _summary(errs: list[dict[str, Any]]) -> str:
 
 def problem_response(exc: BaseException, headers: dict[str, str] | None = None) -> JSONResponse:
     body = problem_body(exc)
-    if isinstance(exc, StarletteHTTPException) and exc.headers:
-        headers = {**exc.headers, **(headers or {})}
+    own = exc.headers if isinstance(exc, ServiceError | StarletteHTTPException) else None
+    if own:
+        headers = {**own, **(headers or {})}
     return JSONResponse(body, status_code=body["status"], media_type=PROBLEM_JSON, headers=headers)
 
 

@@ -7,6 +7,8 @@ from typing import Annotated
 from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+from .auth import parse_api_keys
+
 __all__ = ["Settings"]
 
 _SCHEMES = ("memory://", "redis://", "rediss://")
@@ -31,11 +33,22 @@ class Settings(BaseSettings):
     request_time_budget_s: Annotated[float, Field(gt=0, le=600)] = 10.0
     max_stream_hz: Annotated[float, Field(gt=0, le=1000)] = 100.0
 
+    api_keys: str = ""  # "tenant:<sha256 hex>,..." (python -m service hash-key)
+    allow_open: bool = False  # serve without keys on a non-loopback address
+    rate_limit_per_s: Annotated[float, Field(ge=0)] = 0.0  # per key; 0: no limit
+    rate_limit_burst: Annotated[int, Field(ge=1)] = 20
+
     @field_validator("store_url")
     @classmethod
     def _known_store(cls, value: str) -> str:
         if not value.startswith(_SCHEMES):
             raise ValueError(f"store_url {value!r}: supported schemes are {', '.join(_SCHEMES)}")
+        return value
+
+    @field_validator("api_keys")
+    @classmethod
+    def _valid_keys(cls, value: str) -> str:
+        parse_api_keys(value)  # a malformed or plain-text key fails at start-up
         return value
 
     @property

@@ -6,18 +6,37 @@ from typing import Any
 
 from ..schemas import Problem
 
-__all__ = ["problems"]
+__all__ = ["TENANT_PROBLEMS", "problems"]
 
 _WHY = {
+    401: "missing or invalid API key (Unauthorized), when the service has keys",
     404: "not found",
     409: "conflict (map in use, stale If-Match version)",
     413: "too big (body, map, iterations)",
     422: "invalid input (validation, map, start/goal, no path)",
-    429: "a limit of the store reached",
-    503: "store unreachable",
+    429: "the key's rate limit (RateLimited, with Retry-After) or a limit of the store reached",
+    503: "store unreachable (StoreUnavailable)",
+}
+_HEADERS = {
+    401: {"WWW-Authenticate": {"description": "Bearer", "schema": {"type": "string"}}},
+    429: {
+        "Retry-After": {
+            "description": "seconds until the key may call again (RateLimited only)",
+            "schema": {"type": "integer", "minimum": 1},
+        }
+    },
 }
 
 
 def problems(*statuses: int) -> dict[int | str, dict[str, Any]]:
     """OpenAPI declarations of the problem+json error responses a route can give."""
-    return {st: {"model": Problem, "description": _WHY.get(st, "error")} for st in statuses}
+    out: dict[int | str, dict[str, Any]] = {}
+    for st in statuses:
+        out[st] = {"model": Problem, "description": _WHY.get(st, "error")}
+        if st in _HEADERS:
+            out[st]["headers"] = _HEADERS[st]
+    return out
+
+
+# What every tenant-scoped route can answer: the key, its rate limit, the shared store.
+TENANT_PROBLEMS = problems(401, 429, 503)

@@ -8,9 +8,9 @@ from fastapi import APIRouter, Body, Response
 
 from ..deps import PlannerDep, TenantDep
 from ..schemas import MapIn, MapOut
-from . import problems
+from . import TENANT_PROBLEMS, problems
 
-router = APIRouter(prefix="/v1/maps", tags=["maps"])
+router = APIRouter(prefix="/v1/maps", tags=["maps"], responses=TENANT_PROBLEMS)
 
 
 @router.post(

@@ -19,9 +19,9 @@ from ..schemas import (
     StepOut,
     StepRequest,
 )
-from . import problems
+from . import TENANT_PROBLEMS, problems
 
-router = APIRouter(prefix="/v1/sessions", tags=["sessions"])
+router = APIRouter(prefix="/v1/sessions", tags=["sessions"], responses=TENANT_PROBLEMS)
 
 
 def _etag(response: Response, version: int) -> None:

@@ -139,13 +139,9 @@ def _healthcheck_cmd(dockerfile: list[tuple[str, str]]) -> list[str]:
 def test_entry_and_healthcheck_against_a_real_redis(
     dockerfile: list[tuple[str, str]], compose: dict[str, Any]
 ) -> None:
-    import service.settings as ss
-
     redis_server = shutil.which("redis-server")
     if redis_server is None:
         pytest.skip("redis-server is not installed")
-    if "redis://" not in getattr(ss, "_SCHEMES", ()):
-        pytest.skip("the service does not take PLANNER_STORE_URL=redis:// yet")
     rport, port, tmp = _free_port(), _free_port(), tempfile.mkdtemp()
     redis = subprocess.Popen(
         [

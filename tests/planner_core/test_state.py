@@ -2,12 +2,10 @@
 
 from __future__ import annotations
 
-import json
 import struct
 import subprocess
 import sys
 import textwrap
-import zlib
 from pathlib import Path
 
 import numpy as np
@@ -17,7 +15,7 @@ from hypothesis import strategies as st
 from oracle import random_map
 from test_dynamic import OPS, PARAMS, apply_ops
 
-from planner_core import GridMap, Network, Params, PlannerError, StateFormatError
+from planner_core import GridMap, Network, Params, PlannerError, StateFormatError, _state
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -112,13 +110,9 @@ def test_trailing_garbage_after_the_stream_is_rejected():
 
 
 def _rewrite(data: bytes, edit) -> bytes:
-    """Decode the documented layout, let ``edit`` change (header, body), encode again."""
-    payload = zlib.decompress(data[6:])
-    (n,) = struct.unpack("<I", payload[:4])
-    header = json.loads(payload[4 : 4 + n])
-    header, body = edit(header, payload[4 + n :])
-    head = json.dumps(header).encode()
-    return data[:6] + zlib.compress(struct.pack("<I", len(head)) + head + body)
+    """Decode the framing, let ``edit`` change (header, body), frame it again."""
+    header, body = _state.split(data)
+    return _state.join(*edit(header, body))
 
 
 def test_well_formed_but_inconsistent_states_are_rejected():
@@ -149,26 +143,12 @@ def test_out_of_range_pending_cells_are_rejected_not_crashing():
     """
     code = textwrap.dedent(
         """
-        import json, struct, zlib
         import numpy as np
-        from planner_core import GridMap, Network, StateFormatError
+        from planner_core import GridMap, Network, StateFormatError, _state
         net = Network(GridMap.from_rows(["....", "...."]), (3, 1), (0, 0))
-        data = net.to_bytes()
-        payload = zlib.decompress(data[6:])
-        (n,) = struct.unpack("<I", payload[:4])
-        header = json.loads(payload[4 : 4 + n])
-        body, off, out = payload[4 + n :], 0, b""
-        for entry in header["arrays"]:
-            name, dt, shape = entry
-            size = int(np.prod(shape)) * np.dtype(dt).itemsize
-            chunk = body[off : off + size]
-            if name == "pending":
-                chunk = np.array([10**7], np.int64).tobytes()
-                entry[2] = [1]
-            out += chunk
-            off += size
-        head = json.dumps(header).encode()
-        bad = data[:6] + zlib.compress(struct.pack("<I", len(head)) + head + out)
+        header, arrays = _state.unpack(net.to_bytes())
+        arrays["pending"] = np.array([10**7], np.int64)
+        bad = _state.pack(header, arrays)
         try:
             copy = Network.from_bytes(bad)
         except StateFormatError:

@@ -13,7 +13,6 @@ import tempfile
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Any
 
 import httpx
 import pytest
@@ -174,56 +173,9 @@ def replicas(
     return start_replicas(redis_server)
 
 
-def service_is_wired() -> bool:
-    """Whether ``python -m service`` itself takes ``redis://`` and ``PLANNER_API_KEYS``."""
-    import service.settings as ss
-
-    return "redis://" in getattr(ss, "_SCHEMES", ()) and "api_keys" in ss.Settings.model_fields
-
-
-def launch() -> None:
-    """``python -m service`` with the Redis store and API keys wired in from outside.
-
-    Used until the app factory does this itself (then the replicas run the plain entry)."""
-    import service.app as app_mod
-    import service.settings as ss
-    import service.store as store_mod
-    from service import deps
-    from service.__main__ import main
-    from service.auth import Authenticator, AuthSettings, check_exposure, require_tenant
-    from service.redis_store import RedisStore
-
-    ss._SCHEMES = (*ss._SCHEMES, "redis://")  # type: ignore[attr-defined]
-    memory_open = store_mod.open_store
-
-    def open_store(url: str, **kw: Any) -> Any:
-        if url.startswith("redis://"):
-            return RedisStore.from_url(url, **kw)
-        return memory_open(url, **kw)
-
-    app_mod.open_store = open_store  # type: ignore[assignment]
-    factory = app_mod.create_app
-
-    def create_app(settings: Any = None) -> Any:
-        app = factory(settings)
-        auth_settings = AuthSettings()
-        auth = Authenticator.from_settings(auth_settings)
-        check_exposure(settings.host, auth.keys, auth_settings.allow_open)
-        app.state.auth = auth
-        app.dependency_overrides[deps.get_tenant] = require_tenant
-        return app
-
-    app_mod.create_app = create_app  # type: ignore[assignment]
-    raise SystemExit(main(sys.argv[1:]))
-
-
 def entry_command() -> list[str]:
-    """What the image runs (``python -m service``), or the same through :func:`launch`."""
-    if service_is_wired():
-        return [sys.executable, "-m", "service"]
-    here = str(Path(__file__).parent)
-    code = f"import sys; sys.path.insert(0, {here!r}); import conftest; conftest.launch()"
-    return [sys.executable, "-c", code]
+    """What the image runs: plain ``python -m service``, configured by the environment."""
+    return [sys.executable, "-m", "service"]
 
 
 @pytest.fixture

@@ -49,11 +49,10 @@ def test_identify() -> None:
     assert Authenticator({}).identify(None) == ("default", "open")
 
 
-def test_exposure(caplog: pytest.LogCaptureFixture) -> None:
+def test_exposure() -> None:
     check_exposure("0.0.0.0", {H1: "a"}, False)
-    for host in ("127.0.0.1", "::1", "localhost", "127.0.0.2"):
+    for host in ("127.0.0.1", "::1", "[::1]", "localhost", "127.0.0.2"):
         check_exposure(host, {}, False)
-    assert "no API keys" in caplog.text
     with pytest.raises(ValueError, match="refusing to bind"):
         check_exposure("0.0.0.0", {}, False)
     check_exposure("0.0.0.0", {}, True)

@@ -279,10 +279,6 @@ def test_refuses_an_open_non_loopback_bind(redis_server: Any, entry: Any) -> Non
 
 
 def test_hash_key_subcommand() -> None:
-    from service.__main__ import COMMANDS
-
-    if "hash-key" not in COMMANDS:
-        pytest.skip("python -m service hash-key is not wired in yet")
     p = subprocess.run(
         [sys.executable, "-m", "service", "hash-key", "--tenant", "a"],
         input="secret\n",
