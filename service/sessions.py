@@ -326,6 +326,9 @@ class Planner:
                     net.expire(now=now)
                     ran, converged = self._converge(net, deadline, left)
                     left -= ran
+                    if not converged:  # converge mode moves only on a stationary landscape
+                        status = "waiting" if status != "arrived" else status
+                        break
                     results = net.advance(1, 0, now=now)
                 else:
                     before = net.iteration
