@@ -147,7 +147,11 @@ def test_time_budget_returns_unconverged(tight_server: Server) -> None:
         assert out["converged"] is False and out["position"] == [n - 1, n - 1]
         assert elapsed < 15  # the solver checks its budget once per chunk
         path = api.path(s["id"])
-        assert path["converged"] is False and path["status"] == "waiting"
+        # The ordered pass always completes (the kernel since def97ac), so the rollout may
+        # already reach the goal on the unconverged landscape; it never claims convergence.
+        assert path["converged"] is False and path["status"] in ("waiting", "arrived")
+        if path["status"] == "arrived":
+            assert path["path"][0] == [n - 1, n - 1] and path["path"][-1] == [0, 0]
 
 
 # The remaining stall is numpy 2.4's hash-based np.unique (planner_core/network.py,
@@ -164,17 +168,19 @@ def test_big_session_does_not_stall_small_ones(tight_server: Server) -> None:
 
     async def main() -> float:
         async with httpx.AsyncClient(base_url=tight_server.url, timeout=120) as c:
-            heavy = asyncio.create_task(
-                c.post(f"/v1/sessions/{big['id']}/step", json={"moves": 3})
-            )
-            await asyncio.sleep(0.05)
             worst = 0.0
-            while not heavy.done():
-                t0 = time.monotonic()
-                r = await c.get(f"/v1/sessions/{small['id']}")
-                assert r.status_code == 200
-                worst = max(worst, time.monotonic() - t0)
-            await heavy
+            # Two heavy steps: the second resumes from ~2M pending cells (the stalling case).
+            for _ in range(2):
+                heavy = asyncio.create_task(
+                    c.post(f"/v1/sessions/{big['id']}/step", json={"moves": 3})
+                )
+                await asyncio.sleep(0.05)
+                while not heavy.done():
+                    t0 = time.monotonic()
+                    r = await c.get(f"/v1/sessions/{small['id']}")
+                    assert r.status_code == 200
+                    worst = max(worst, time.monotonic() - t0)
+                await heavy
             return worst
 
     assert asyncio.run(main()) < 0.25
