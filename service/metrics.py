@@ -95,7 +95,7 @@ class Metrics:
                     "planner_http_request_duration_seconds", (("method", method), ("route", route))
                 )
             lines += [
-                "# HELP planner_sessions Sessions currently held.",
+                "# HELP planner_sessions Sessions currently held (-1: the store is unreachable).",
                 "# TYPE planner_sessions gauge",
                 f"planner_sessions {sessions}",
                 "# HELP planner_sessions_created_total Sessions created.",

@@ -37,7 +37,12 @@ async def readyz(store: StoreDep) -> Health:
     responses={200: {"content": {"text/plain": {"schema": {"type": "string"}}}}},
 )
 async def metrics(metrics: MetricsDep, store: StoreDep) -> PlainTextResponse:
-    return PlainTextResponse(
-        metrics.render(sessions=await store.count_sessions()),
-        media_type="text/plain; version=0.0.4",
-    )
+    try:
+        sessions = await store.count_sessions()
+    except StoreUnavailable:
+        sessions = -1  # an outage is what the store's error counters are scraped for
+    text = metrics.render(sessions=sessions)
+    own = getattr(store, "metrics", None)  # RedisStore: latency and errors per operation
+    if own is not None:
+        text += own.render()
+    return PlainTextResponse(text, media_type="text/plain; version=0.0.4")

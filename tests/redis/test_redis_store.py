@@ -466,3 +466,28 @@ def test_redis_down_is_store_unavailable_quickly_then_recovers(
         )
 
     run(with_stores(durable_redis, 1, body))
+
+
+@pytest.mark.redis
+def test_metrics_survive_an_outage_and_show_the_store(durable_redis: RedisServer) -> None:
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=".*httpx2.*")
+        from fastapi.testclient import TestClient
+
+    from service.app import create_app
+    from service.settings import Settings
+
+    with TestClient(create_app(Settings(store_url=durable_redis.url))) as c:
+        c.post("/v1/maps", json={"rows": ROWS})
+        text = c.get("/metrics").text
+        assert "planner_sessions 0" in text and 'planner_store_seconds_count{op="count"}' in text
+        durable_redis.stop()
+        assert c.get("/readyz").json()["code"] == "StoreUnavailable"
+        r = c.get("/metrics")
+        assert r.status_code == 200, r.text  # the scrape that reports the outage must work
+        assert "planner_sessions -1" in r.text
+        assert 'planner_store_errors_total{op="count",error="ConnectionError"}' in r.text
+        durable_redis.start()
+        assert "planner_sessions 0" in c.get("/metrics").text
