@@ -15,6 +15,7 @@ from collections.abc import Callable, Sequence
 
 from pydantic import ValidationError
 
+from . import logs
 from .auth import add_hash_key_arguments, check_exposure, parse_api_keys, run_hash_key
 from .settings import Settings
 
@@ -42,11 +43,14 @@ def _serve(args: argparse.Namespace) -> int:
     except ValueError as exc:
         print(exc, file=sys.stderr)  # noqa: T201
         return 2
+    logs.configure(settings.log_format, args.log_level)
     uvicorn.run(
         create_app(settings),
         host=settings.host,
         port=settings.port,
         log_level=args.log_level,
+        log_config=None,  # logs.configure's handler formats uvicorn's records too
+        access_log=False,  # RequestLog writes one richer line per request
         ws_max_size=settings.max_body_bytes,
         lifespan="on",
     )

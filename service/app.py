@@ -14,7 +14,7 @@ from fastapi.openapi.utils import get_openapi
 from . import __version__, errors
 from .auth import DEFAULT_TENANT, Authenticator
 from .metrics import Metrics
-from .middleware import BodyLimit, RequestMetrics
+from .middleware import BodyLimit, RequestLog, RequestMetrics
 from .routes import health, maps, sessions, stream
 from .sessions import Planner
 from .settings import Settings
@@ -33,7 +33,7 @@ cells. Errors are `application/problem+json` with a stable `code`.
 When the service has API keys (`PLANNER_API_KEYS`), every `/v1` call and the stream's
 handshake send `Authorization: Bearer <key>`; a key sees only its tenant's maps and sessions
 (others' are 404). Over a key's rate limit the answer is 429 `RateLimited` with
-`Retry-After`.
+`Retry-After`. A request's `X-Request-ID` (or a generated one) is echoed and logged.
 """
 
 
@@ -75,6 +75,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.include_router(module.router)
     app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes)
     app.add_middleware(RequestMetrics, metrics=metrics)
+    app.add_middleware(RequestLog)  # outermost: even a refused body is logged with its id
 
     def openapi() -> dict[str, Any]:
         if app.openapi_schema is None:

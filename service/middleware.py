@@ -1,15 +1,73 @@
-"""Pure ASGI middleware: the body-size limit (before any parsing) and request metrics."""
+"""Pure ASGI middleware: request ids and logs, the body-size limit (before any parsing)
+and request metrics."""
 
 from __future__ import annotations
 
+import logging
+import re
+import secrets
 import time
 
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
+from . import logs
 from .errors import TooBig, problem_response
 from .metrics import Metrics
 
-__all__ = ["BodyLimit", "RequestMetrics"]
+__all__ = ["REQUEST_ID", "BodyLimit", "RequestLog", "RequestMetrics"]
+
+REQUEST_ID = "X-Request-ID"
+_CLIENT_ID = re.compile(r"^[A-Za-z0-9._:/+=-]{1,128}$")  # nothing that could forge a log line
+_QUIET = frozenset({"/healthz", "/readyz", "/metrics"})  # probes and scrapes: debug level
+access_log = logging.getLogger("service.access")
+
+
+class RequestLog:
+    """Give every request an id (the client's ``X-Request-ID`` if sane, else a new one),
+    echo it in the response, bind it to the logs, and log one line when the request ends."""
+
+    def __init__(self, app: ASGIApp) -> None:
+        self.app = app
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] not in ("http", "websocket"):
+            await self.app(scope, receive, send)
+            return
+        sent = dict(scope["headers"]).get(REQUEST_ID.lower().encode(), b"").decode("latin-1")
+        rid = sent if _CLIENT_ID.match(sent) else secrets.token_hex(8)
+        method = scope.get("method", "WS")
+        token = logs.request_scope(request_id=rid, method=method, path=scope["path"])
+        echo = (REQUEST_ID.lower().encode(), rid.encode())
+        status = 500
+        start = time.perf_counter()
+
+        async def send_wrapper(message: Message) -> None:
+            nonlocal status
+            kind = message["type"]
+            if kind in ("http.response.start", "websocket.accept", "websocket.http.response.start"):
+                status = int(message.get("status", 101))
+                message = {**message, "headers": [*message.get("headers", ()), echo]}
+            elif kind == "websocket.close" and status == 500:
+                status = 403  # closed during the handshake: the client sees a 403
+            await send(message)
+
+        try:
+            await self.app(scope, receive, send_wrapper)
+        finally:
+            sid = (scope.get("path_params") or {}).get("session_id")
+            if sid is not None:
+                logs.bind(session_id=sid)
+            ms = round((time.perf_counter() - start) * 1000, 3)
+            level = (
+                logging.ERROR if status >= 500
+                else logging.DEBUG if scope["path"] in _QUIET and status < 400
+                else logging.INFO
+            )  # fmt: skip
+            access_log.log(
+                level, "%s %s %d", method, scope["path"], status,
+                extra={**logs.context(), "status": status, "duration_ms": ms},
+            )  # fmt: skip
+            logs.end_scope(token)
 
 
 class BodyLimit:

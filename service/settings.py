@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Annotated
+from typing import Annotated, Literal
 
 from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
@@ -37,6 +37,7 @@ class Settings(BaseSettings):
     allow_open: bool = False  # serve without keys on a non-loopback address
     rate_limit_per_s: Annotated[float, Field(ge=0)] = 0.0  # per key; 0: no limit
     rate_limit_burst: Annotated[int, Field(ge=1)] = 20
+    log_format: Literal["json", "text"] = "json"
 
     @field_validator("store_url")
     @classmethod

@@ -1,0 +1,274 @@
+"""Settings reach the real entry point: ``python -m service`` binds where the environment
+(or a flag) says, refuses an open non-loopback bind, and logs JSON lines with request ids."""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import logging
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import anyio.to_thread
+import httpx
+import pytest
+from fastapi.testclient import TestClient
+from service_support import ROOT, SMALL, free_port
+
+from service import logs
+from service.middleware import REQUEST_ID
+from service.settings import Settings
+
+pytestmark = pytest.mark.slow
+
+KEY = "a-long-enough-test-key"
+KEYS_ENV = f"tenant-a:{hashlib.sha256(KEY.encode()).hexdigest()}"
+
+
+def _env(**env: str) -> dict[str, str]:
+    base = {k: v for k, v in os.environ.items() if not k.startswith("PLANNER_")}
+    return {**base, "PYTHONPATH": str(ROOT), **env}
+
+
+class Proc:
+    """``python -m service`` with its stderr in a file (the logs); always stopped."""
+
+    def __init__(self, *args: str, **env: str) -> None:
+        self.err = tempfile.TemporaryFile(mode="w+")
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "service", *args], cwd=ROOT, env=_env(**env),
+            stdout=subprocess.DEVNULL, stderr=self.err,
+        )  # fmt: skip
+
+    def wait_healthy(self, url: str, timeout: float = 30) -> None:
+        deadline = time.monotonic() + timeout
+        while True:
+            assert self.proc.poll() is None, f"exited {self.proc.returncode}: {self.stderr()}"
+            try:
+                if httpx.get(url + "/healthz", timeout=1).status_code == 200:
+                    return
+            except httpx.TransportError:
+                pass
+            assert time.monotonic() < deadline, "did not start in time"
+            time.sleep(0.1)
+
+    def stderr(self) -> str:
+        self.err.seek(0)
+        return self.err.read()
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(timeout=10)
+
+
+@pytest.fixture
+def start() -> Iterator[Callable[..., Proc]]:
+    started: list[Proc] = []
+
+    def run(*args: str, **env: str) -> Proc:
+        started.append(Proc(*args, **env))
+        return started[-1]
+
+    yield run
+    for p in started:
+        p.stop()
+        p.err.close()
+
+
+def refused(url: str) -> bool:
+    try:
+        httpx.get(url + "/healthz", timeout=1)
+    except httpx.TransportError:
+        return True
+    return False
+
+
+def run_to_exit(*args: str, **env: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "service", *args], cwd=ROOT, env=_env(**env),
+        capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+
+
+# -- the bind -----------------------------------------------------------------------------
+
+
+def test_env_host_and_port_are_the_bind(start: Callable[..., Proc]) -> None:
+    port = free_port()
+    p = start(PLANNER_HOST="127.0.0.2", PLANNER_PORT=str(port))
+    p.wait_healthy(f"http://127.0.0.2:{port}")
+    assert refused(f"http://127.0.0.1:{port}")  # really 127.0.0.2, not the default host
+
+
+def test_port_flag_overrides_the_env(start: Callable[..., Proc]) -> None:
+    env_port, flag_port = free_port(), free_port()
+    p = start("--port", str(flag_port), PLANNER_PORT=str(env_port))
+    p.wait_healthy(f"http://127.0.0.1:{flag_port}")
+    assert refused(f"http://127.0.0.1:{env_port}")
+
+
+def test_open_non_loopback_bind_is_refused() -> None:
+    p = run_to_exit(PLANNER_HOST="0.0.0.0", PLANNER_PORT=str(free_port()))
+    assert p.returncode == 2
+    assert p.stderr.strip().splitlines() == [
+        "refusing to bind 0.0.0.0 without API keys: set PLANNER_API_KEYS "
+        "(or PLANNER_ALLOW_OPEN=true to serve unauthenticated on purpose)"
+    ]
+
+
+@pytest.mark.parametrize("env", [{"PLANNER_ALLOW_OPEN": "true"}, {"PLANNER_API_KEYS": KEYS_ENV}])
+def test_non_loopback_bind_when_allowed_or_keyed(
+    env: dict[str, str], start: Callable[..., Proc]
+) -> None:
+    port = free_port()
+    start(PLANNER_HOST="0.0.0.0", PLANNER_PORT=str(port), **env).wait_healthy(
+        f"http://127.0.0.1:{port}"
+    )
+
+
+def test_a_plain_text_key_fails_at_start_up_without_echoing_it() -> None:
+    p = run_to_exit(PLANNER_API_KEYS="tenant-a:hunter2-plain", PLANNER_PORT=str(free_port()))
+    assert p.returncode == 2
+    assert "PLANNER_API_KEYS" in p.stderr and "sha256" in p.stderr
+    assert "hunter2" not in p.stderr
+
+
+def test_keys_are_required_on_every_route_and_the_stream(start: Callable[..., Proc]) -> None:
+    port = free_port()
+    url = f"http://127.0.0.1:{port}"
+    start(PLANNER_PORT=str(port), PLANNER_API_KEYS=KEYS_ENV).wait_healthy(url)
+    r = httpx.post(url + "/v1/maps", json={"rows": SMALL})
+    assert r.status_code == 401 and r.json()["code"] == "Unauthorized"
+    assert r.headers["www-authenticate"].startswith("Bearer")
+    ok = httpx.post(url + "/v1/maps", json={"rows": SMALL},
+                    headers={"Authorization": f"Bearer {KEY}"})  # fmt: skip
+    assert ok.status_code == 201
+    assert httpx.get(url + "/readyz").status_code == 200  # probes stay open
+
+
+# -- logs ---------------------------------------------------------------------------------
+
+
+def test_json_logs_carry_the_request_id(start: Callable[..., Proc]) -> None:
+    port = free_port()
+    url = f"http://127.0.0.1:{port}"
+    p = start(PLANNER_PORT=str(port))
+    p.wait_healthy(url)
+    r = httpx.get(url + "/v1/sessions/nope", headers={REQUEST_ID: "trace-123"})
+    assert r.status_code == 404 and r.headers[REQUEST_ID] == "trace-123"
+    generated = httpx.get(url + "/v1/maps/nope").headers[REQUEST_ID]
+    assert len(generated) == 16
+    p.stop()
+    records = [json.loads(line) for line in p.stderr().splitlines() if line.strip()]
+    assert all({"ts", "level", "logger", "msg"} <= rec.keys() for rec in records)
+    assert any(rec["logger"].startswith("uvicorn") for rec in records)  # uvicorn's too
+    assert any("no API keys" in rec["msg"] for rec in records)  # the open-service warning
+    (line,) = [rec for rec in records if rec.get("request_id") == "trace-123"]
+    assert line["method"] == "GET" and line["path"] == "/v1/sessions/nope"
+    assert line["status"] == 404 and line["session_id"] == "nope"
+    assert line["duration_ms"] >= 0 and line["logger"] == "service.access"
+    assert [rec["path"] for rec in records if rec.get("request_id") == generated] == [
+        "/v1/maps/nope"
+    ]
+
+
+def test_text_logs_when_asked(start: Callable[..., Proc]) -> None:
+    port = free_port()
+    p = start(PLANNER_PORT=str(port), PLANNER_LOG_FORMAT="text")
+    p.wait_healthy(f"http://127.0.0.1:{port}")
+    httpx.get(f"http://127.0.0.1:{port}/v1/maps/x", headers={REQUEST_ID: "t-1"})
+    p.stop()
+    (line,) = [ln for ln in p.stderr().splitlines() if "request_id=t-1" in ln]
+    assert " info service.access GET /v1/maps/x 404 " in line and "status=404" in line
+
+
+def _capture(caplog: pytest.LogCaptureFixture) -> list[dict[str, Any]]:
+    fmt = logs.JsonFormatter()
+    return [json.loads(fmt.format(r)) for r in caplog.records if r.name == "service.access"]
+
+
+def test_request_id_round_trip_in_process(
+    make_client: Callable[..., TestClient], caplog: pytest.LogCaptureFixture
+) -> None:
+    c = make_client()
+    with caplog.at_level(logging.DEBUG, logger="service"):
+        sid = c.post("/v1/sessions", json={"map": {"rows": SMALL}, "start": [0, 0],
+                                           "goal": [7, 4]}).json()["id"]  # fmt: skip
+        r = c.post(f"/v1/sessions/{sid}/step", json={}, headers={REQUEST_ID: "abc.1"})
+        forged = c.get("/healthz", headers={REQUEST_ID: 'x"\n{"level": "error"}'})
+        with c.websocket_connect(f"/v1/sessions/{sid}/stream",
+                                 headers={REQUEST_ID: "ws-1"}) as ws:  # fmt: skip
+            assert ws.receive_json()["type"] == "state"
+    assert r.headers[REQUEST_ID] == "abc.1"
+    assert forged.headers[REQUEST_ID] != 'x"\n{"level": "error"}'  # replaced, not echoed
+    lines = {rec["request_id"]: rec for rec in _capture(caplog)}
+    step = lines["abc.1"]
+    assert step["session_id"] == sid and step["status"] == 200 and step["method"] == "POST"
+    assert lines[forged.headers[REQUEST_ID]]["level"] == "debug"  # probes are quiet
+    assert lines["ws-1"]["method"] == "WS" and lines["ws-1"]["session_id"] == sid
+
+
+def test_handler_logs_carry_the_request_id(make_client: Callable[..., TestClient]) -> None:
+    c = make_client()
+    out = io.StringIO()
+    handler = logging.StreamHandler(out)
+    handler.setFormatter(logs.JsonFormatter())
+    inner = logging.getLogger("service.test")
+    inner.addHandler(handler)
+
+    def in_a_worker() -> None:
+        inner.warning("inside the handler")
+
+    async def boom() -> None:
+        await anyio.to_thread.run_sync(in_a_worker)
+
+    c.app.router.add_api_route("/boom", boom)  # type: ignore[attr-defined]
+    try:
+        c.get("/boom", headers={REQUEST_ID: "inner-1"})
+    finally:
+        inner.removeHandler(handler)
+    rec = json.loads(out.getvalue())
+    assert rec["request_id"] == "inner-1" and rec["msg"] == "inside the handler"
+    assert rec["path"] == "/boom" and rec["level"] == "warning"
+    assert logs.context() == {}  # nothing leaks out of the request
+
+
+def test_settings_reject_bad_values() -> None:
+    with pytest.raises(ValueError, match="sha256"):
+        Settings(api_keys="a:plain")
+    with pytest.raises(ValueError):
+        Settings(rate_limit_burst=0)
+    with pytest.raises(ValueError):
+        Settings(log_format="xml")  # type: ignore[arg-type]
+    assert Settings(api_keys=KEYS_ENV, rate_limit_per_s=2).rate_limit_burst == 20
+
+
+def test_open_app_warns_and_uses_the_default_tenant(
+    make_client: Callable[..., TestClient], caplog: pytest.LogCaptureFixture
+) -> None:
+    with caplog.at_level(logging.WARNING, logger="service"):
+        c = make_client()
+    assert "no API keys configured" in caplog.text
+    assert c.post("/v1/maps", json={"rows": SMALL}).status_code == 201
+
+
+def test_keys_in_process_401_and_rate_limit(make_client: Callable[..., TestClient]) -> None:
+    c = make_client(api_keys=KEYS_ENV, rate_limit_per_s=0.01, rate_limit_burst=2)
+    assert c.get("/v1/maps/x").json()["code"] == "Unauthorized"
+    auth = {"Authorization": f"Bearer {KEY}"}
+    assert [c.get("/v1/maps/x", headers=auth).status_code for _ in range(3)] == [404, 404, 429]
+    limited = c.get("/v1/maps/x", headers=auth)
+    assert limited.json()["code"] == "RateLimited" and int(limited.headers["retry-after"]) >= 1
+    assert "Retry-After" in str(Path(ROOT / "openapi" / "openapi.json").read_text())
