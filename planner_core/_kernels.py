@@ -285,20 +285,30 @@ def _pop(hkey, hid, pos, n):
 @nb.njit(cache=True, nogil=True)
 def solve(
     L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts,
-    seeds, tol, drop_tol, max_updates,
+    seeds, refine, tol, drop_tol, max_updates,
     flags, pos, hkey, hid, order, fifo,
 ):  # fmt: skip
     """Bring the landscape to its fixed point after the inputs of ``seeds`` changed.
 
-    Returns ``(passes, updates, leftover)``. ``leftover`` is empty when the fixed point was
-    reached; otherwise (``max_updates`` cell updates spent, checked after the ordered pass
-    and between refinement passes) it lists the cells from which a
-    later call must continue. The workspace arrays (``flags`` zero, ``pos`` -1) are left as
-    they were found.
+    ``refine`` lists cells a previous, interrupted run had already placed but not yet
+    refined: they rejoin the pass order directly instead of going through the heap.
+
+    Returns ``(passes, updates, frontier, refine_left)``, both lists empty when the fixed
+    point was reached. Otherwise ``max_updates`` cell updates were spent: ``frontier`` holds
+    the cells still waiting in the ordered pass (pass them as ``seeds``) and ``refine_left``
+    the placed cells still changing (pass them as ``refine``). The workspace arrays
+    (``flags`` zero, ``pos`` -1) are left as they were found.
     """
     N = W * H
     K = cdx.shape[0]
     updates = 0
+    norder = 0
+    for s in range(refine.shape[0]):
+        c = refine[s]
+        if flags[c] & INORDER == 0:
+            flags[c] |= DONE | INORDER | ACTIVE
+            order[norder] = c
+            norder += 1
     # Phase 0: invalidate cells whose value fell by more than drop_tol; queue the rest of
     # the inconsistent cells for phase 1.
     head = 0
@@ -355,8 +365,7 @@ def solve(
                 if j >= 0 and L[j] == NEG and kind[j] != OBSTACLE:
                     n = _push(hkey, hid, pos, n, L[i] + clw[kk], j)
     # Phase 1: one Gauss-Seidel pass in order of decreasing activity.
-    norder = 0
-    while n > 0:
+    while n > 0 and updates < max_updates:
         i, n = _pop(hkey, hid, pos, n)
         v = _equilibrium(i, L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts)
         updates += 1
@@ -383,12 +392,10 @@ def solve(
     # Phase 2: Gauss-Seidel passes in that order over the cells still changing.
     passes = 1
     pending = True
-    # The budget is checked only between passes: a run stopped inside phase 1 would hand
-    # back every cell it had reached, and the next run would spend its budget redoing them.
-    while pending and updates < max_updates:
+    while n == 0 and pending and updates < max_updates:
         pending = False
         t = 0
-        while t < norder:
+        while t < norder and updates < max_updates:
             i = order[t]
             t += 1
             if flags[i] & ACTIVE == 0:
@@ -413,21 +420,22 @@ def solve(
                         order[norder] = j
                         norder += 1
         passes += 1
-    # Hand back what is left to do, and clean the workspace.
-    m = n
+    # Hand back what is left to do, and clean the workspace. Placed cells that are not
+    # ACTIVE agree with their neighbours: only the ACTIVE ones need refining later.
+    frontier = np.empty(n, np.int64)
+    for t in range(n):
+        frontier[t] = hid[t]
+        pos[hid[t]] = -1
+    m = 0
     for t in range(norder):
         if flags[order[t]] & ACTIVE:
             m += 1
-    leftover = np.empty(m, np.int64)
+    refine_left = np.empty(m, np.int64)
     m = 0
-    for t in range(n):
-        leftover[m] = hid[t]
-        pos[hid[t]] = -1
-        m += 1
     for t in range(norder):
         i = order[t]
         if flags[i] & ACTIVE:
-            leftover[m] = i
+            refine_left[m] = i
             m += 1
         flags[i] = 0
-    return passes, updates, leftover
+    return passes, updates, frontier, refine_left

@@ -135,7 +135,10 @@ class Network:
         soft = self._params.safety_mode == "soft" and self._depth is not None
         self._pen = np.zeros((h, w) if soft else (1, 1), dtype=np.float32)
         self._exempt: frozenset[Cell] = frozenset()
+        # Cells whose inputs changed (seeds), and cells an interrupted converge placed but
+        # had not finished refining; both empty when the landscape is at its fixed point.
         self._pending: list[NDArray[np.int64]] = []
+        self._refine: list[NDArray[np.int64]] = []
         self._ws: _Workspace | None = None
         self._static_clearance: NDArray[np.float64] | None = None
         self._update([(0, h, 0, w)])
@@ -173,7 +176,7 @@ class Network:
     @property
     def converged(self) -> bool:
         """True when no input changed since the landscape last reached its fixed point."""
-        return not self._pending
+        return not self._pending and not self._refine
 
     @property
     def obstacles(self) -> Mapping[str, DynamicObstacle]:
@@ -271,11 +274,10 @@ class Network:
         """
         if k < 0:
             raise PlannerError(f"k={k} must be >= 0", field="iterations", value=k)
-        seeds = self._take_pending()
-        if k == 0 or seeds.size == 0:
-            if seeds.size:
-                self._pending.append(seeds)
+        if k == 0 or self.converged:
             return 0
+        seeds = _unique(self._pending + self._refine)
+        self._pending, self._refine = [], []
         active = self._with_neighbours(seeds)
         ws = self._workspace()
         c = self._conn
@@ -309,24 +311,26 @@ class Network:
         """
         t0 = time.perf_counter()
         cap = self._params.max_iterations if max_iterations is None else max_iterations
-        seeds = self._take_pending()
+        seeds, refine = _unique(self._pending), _unique(self._refine)
+        self._pending, self._refine = [], []
         passes = updates = 0
         c = self._conn
         h, w = self._grid.shape
         chunk = _CHUNK if time_budget is None else _BUDGET_CHUNK
-        while seeds.size:
+        while seeds.size or refine.size:
             ws = self._workspace()
-            p, u, seeds = _kernels.solve(
+            p, u, seeds, refine = _kernels.solve(
                 self._L.reshape(-1), self._kind.reshape(-1), self._pen.reshape(-1), w, h,
                 c.dx, c.dy, c.log_w, c.mid_ptr, c.mid_dx, c.mid_dy, self._consts,
-                seeds, self._params.tolerance, _DROP_TOL, chunk,
+                seeds, refine, self._params.tolerance, _DROP_TOL, chunk,
                 ws.flags, ws.pos, ws.hkey, ws.hid, ws.order, ws.fifo,
             )  # fmt: skip
             passes += int(p)
             updates += int(u)
             out_of_time = time_budget is not None and time.perf_counter() - t0 > time_budget
-            if seeds.size and (passes >= cap or out_of_time):
-                self._pending.append(seeds)
+            if (seeds.size or refine.size) and (passes >= cap or out_of_time):
+                self._pending = [seeds] if seeds.size else []
+                self._refine = [refine] if refine.size else []
                 break
         self._iteration += passes
         return ConvergeResult(passes, self.converged, time.perf_counter() - t0, updates)
@@ -475,9 +479,9 @@ class Network:
         then pass the same map to :meth:`from_bytes`; its digest is checked).
         """
         g = self._grid
-        pending = self._take_pending()
-        if pending.size:
-            self._pending.append(pending)
+        pending, refine = _unique(self._pending), _unique(self._refine)
+        self._pending = [pending] if pending.size else []
+        self._refine = [refine] if refine.size else []
         header = {
             "params": self._params.to_dict(resolve=False),
             "goal": list(self._goal),
@@ -495,6 +499,7 @@ class Network:
             "L": self._L,
             "visited": np.packbits(self._visited, axis=None),
             "pending": pending,
+            "refine": refine,
         }
         if include_map:
             arrays["blocked"] = np.packbits(g.blocked, axis=None)
@@ -543,13 +548,16 @@ class Network:
             heading = header["heading"]
             net._heading = None if heading is None else (int(heading[0]), int(heading[1]))
             net._iteration = int(header["iteration"])
-            pending = arrays["pending"].astype(np.int64)
-            # The kernels index with these unchecked: refuse any outside the map.
-            if pending.size and (pending.min() < 0 or pending.max() >= h * w):
-                raise StateFormatError(
-                    "pending cells outside the map", field="pending", value=int(pending.max())
-                )
-            net._pending = [pending] if pending.size else []
+            lists = []
+            for name in ("pending", "refine"):
+                cells = arrays[name].astype(np.int64)
+                # The kernels index with these unchecked: refuse any outside the map.
+                if cells.size and (cells.min() < 0 or cells.max() >= h * w):
+                    raise StateFormatError(
+                        f"{name} cells outside the map", field=name, value=int(cells.max())
+                    )
+                lists.append([cells] if cells.size else [])
+            net._pending, net._refine = lists
         except (KeyError, TypeError, ValueError, IndexError) as exc:
             if isinstance(exc, PlannerError):
                 raise
@@ -592,13 +600,6 @@ class Network:
         if idx.size:
             self._pending.append(idx)
 
-    def _take_pending(self) -> NDArray[np.int64]:
-        if not self._pending:
-            return np.empty(0, np.int64)
-        seeds = np.unique(np.concatenate(self._pending))
-        self._pending = []
-        return seeds
-
     def _with_neighbours(self, seeds: NDArray[np.int64]) -> NDArray[np.int64]:
         h, w = self._grid.shape
         ys, xs = np.divmod(seeds, w)
@@ -607,7 +608,7 @@ class Network:
             nx, ny = xs + dx, ys + dy
             ok = (nx >= 0) & (nx < w) & (ny >= 0) & (ny < h)
             parts.append(ny[ok] * w + nx[ok])
-        return np.unique(np.concatenate(parts))
+        return _unique(parts)
 
     def _workspace(self) -> _Workspace:
         if self._ws is None:
@@ -711,6 +712,23 @@ class Network:
                 "than the margin); use safety_mode='soft' or a smaller margin"
             )
         return "no free route connects the start to the goal"
+
+
+def _unique(parts: list[NDArray[np.int64]]) -> NDArray[np.int64]:
+    """Sorted distinct cells of several index arrays.
+
+    By sort rather than ``np.unique``, whose hash-based path in numpy 2 is slower and holds
+    the GIL for seconds on millions of cells (stalling the service's other requests).
+    """
+    if not parts:
+        return np.empty(0, np.int64)
+    cells = np.sort(np.concatenate(parts))
+    if cells.size < 2:
+        return cells
+    keep = np.empty(cells.size, dtype=bool)
+    keep[0] = True
+    np.not_equal(cells[1:], cells[:-1], out=keep[1:])
+    return cells[keep]
 
 
 def _now(now: float | None) -> float:

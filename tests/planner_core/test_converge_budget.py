@@ -45,3 +45,22 @@ def test_spent_budget_returns_unconverged_and_resumes(budget):
     fin = np.isfinite(a)
     assert np.array_equal(fin, np.isfinite(b))
     assert np.abs(a[fin] - b[fin]).max() < 1e-8
+
+
+def test_a_spent_budget_stops_inside_the_ordered_pass():
+    # Regression: the ordered pass always ran to the end, so a 0.5 s budget on a 2000^2
+    # map took seconds. One chunk of updates (plus the seeds' neighbourhood) is the most a
+    # spent budget may cost, and the run then resumes to the same fixed point.
+    grid = _random_map(400, seed=6)
+    net = Network(grid, goal=(399, 399), start=(0, 0))
+    first = net.converge(time_budget=0.0)
+    assert not first.converged
+    assert first.updates <= network_module._BUDGET_CHUNK + 100
+    while not net.converge(time_budget=0.0).converged:
+        pass
+    reference = Network(grid, goal=(399, 399), start=(0, 0))
+    reference.converge()
+    a, b = reference.activity(), net.activity()
+    fin = np.isfinite(a)
+    assert np.array_equal(fin, np.isfinite(b))
+    assert np.abs(a[fin] - b[fin]).max() < 1e-8

@@ -157,8 +157,6 @@ def test_time_budget_returns_unconverged(tight_server: Server) -> None:
 # The remaining stall is numpy 2.4's hash-based np.unique (planner_core/network.py,
 # Network._take_pending and _with_neighbours): ~1.6 s on 2M seeds, holding the GIL for up to
 # ~0.5 s at a time. With a sort-based unique the worst small request measured 22-85 ms.
-@pytest.mark.xfail(reason="np.unique in Network._take_pending holds the GIL ~0.5 s on 2M seeds; "
-                          "drop this marker when the core uses a sort-based unique", strict=False)
 def test_big_session_does_not_stall_small_ones(tight_server: Server) -> None:
     n = 2000
     with PlannerClient(tight_server.url, timeout=120) as api:
