@@ -151,10 +151,13 @@ class PlannerClient:
         base_url: str = "http://127.0.0.1:8000",
         *,
         timeout: float = 60.0,
+        api_key: str | None = None,
         client: httpx.Client | None = None,
     ) -> None:
         self.base_url = base_url
+        self._headers = _auth_headers(api_key)
         self._http = client or httpx.Client(base_url=base_url, timeout=timeout)
+        self._http.headers.update(self._headers)
 
     def __enter__(self) -> PlannerClient:
         return self
@@ -239,7 +242,9 @@ class PlannerClient:
         """The session's WebSocket stream (a real server only; not through a TestClient)."""
         from websockets.sync.client import connect
 
-        cm = connect(_ws_url(self.base_url, sid), open_timeout=open_timeout)
+        cm = connect(
+            _ws_url(self.base_url, sid), open_timeout=open_timeout, additional_headers=self._headers
+        )
         return SyncStream(cm.__enter__(), cm)
 
 
@@ -251,10 +256,13 @@ class AsyncPlannerClient:
         base_url: str = "http://127.0.0.1:8000",
         *,
         timeout: float = 60.0,
+        api_key: str | None = None,
         client: httpx.AsyncClient | None = None,
     ) -> None:
         self.base_url = base_url
+        self._headers = _auth_headers(api_key)
         self._http = client or httpx.AsyncClient(base_url=base_url, timeout=timeout)
+        self._http.headers.update(self._headers)
 
     async def __aenter__(self) -> AsyncPlannerClient:
         return self
@@ -340,8 +348,15 @@ class AsyncPlannerClient:
     async def stream(self, sid: str, *, open_timeout: float = 10.0) -> AsyncStream:
         from websockets.asyncio.client import connect
 
-        ws = await connect(_ws_url(self.base_url, sid), open_timeout=open_timeout)
+        ws = await connect(
+            _ws_url(self.base_url, sid), open_timeout=open_timeout, additional_headers=self._headers
+        )
         return AsyncStream(ws)
+
+
+def _auth_headers(api_key: str | None) -> dict[str, str]:
+    # The same bearer key goes on every request and on the WebSocket handshake.
+    return {} if api_key is None else {"Authorization": f"Bearer {api_key}"}
 
 
 def _msg(kind: str, **fields: Any) -> str:
