@@ -316,7 +316,13 @@ class Network:
         passes = updates = 0
         c = self._conn
         h, w = self._grid.shape
-        chunk = _CHUNK if time_budget is None else _BUDGET_CHUNK
+        # Chunks only serve the checks between them: without a budget or a cap, one call.
+        if time_budget is not None:
+            chunk = _BUDGET_CHUNK
+        elif max_iterations is not None:
+            chunk = _CHUNK
+        else:
+            chunk = 1 << 62
         while seeds.size or refine.size:
             ws = self._workspace()
             p, u, seeds, refine = _kernels.solve(
