@@ -9,8 +9,9 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
+from pydantic import TypeAdapter
 
-__all__ = ["heatmap_png", "log_rows", "npy_bytes"]
+__all__ = ["activity_json", "heatmap_png", "npy_bytes"]
 
 # A perceptual ramp (dark blue -> teal -> yellow), interpolated over the finite log-activity.
 _RAMP = np.array(
@@ -32,10 +33,22 @@ _VEHICLE = (30, 144, 255)
 _GOAL = (0, 200, 70)
 
 
-def log_rows(a: npt.NDArray[np.float64]) -> list[list[float | None]]:
-    """Rows y = 0..h-1 with ``None`` for -inf."""
-    out: list[list[float | None]] = np.where(np.isfinite(a), a, np.nan).tolist()
-    return [[None if v != v else v for v in row] for row in out]
+_ROW: TypeAdapter[list[float | None]] = TypeAdapter(list[float | None])
+
+
+def activity_json(log_activity: npt.NDArray[np.float64], iteration: int) -> bytes:
+    """The ``Activity`` body, byte for byte as pydantic dumps the model, built a row at a time
+    so a worker thread never holds the GIL for more than one row (the loop keeps serving)."""
+    h, w = log_activity.shape
+    finite = np.isfinite(log_activity)
+    rows: list[bytes] = []
+    for y in range(h):
+        row: list[float | None] = log_activity[y].tolist()
+        if not finite[y].all():
+            row = [v if ok else None for v, ok in zip(row, finite[y].tolist(), strict=True)]
+        rows.append(_ROW.dump_json(row))
+    head = b'{"encoding":"log","width":%d,"height":%d,"iteration":%d,"data":[' % (w, h, iteration)
+    return head + b",".join(rows) + b"]}"
 
 
 def npy_bytes(a: npt.NDArray[Any]) -> bytes:

@@ -4,10 +4,11 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
+import anyio.to_thread
 from fastapi import APIRouter, Query, Response
 
 from ..deps import IfMatchDep, PlannerDep, TenantDep
-from ..render import heatmap_png, log_rows, npy_bytes
+from ..render import activity_json, heatmap_png, npy_bytes
 from ..schemas import (
     Activity,
     GoalUpdate,
@@ -19,6 +20,7 @@ from ..schemas import (
     StepOut,
     StepRequest,
 )
+from ..sessions import ActivitySnapshot
 from . import TENANT_PROBLEMS, problems
 
 router = APIRouter(prefix="/v1/sessions", tags=["sessions"], responses=TENANT_PROBLEMS)
@@ -158,12 +160,21 @@ async def get_activity(
     planner: PlannerDep,
     tenant: TenantDep,
     format: Annotated[Literal["json", "npy", "png"], Query()] = "json",
-) -> Response | Activity:
+) -> Response:
     snap = await planner.activity(tenant, session_id)
+    # Encoding a big landscape takes up to seconds: in a worker thread, off the event loop.
+    body = await anyio.to_thread.run_sync(_encode, snap, format)
+    return Response(body, media_type=_MEDIA[format])
+
+
+_MEDIA = {"json": "application/json", "npy": "application/x-npy", "png": "image/png"}
+
+
+def _encode(snap: ActivitySnapshot, format: str) -> bytes:
     if format == "npy":
-        return Response(npy_bytes(snap.log_activity), media_type="application/x-npy")
+        return npy_bytes(snap.log_activity)
     if format == "png":
-        png = heatmap_png(
+        return heatmap_png(
             snap.log_activity,
             blocked=snap.blocked,
             dynamic=snap.dynamic,
@@ -171,9 +182,4 @@ async def get_activity(
             position=snap.position,
             goal=snap.goal,
         )
-        return Response(png, media_type="image/png")
-    h, w = snap.log_activity.shape
-    return Activity(
-        encoding="log", width=w, height=h, iteration=snap.iteration,
-        data=log_rows(snap.log_activity),
-    )
+    return activity_json(snap.log_activity, snap.iteration)

@@ -182,3 +182,36 @@ def test_big_session_does_not_stall_small_ones(tight_server: Server) -> None:
             return worst
 
     assert asyncio.run(main()) < 0.25
+
+
+# Encoding a 2000x2000 landscape takes ~0.3 s (PNG) to ~2 s (JSON). On the event loop it held
+# every other request that long (worst small GET 0.31-0.49 s here, 2 cores); in a worker
+# thread, JSON one row at a time, the worst measured 8-43 ms.
+@pytest.mark.parametrize("fmt", ["json", "png"])
+def test_big_activity_does_not_stall_small_ones(tight_server: Server, fmt: str) -> None:
+    n = 2000
+    with PlannerClient(tight_server.url, timeout=120) as api:
+        big = api.create_session(map={"rows": ["." * n] * n}, start=[n - 1, n - 1], goal=[0, 0])
+        api.step(big["id"])  # a finite landscape: the longer JSON
+        small = api.create_session(map={"rows": SMALL}, start=[0, 0], goal=[7, 4])
+        api.get_session(small["id"])  # warm
+
+    async def main() -> tuple[float, int]:
+        async with httpx.AsyncClient(base_url=tight_server.url, timeout=120) as c:
+            worst, polls = 0.0, 0
+            for _ in range(2):
+                heavy = asyncio.create_task(
+                    c.get(f"/v1/sessions/{big['id']}/activity", params={"format": fmt})
+                )
+                await asyncio.sleep(0.05)
+                while not heavy.done():
+                    t0 = time.monotonic()
+                    r = await c.get(f"/v1/sessions/{small['id']}")
+                    assert r.status_code == 200
+                    worst = max(worst, time.monotonic() - t0)
+                    polls += 1
+                assert (await heavy).status_code == 200
+            return worst, polls
+
+    worst, polls = asyncio.run(main())
+    assert polls >= 2 and worst < 0.2, (worst, polls)
