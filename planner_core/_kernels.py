@@ -285,7 +285,7 @@ def _pop(hkey, hid, pos, n):
 @nb.njit(cache=True, nogil=True)
 def solve(
     L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts,
-    seeds, refine, tol, drop_tol, max_updates,
+    seeds, refine, tol, drop_tol, max_updates, max_passes,
     flags, pos, hkey, hid, order, fifo,
 ):  # fmt: skip
     """Bring the landscape to its fixed point after the inputs of ``seeds`` changed.
@@ -294,7 +294,8 @@ def solve(
     refined: they rejoin the pass order directly instead of going through the heap.
 
     Returns ``(passes, updates, frontier, refine_left)``, both lists empty when the fixed
-    point was reached. Otherwise ``max_updates`` cell updates were spent: ``frontier`` holds
+    point was reached. Otherwise ``max_updates`` cell updates or ``max_passes`` passes were
+    spent: ``frontier`` holds
     the cells still waiting in the ordered pass (pass them as ``seeds``) and ``refine_left``
     the placed cells still changing (pass them as ``refine``). The workspace arrays
     (``flags`` zero, ``pos`` -1) are left as they were found.
@@ -381,9 +382,15 @@ def solve(
         L[i] = v
         x = i % W
         y = i // W
+        # Neighbours by offset only: one not really connected (a cut corner) is merely
+        # recomputed from its own connections, which is cheaper than testing them here.
         for kk in range(K):
-            j = _connected(x, y, kk, W, H, kind, cdx, cdy, mptr, mdx, mdy)
-            if j < 0 or kind[j] == OBSTACLE:
+            nx = x + cdx[kk]
+            ny = y + cdy[kk]
+            if nx < 0 or ny < 0 or nx >= W or ny >= H:
+                continue
+            j = ny * W + nx
+            if kind[j] == OBSTACLE:
                 continue
             if flags[j] & DONE:
                 flags[j] |= ACTIVE
@@ -392,7 +399,7 @@ def solve(
     # Phase 2: Gauss-Seidel passes in that order over the cells still changing.
     passes = 1
     pending = True
-    while n == 0 and pending and updates < max_updates:
+    while n == 0 and pending and updates < max_updates and passes < max_passes:
         pending = False
         t = 0
         while t < norder and updates < max_updates:
@@ -409,8 +416,12 @@ def solve(
             x = i % W
             y = i // W
             for kk in range(K):
-                j = _connected(x, y, kk, W, H, kind, cdx, cdy, mptr, mdx, mdy)
-                if j < 0 or kind[j] == OBSTACLE:
+                nx = x + cdx[kk]
+                ny = y + cdy[kk]
+                if nx < 0 or ny < 0 or nx >= W or ny >= H:
+                    continue
+                j = ny * W + nx
+                if kind[j] == OBSTACLE:
                     continue
                 if flags[j] & ACTIVE == 0:
                     flags[j] |= ACTIVE

@@ -50,10 +50,10 @@ Cell = tuple[int, int]
 # A cell whose value falls by more than this (log units) is rebuilt from its neighbours
 # rather than left to decay geometrically; see planner_core._kernels.solve.
 _DROP_TOL = 0.5
-# Cell updates per kernel call: between calls the time budget is checked. A budgeted call
-# uses smaller chunks (~0.2 s each here); each restart loses the pass order, so not tiny.
-_CHUNK = 2_000_000
-_BUDGET_CHUNK = 500_000
+# A budgeted converge sizes its kernel calls from the measured update rate (cell updates
+# per second), starting from a conservative guess; a call never does less than this.
+_START_RATE = 500_000.0
+_MIN_CHUNK = 20_000
 
 
 @dataclass(frozen=True)
@@ -311,26 +311,31 @@ class Network:
         """
         t0 = time.perf_counter()
         cap = self._params.max_iterations if max_iterations is None else max_iterations
-        seeds, refine = _unique(self._pending), _unique(self._refine)
+        # The refine list keeps its pass order (the kernel skips repeats): sorting it by
+        # index would refine in memory order, which converges far more slowly.
+        seeds, refine = _unique(self._pending), _ordered(self._refine)
         self._pending, self._refine = [], []
         passes = updates = 0
         c = self._conn
         h, w = self._grid.shape
-        # Chunks only serve the checks between them: without a budget or a cap, one call.
-        if time_budget is not None:
-            chunk = _BUDGET_CHUNK
-        elif max_iterations is not None:
-            chunk = _CHUNK
-        else:
-            chunk = 1 << 62
+        rate = _START_RATE
         while seeds.size or refine.size:
+            # A restart loses the pass order, so with a budget each call is sized to fill
+            # what is left of it at the update rate measured so far.
+            if time_budget is None:
+                chunk = 1 << 62
+            else:
+                left = time_budget - (time.perf_counter() - t0)
+                chunk = max(_MIN_CHUNK, int(rate * left))
             ws = self._workspace()
+            t1 = time.perf_counter()
             p, u, seeds, refine = _kernels.solve(
                 self._L.reshape(-1), self._kind.reshape(-1), self._pen.reshape(-1), w, h,
                 c.dx, c.dy, c.log_w, c.mid_ptr, c.mid_dx, c.mid_dy, self._consts,
-                seeds, refine, self._params.tolerance, _DROP_TOL, chunk,
+                seeds, refine, self._params.tolerance, _DROP_TOL, chunk, cap - passes,
                 ws.flags, ws.pos, ws.hkey, ws.hid, ws.order, ws.fifo,
             )  # fmt: skip
+            rate = max(rate, u / max(time.perf_counter() - t1, 1e-6))
             passes += int(p)
             updates += int(u)
             out_of_time = time_budget is not None and time.perf_counter() - t0 > time_budget
@@ -485,7 +490,7 @@ class Network:
         then pass the same map to :meth:`from_bytes`; its digest is checked).
         """
         g = self._grid
-        pending, refine = _unique(self._pending), _unique(self._refine)
+        pending, refine = _unique(self._pending), _ordered(self._refine)
         self._pending = [pending] if pending.size else []
         self._refine = [refine] if refine.size else []
         header = {
@@ -735,6 +740,11 @@ def _unique(parts: list[NDArray[np.int64]]) -> NDArray[np.int64]:
     keep[0] = True
     np.not_equal(cells[1:], cells[:-1], out=keep[1:])
     return cells[keep]
+
+
+def _ordered(parts: list[NDArray[np.int64]]) -> NDArray[np.int64]:
+    """The cells of several index arrays, in order (repeats kept)."""
+    return np.concatenate(parts) if parts else np.empty(0, np.int64)
 
 
 def _now(now: float | None) -> float:

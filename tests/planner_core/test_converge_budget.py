@@ -16,18 +16,29 @@ def _random_map(n, seed):
 
 def test_budgeted_converge_in_small_chunks_reaches_the_same_fixed_point(monkeypatch):
     # Regression: a chunk that ended inside the first ordered pass handed back every cell
-    # reached so far; each following chunk redid them and never got further.
+    # reached so far; each following chunk redid them and never got further. A spent
+    # budget (0 s) makes every call one minimum-size chunk.
     grid = _random_map(120, seed=3)
     free = Network(grid, goal=(119, 119), start=(0, 0))
     free.converge()
-    monkeypatch.setattr(network_module, "_BUDGET_CHUNK", 1000)
+    monkeypatch.setattr(network_module, "_MIN_CHUNK", 1000)
     chunked = Network(grid, goal=(119, 119), start=(0, 0))
-    result = chunked.converge(time_budget=30.0, max_iterations=2000)
-    assert result.converged
+    calls = 1
+    while not chunked.converge(time_budget=0.0).converged:
+        calls += 1
+        assert calls < 2000, "no progress between chunks"
     a, b = free.activity(), chunked.activity()
     assert np.array_equal(np.isfinite(a), np.isfinite(b))
     fin = np.isfinite(a)
     assert np.abs(a[fin] - b[fin]).max() < 1e-8
+
+
+def test_a_pass_cap_is_honoured_without_chunking():
+    grid = _random_map(200, seed=5)
+    net = Network(grid, goal=(199, 199), start=(0, 0))
+    capped = net.converge(max_iterations=2)
+    assert capped.iterations == 2 and not capped.converged
+    assert net.converge().converged
 
 
 @pytest.mark.parametrize("budget", [0.0, 1e-4])
@@ -55,7 +66,7 @@ def test_a_spent_budget_stops_inside_the_ordered_pass():
     net = Network(grid, goal=(399, 399), start=(0, 0))
     first = net.converge(time_budget=0.0)
     assert not first.converged
-    assert first.updates <= network_module._BUDGET_CHUNK + 100
+    assert first.updates <= network_module._MIN_CHUNK + 100
     while not net.converge(time_budget=0.0).converged:
         pass
     reference = Network(grid, goal=(399, 399), start=(0, 0))
