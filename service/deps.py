@@ -31,27 +31,32 @@ _VERSION = r'^\s*(?:W/)?"?(\d{1,18})"?\s*$'
 _ETAG = re.compile(_VERSION)
 
 
-def get_planner(conn: HTTPConnection) -> Planner:
+# async def, all of them: a sync dependency waits for a thread of the pool the heavy work uses.
+def _planner(conn: HTTPConnection) -> Planner:
     return cast(Planner, conn.app.state.planner)
 
 
-def get_store(conn: HTTPConnection) -> SessionStore:
-    return get_planner(conn).store
+async def get_planner(conn: HTTPConnection) -> Planner:
+    return _planner(conn)
 
 
-def get_settings(conn: HTTPConnection) -> Settings:
-    return get_planner(conn).settings
+async def get_store(conn: HTTPConnection) -> SessionStore:
+    return _planner(conn).store
 
 
-def get_metrics(conn: HTTPConnection) -> Metrics:
-    return get_planner(conn).metrics
+async def get_settings(conn: HTTPConnection) -> Settings:
+    return _planner(conn).settings
+
+
+async def get_metrics(conn: HTTPConnection) -> Metrics:
+    return _planner(conn).metrics
 
 
 # The caller's tenant from its API key (``default`` when no keys are configured); 401/429.
 get_tenant = require_tenant
 
 
-def get_if_match(
+async def get_if_match(
     if_match: Annotated[
         str | None,
         Header(
