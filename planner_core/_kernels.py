@@ -58,7 +58,7 @@ def _lse_add(v, top, acc):
     return v, acc * math.exp(top - v) + 1.0
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _lateral8(i, L, kind, W, H, clw, cc):
     """The default 8-neighbour table (straight before diagonal), unrolled for speed."""
     x = i % W
@@ -88,7 +88,7 @@ def _lateral8(i, L, kind, W, H, clw, cc):
     return NEG if top == NEG else top + math.log(acc)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _excitation(i, L, kind, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts):
     """log of the lateral input sum_j w_ij [x_j]+, plus E at the target."""
     if consts[8] >= 0.0:
@@ -115,7 +115,7 @@ def _excitation(i, L, kind, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts):
     return s
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _equilibrium(i, L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts):
     """The cell's value given its neighbours: eq. (1)-(4), or B e / (A + e) (shunting)."""
     if kind[i] == OBSTACLE:
@@ -132,7 +132,7 @@ def _equilibrium(i, L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts):
     return v
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _step_value(i, L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts):
     """One iteration of the model for one cell (the reference step, cell-wise)."""
     if consts[0] == 0.0:
@@ -156,7 +156,7 @@ def _step_value(i, L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts):
     return b + math.log1p(math.exp(a - b))
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _significant(old, new, tol):
     if old == new:
         return False
@@ -235,7 +235,7 @@ def _sift_up(hkey, hid, pos, j):
     pos[c] = j
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _push(hkey, hid, pos, n, key, c):
     """Insert ``c`` or raise its key; returns the new heap size."""
     j = pos[c]
@@ -250,7 +250,7 @@ def _push(hkey, hid, pos, n, key, c):
     return n + 1
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _pop(hkey, hid, pos, n):
     c = hid[0]
     pos[c] = -1
