@@ -28,6 +28,7 @@ from typing import Any, Protocol
 from fastapi import WebSocketException
 from starlette.requests import HTTPConnection
 
+from . import logs
 from .errors import ServiceError
 
 __all__ = [
@@ -245,13 +246,16 @@ async def require_tenant(conn: HTTPConnection) -> str:
     A refused WebSocket handshake is closed with 1008 (the client sees HTTP 403)."""
     auth: Authenticator | None = getattr(conn.app.state, "auth", None)
     if auth is None:
-        return DEFAULT_TENANT
-    try:
-        return await auth.tenant(conn)
-    except (Unauthorized, RateLimited) as exc:
-        if conn.scope["type"] == "websocket":
-            raise WebSocketException(code=1008, reason=exc.code) from exc
-        raise
+        tenant = DEFAULT_TENANT
+    else:
+        try:
+            tenant = await auth.tenant(conn)
+        except (Unauthorized, RateLimited) as exc:
+            if conn.scope["type"] == "websocket":
+                raise WebSocketException(code=1008, reason=exc.code) from exc
+            raise
+    logs.bind(tenant=tenant)  # on every log line of the request from here on
+    return tenant
 
 
 # -- python -m service hash-key --------------------------------------------------------

@@ -29,6 +29,7 @@ from planner_core.grid import GridMap
 from planner_core.network import Network
 from planner_core.params import Params
 
+from . import logs
 from . import schemas as s
 from .errors import PlannerInputError, TooBig, TooManySessions, located
 from .metrics import Metrics
@@ -187,6 +188,7 @@ class Planner:
             limit = self.store.max_sessions
             raise TooManySessions(f"the store holds its limit of {limit} sessions")
         sid = new_id()
+        logs.bind(session_id=sid)  # the access line of POST /v1/sessions names it
         if body.map_id is not None:
             rec: MapRecord | None = await self.store.get_map(tenant, body.map_id)
             assert rec is not None

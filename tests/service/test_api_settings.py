@@ -202,22 +202,30 @@ def _capture(caplog: pytest.LogCaptureFixture) -> list[dict[str, Any]]:
 def test_request_id_round_trip_in_process(
     make_client: Callable[..., TestClient], caplog: pytest.LogCaptureFixture
 ) -> None:
-    c = make_client()
+    c = make_client(api_keys=KEYS_ENV)
+    auth = {"Authorization": f"Bearer {KEY}"}
     with caplog.at_level(logging.DEBUG, logger="service"):
         sid = c.post("/v1/sessions", json={"map": {"rows": SMALL}, "start": [0, 0],
-                                           "goal": [7, 4]}).json()["id"]  # fmt: skip
-        r = c.post(f"/v1/sessions/{sid}/step", json={}, headers={REQUEST_ID: "abc.1"})
+                                           "goal": [7, 4]},
+                     headers={**auth, REQUEST_ID: "new-1"}).json()["id"]  # fmt: skip
+        r = c.post(f"/v1/sessions/{sid}/step", json={}, headers={**auth, REQUEST_ID: "abc.1"})
         forged = c.get("/healthz", headers={REQUEST_ID: 'x"\n{"level": "error"}'})
+        refused = c.get(f"/v1/sessions/{sid}", headers={REQUEST_ID: "nokey"})
         with c.websocket_connect(f"/v1/sessions/{sid}/stream",
-                                 headers={REQUEST_ID: "ws-1"}) as ws:  # fmt: skip
+                                 headers={**auth, REQUEST_ID: "ws-1"}) as ws:  # fmt: skip
             assert ws.receive_json()["type"] == "state"
-    assert r.headers[REQUEST_ID] == "abc.1"
+    assert r.headers[REQUEST_ID] == "abc.1" and refused.status_code == 401
     assert forged.headers[REQUEST_ID] != 'x"\n{"level": "error"}'  # replaced, not echoed
     lines = {rec["request_id"]: rec for rec in _capture(caplog)}
+    created = lines["new-1"]  # the id is bound once it exists, before the route returns
+    assert created["session_id"] == sid and created["status"] == 201
     step = lines["abc.1"]
     assert step["session_id"] == sid and step["status"] == 200 and step["method"] == "POST"
     assert lines[forged.headers[REQUEST_ID]]["level"] == "debug"  # probes are quiet
     assert lines["ws-1"]["method"] == "WS" and lines["ws-1"]["session_id"] == sid
+    # The key's tenant on every line of an authenticated request; none on a refused one.
+    assert [lines[k]["tenant"] for k in ("new-1", "abc.1", "ws-1")] == ["tenant-a"] * 3
+    assert "tenant" not in lines["nokey"] and "tenant" not in lines[forged.headers[REQUEST_ID]]
 
 
 def test_handler_logs_carry_the_request_id(make_client: Callable[..., TestClient]) -> None:
