@@ -279,6 +279,22 @@ def _pop(hkey, hid, pos, n):
     return c, n
 
 
+@nb.njit(cache=True, inline="always")
+def _moves(old, v, lj, pj, k, clw, consts, log_tol):
+    """Can a change of cell i from ``old`` to ``v`` move neighbour j by more than tol?
+
+    In the discrete model j's activity is ``beta * sum w x`` (times its soft attenuation),
+    so i's share of it is ``beta * w * x_i / x_j`` and j moves by about share * |dL_i|
+    (log units). Upstream neighbours hold shares ~(beta w)^2 ~ 2.5e-7: most feedback can
+    be left out. Other cases (newly reached cells, saturation, the shunting model) answer
+    True.
+    """
+    if consts[0] != 0.0 or old == NEG or lj == NEG or lj >= 0.0:
+        return True
+    d = abs(v - old)
+    return consts[1] + clw[k] - pj + max(v, old) - lj + math.log(d) > log_tol
+
+
 # -- the fixed-point solver ---------------------------------------------------------------
 
 
@@ -302,6 +318,7 @@ def solve(
     """
     N = W * H
     K = cdx.shape[0]
+    log_tol = math.log(tol)
     updates = 0
     norder = 0
     for s in range(refine.shape[0]):
@@ -379,6 +396,7 @@ def solve(
             norder += 1
         if not _significant(L[i], v, tol):
             continue
+        old = L[i]
         L[i] = v
         x = i % W
         y = i // W
@@ -393,7 +411,9 @@ def solve(
             if kind[j] == OBSTACLE:
                 continue
             if flags[j] & DONE:
-                flags[j] |= ACTIVE
+                pj = pen[j] if pen.shape[0] > 1 else 0.0
+                if flags[j] & ACTIVE == 0 and _moves(old, v, L[j], pj, kk, clw, consts, log_tol):
+                    flags[j] |= ACTIVE
             else:
                 n = _push(hkey, hid, pos, n, v + clw[kk], j)
     # Phase 2: Gauss-Seidel passes in that order over the cells still changing.
@@ -412,6 +432,7 @@ def solve(
             updates += 1
             if not _significant(L[i], v, tol):
                 continue
+            old = L[i]
             L[i] = v
             x = i % W
             y = i // W
@@ -423,7 +444,8 @@ def solve(
                 j = ny * W + nx
                 if kind[j] == OBSTACLE:
                     continue
-                if flags[j] & ACTIVE == 0:
+                pj = pen[j] if pen.shape[0] > 1 else 0.0
+                if flags[j] & ACTIVE == 0 and _moves(old, v, L[j], pj, kk, clw, consts, log_tol):
                     flags[j] |= ACTIVE
                     pending = True
                     if flags[j] & INORDER == 0:
