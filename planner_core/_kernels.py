@@ -472,3 +472,74 @@ def solve(
             m += 1
         flags[i] = 0
     return passes, updates, frontier, refine_left
+
+
+# -- roll-out ------------------------------------------------------------------------------
+
+# The 8 moves in navigation.MOVES order (straight first); ties keep the first.
+_MX = np.array([1, 0, -1, 0, 1, -1, -1, 1], np.int64)
+_MY = np.array([0, 1, 0, -1, 1, 1, -1, -1], np.int64)
+SEEN = np.uint8(64)
+
+
+@nb.njit(cache=True, nogil=True)
+def rollout(L, kind, W, H, start, goal, cc, turn_tol, limit, flags):
+    """Follow eq. (5) from ``start`` as navigation.choose_move does (no visited flags).
+
+    Returns ``(cells, stuck)``: the cell indices of the path, start first, and whether it
+    stopped before the goal because no better neighbour was left or it would revisit one.
+    ``flags`` is scratch (its SEEN bit is clear on entry and on exit).
+    """
+    path = np.empty(min(limit, W * H), np.int64)
+    path[0] = start
+    npath = 1
+    flags[start] |= SEEN
+    c = start
+    hx = 0
+    hy = 0
+    stuck = False
+    while c != goal and npath < limit:
+        x = c % W
+        y = c // W
+        here = L[c] if kind[c] != OBSTACLE else NEG
+        best = -1
+        best_v = here
+        for k in range(8):
+            nx = x + _MX[k]
+            ny = y + _MY[k]
+            if nx < 0 or ny < 0 or nx >= W or ny >= H:
+                continue
+            j = ny * W + nx
+            if kind[j] == OBSTACLE:
+                continue
+            if k >= 4 and not cc and (kind[y * W + nx] == OBSTACLE or kind[ny * W + x] == OBSTACLE):
+                continue
+            if L[j] > best_v:
+                best = j
+                best_v = L[j]
+        if best < 0:
+            stuck = True
+            break
+        if hx != 0 or hy != 0:
+            # Least turning: keep the heading when that neighbour is tied with the best.
+            ax = x + hx
+            ay = y + hy
+            if 0 <= ax < W and 0 <= ay < H:
+                a = ay * W + ax
+                ok = kind[a] != OBSTACLE and L[a] > here and L[a] >= best_v - turn_tol
+                if ok and hx != 0 and hy != 0 and not cc:
+                    ok = kind[y * W + ax] != OBSTACLE and kind[ay * W + x] != OBSTACLE
+                if ok:
+                    best = a
+        if flags[best] & SEEN:
+            stuck = True
+            break
+        hx = best % W - x
+        hy = best // W - y
+        c = best
+        flags[c] |= SEEN
+        path[npath] = c
+        npath += 1
+    for t in range(npath):
+        flags[path[t]] &= ~SEEN
+    return path[:npath].copy(), stuck

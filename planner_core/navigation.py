@@ -160,15 +160,10 @@ def path_metrics(
     ``clearance`` is the distance of each path cell to the nearest real obstacle, shape
     (len(path),), or None when there are no obstacles.
     """
-    length = 0.0
-    turns = 0
-    prev: Cell | None = None
-    for a, b in zip(path, path[1:], strict=False):
-        d = (b[0] - a[0], b[1] - a[1])
-        length += math.sqrt(2.0) if d[0] and d[1] else 1.0
-        if prev is not None and d != prev:
-            turns += 1
-        prev = d
+    steps = np.diff(np.asarray(path, dtype=np.int64).reshape(-1, 2), axis=0)
+    diagonal = np.count_nonzero(steps[:, 0] & steps[:, 1])
+    length = float(len(steps) - diagonal) + math.sqrt(2.0) * diagonal
+    turns = int(np.count_nonzero(np.any(steps[1:] != steps[:-1], axis=1)))
     if clearance is None or not path:
         return length, turns, None, None
     return length, turns, float(clearance.min()), float(clearance.mean())

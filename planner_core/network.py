@@ -442,23 +442,16 @@ class Network:
                 start, "start", StartOutsideMapError, StartOccupiedError, dynamic=True
             )
         limit = self._grid.n_cells if max_length is None else max_length
+        h, w = self._grid.shape
         p = self._params
-        path = [start]
-        seen = {start}
-        cell, heading = start, None
-        stuck = False
-        while cell != self._goal and len(path) < limit:
-            move, _ = choose_move(
-                self._L, self._kind, cell, heading, None,
-                corner_cutting=p.corner_cutting, turn_tolerance=p.turn_tolerance,
-            )  # fmt: skip
-            if move is None or move in seen:
-                stuck = True
-                break
-            heading = (move[0] - cell[0], move[1] - cell[1])
-            cell = move
-            path.append(cell)
-            seen.add(cell)
+        cells, stuck = _kernels.rollout(
+            self._L.reshape(-1), self._kind.reshape(-1), w, h, start[1] * w + start[0],
+            self._goal[1] * w + self._goal[0], p.corner_cutting, p.turn_tolerance,
+            max(1, limit), self._workspace().flags,
+        )  # fmt: skip
+        ys, xs = np.divmod(cells, w)
+        path = list(zip(xs.tolist(), ys.tolist(), strict=True))
+        cell = path[-1]
         reason = None
         if cell == self._goal:
             status = Status.ARRIVED
