@@ -41,14 +41,20 @@ def activity_json(log_activity: npt.NDArray[np.float64], iteration: int) -> byte
     so a worker thread never holds the GIL for more than one row (the loop keeps serving)."""
     h, w = log_activity.shape
     finite = np.isfinite(log_activity)
+    # Per-row flags up front: a numpy reduction per row drops and retakes the GIL each time,
+    # and a thread doing that thousands of times starves the event loop waiting for it.
+    whole: list[bool] = np.all(finite, axis=1).tolist()
     rows: list[bytes] = []
     for y in range(h):
         row: list[float | None] = log_activity[y].tolist()
-        if not finite[y].all():
+        if not whole[y]:
             row = [v if ok else None for v, ok in zip(row, finite[y].tolist(), strict=True)]
         rows.append(_ROW.dump_json(row))
-    head = b'{"encoding":"log","width":%d,"height":%d,"iteration":%d,"data":[' % (w, h, iteration)
-    return head + b",".join(rows) + b"]}"
+    rows[0] = b'{"encoding":"log","width":%d,"height":%d,"iteration":%d,"data":[' % (
+        w, h, iteration
+    ) + rows[0]
+    rows[-1] += b"]}"
+    return b",".join(rows)  # one copy of the whole body
 
 
 def npy_bytes(a: npt.NDArray[Any]) -> bytes:

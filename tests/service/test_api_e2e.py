@@ -186,7 +186,7 @@ def test_big_session_does_not_stall_small_ones(tight_server: Server) -> None:
 
 # Encoding a 2000x2000 landscape takes ~0.3 s (PNG) to ~2 s (JSON). On the event loop it held
 # every other request that long (worst small GET 0.31-0.49 s here, 2 cores); in a worker
-# thread, JSON one row at a time, the worst measured 8-43 ms.
+# thread, JSON one row at a time, the worst measured 7-66 ms.
 @pytest.mark.parametrize("fmt", ["json", "png"])
 def test_big_activity_does_not_stall_small_ones(tight_server: Server, fmt: str) -> None:
     n = 2000
