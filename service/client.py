@@ -318,9 +318,7 @@ class AsyncPlannerClient:
         clear: bool = False,
         if_match: int | None = None,
     ) -> Json:
-        result: Json = await self._send(
-            _Api.update_obstacles(sid, upsert, remove, clear, if_match)
-        )
+        result: Json = await self._send(_Api.update_obstacles(sid, upsert, remove, clear, if_match))
         return result
 
     async def set_goal(self, sid: str, goal: CellLike, *, if_match: int | None = None) -> Json:

@@ -161,8 +161,11 @@ def _problem(
 
 def _validation_errors(errors: Sequence[Any]) -> list[dict[str, Any]]:
     return [
-        {"loc": [p if isinstance(p, int) else str(p) for p in e.get("loc", ())],
-         "msg": str(e.get("msg", "invalid")), "type": str(e.get("type", "value_error"))}
+        {
+            "loc": [p if isinstance(p, int) else str(p) for p in e.get("loc", ())],
+            "msg": str(e.get("msg", "invalid")),
+            "type": str(e.get("type", "value_error")),
+        }
         for e in errors
     ]
 

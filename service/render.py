@@ -15,20 +15,30 @@ __all__ = ["activity_json", "heatmap_png", "npy_bytes"]
 
 # A perceptual ramp (dark blue -> teal -> yellow), interpolated over the finite log-activity.
 _RAMP = np.array(
-    [[13, 8, 135], [84, 2, 163], [139, 10, 165], [185, 50, 137], [219, 92, 104],
-     [244, 136, 73], [254, 188, 43], [240, 249, 33]],
+    [
+        [13, 8, 135],
+        [84, 2, 163],
+        [139, 10, 165],
+        [185, 50, 137],
+        [219, 92, 104],
+        [244, 136, 73],
+        [254, 188, 43],
+        [240, 249, 33],
+    ],
     dtype=np.float64,
 )
 # The ramp sampled at 256 levels: the colours heatmap_png looks up.
 _LUT = np.stack(
-    [np.interp(np.linspace(0, len(_RAMP) - 1, 256), np.arange(len(_RAMP)), _RAMP[:, k])
-     for k in range(3)],
+    [
+        np.interp(np.linspace(0, len(_RAMP) - 1, 256), np.arange(len(_RAMP)), _RAMP[:, k])
+        for k in range(3)
+    ],
     axis=1,
 ).astype(np.uint8)
-_ZERO = (0, 0, 0)          # activity exactly 0 (-inf in log units)
-_STATIC = (40, 40, 40)     # map obstacles
-_DYNAMIC = (220, 30, 30)   # moving obstacles
-_VIRTUAL = (150, 150, 150) # safety margin
+_ZERO = (0, 0, 0)  # activity exactly 0 (-inf in log units)
+_STATIC = (40, 40, 40)  # map obstacles
+_DYNAMIC = (220, 30, 30)  # moving obstacles
+_VIRTUAL = (150, 150, 150)  # safety margin
 _VEHICLE = (30, 144, 255)
 _GOAL = (0, 200, 70)
 
@@ -50,9 +60,10 @@ def activity_json(log_activity: npt.NDArray[np.float64], iteration: int) -> byte
         if not whole[y]:
             row = [v if ok else None for v, ok in zip(row, finite[y].tolist(), strict=True)]
         rows.append(_ROW.dump_json(row))
-    rows[0] = b'{"encoding":"log","width":%d,"height":%d,"iteration":%d,"data":[' % (
-        w, h, iteration
-    ) + rows[0]
+    rows[0] = (
+        b'{"encoding":"log","width":%d,"height":%d,"iteration":%d,"data":[' % (w, h, iteration)
+        + rows[0]
+    )
     rows[-1] += b"]}"
     return b",".join(rows)  # one copy of the whole body
 

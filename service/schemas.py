@@ -84,7 +84,8 @@ class RosMap(_MapCommon):
 
     image_data: Annotated[str, Field(min_length=1, description="base64 PGM (P2/P5) or PNG")]
     image: str | None = Field(
-        default=None, description="the YAML's image file name (informational)")
+        default=None, description="the YAML's image file name (informational)"
+    )
     negate: Annotated[int, Field(ge=0, le=1)] = 0
     occupied_thresh: Annotated[float, Field(ge=0, le=1)] = 0.65
     free_thresh: Annotated[float, Field(ge=0, le=1)] = 0.196
@@ -161,10 +162,8 @@ class ParamsOut(BaseModel):
 
 
 class SessionCreate(_In):
-    map: MapIn | None = Field(
-        default=None, description="an inline map (stored for this session)")
-    map_id: str | None = Field(
-        default=None, description="a map uploaded with POST /v1/maps")
+    map: MapIn | None = Field(default=None, description="an inline map (stored for this session)")
+    map_id: str | None = Field(default=None, description="a map uploaded with POST /v1/maps")
     start: Cell
     goal: Cell
     params: ParamsIn = ParamsIn()
@@ -188,7 +187,8 @@ class SessionOut(BaseModel):
     params: ParamsOut
     map: MapRef
     pose: Pose | None = Field(
-        default=None, description="position in metres (maps with a resolution)")
+        default=None, description="position in metres (maps with a resolution)"
+    )
     goal_pose: Pose | None = None
     expires_at: float = Field(description="unix time the idle session will be freed at")
 
@@ -228,8 +228,7 @@ class StepOut(BaseModel):
     iteration: int
     version: int
     converged: bool = Field(description="false when the time or iteration budget ran out")
-    commands: list[Cell] | None = Field(
-        default=None, description="every command, when moves > 1")
+    commands: list[Cell] | None = Field(default=None, description="every command, when moves > 1")
     pose: Pose | None = None
 
 
@@ -279,14 +278,12 @@ class Problem(BaseModel):
 
 
 class _Msg(_In):
-    id: str | int | None = Field(
-        default=None, description="echoed in the reply")
+    id: str | int | None = Field(default=None, description="echoed in the reply")
 
 
 class WsObstacles(_Msg, ObstacleUpdate):
     type: Literal["obstacles"]
-    version: int | None = Field(
-        default=None, description="like If-Match")
+    version: int | None = Field(default=None, description="like If-Match")
 
 
 class WsGoal(_Msg, GoalUpdate):

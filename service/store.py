@@ -221,9 +221,10 @@ class MemoryStore(SessionStore):
         state = self._sessions.get(session_id)
         if state is None or state.tenant != tenant:
             raise SessionNotFound(f"session {session_id!r} does not exist (or has expired)")
-        if time.time() - state.touched_at > self.session_ttl_s and not self._locks[
-            session_id
-        ].locked():
+        if (
+            time.time() - state.touched_at > self.session_ttl_s
+            and not self._locks[session_id].locked()
+        ):
             self._drop(session_id, "expired")
             raise SessionNotFound(f"session {session_id!r} has expired")
         return state
@@ -244,8 +245,7 @@ class MemoryStore(SessionStore):
             state = self._get(tenant, session_id)
             if expected_version is not None and expected_version != state.version:
                 raise VersionConflict(
-                    f"session {session_id!r} is at version {state.version}, "
-                    f"not {expected_version}"
+                    f"session {session_id!r} is at version {state.version}, not {expected_version}"
                 )
             before = state.version
             if event is not None:
@@ -271,8 +271,7 @@ class MemoryStore(SessionStore):
             state = self._get(tenant, session_id)
             if expected_version is not None and expected_version != state.version:
                 raise VersionConflict(
-                    f"session {session_id!r} is at version {state.version}, "
-                    f"not {expected_version}"
+                    f"session {session_id!r} is at version {state.version}, not {expected_version}"
                 )
             self._drop(session_id, "deleted")
 
@@ -332,9 +331,7 @@ def _offer(q: asyncio.Queue[SessionEvent | None], item: SessionEvent | None) -> 
                 q.get_nowait()
 
 
-def open_store(
-    url: str, *, max_sessions: int, max_maps: int, session_ttl_s: float
-) -> SessionStore:
+def open_store(url: str, *, max_sessions: int, max_maps: int, session_ttl_s: float) -> SessionStore:
     """The store named by ``url`` (``memory://`` or ``redis://``)."""
     if url.startswith("memory://"):
         return MemoryStore(
