@@ -92,7 +92,8 @@ class Network:
     params : Params
         Model parameters; the paper's by default.
     now : float, optional
-        Wall-clock time in seconds, for obstacle time-to-live (default ``time.time()``).
+        Accepted like the other mutators' ``now``; a new network has no moving obstacles,
+        so nothing can expire yet and the value is not used.
 
     Raises
     ------
@@ -144,7 +145,7 @@ class Network:
         self._update([(0, h, 0, w)])
         # Fig. 2: all activities start at zero; only the goal's input acts first.
         self._mark([self._goal])
-        del now  # accepted for symmetry with the other mutators; nothing expires yet
+        del now  # see the docstring
 
     # -- read-only views ------------------------------------------------------------------
 
