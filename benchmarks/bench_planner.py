@@ -53,8 +53,8 @@ from planner_core.landscape import reference_step  # noqa: E402
 
 Cell = tuple[int, int]
 STEP_K = 50
-# Gauss-Seidel passes allowed to any one converge (a healthy converge needs < 10). A pass
-# cap, not a time budget: with time_budget planner_core switches to 500k-update chunks.
+# Gauss-Seidel passes allowed to any one converge (a healthy converge needs < 10): a cap
+# that keeps a broken converge from running the benchmark unbounded.
 MAX_PASSES = 150
 SQRT2 = math.sqrt(2.0)
 
