@@ -14,7 +14,6 @@ from dataclasses import dataclass
 from typing import Any, cast
 
 import numpy as np
-from numpy.typing import NDArray
 
 from .errors import InvalidParameterError, OutOfBoundsError
 
@@ -147,7 +146,3 @@ class ObstacleSet(Mapping[str, DynamicObstacle]):
         for oid in gone:
             restored.extend(self.remove(oid) or ())
         return gone, restored
-
-    def mask(self) -> NDArray[np.bool_]:
-        """Cells covered by at least one obstacle, shape (height, width)."""
-        return self.count > 0

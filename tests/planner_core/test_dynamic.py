@@ -8,7 +8,15 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from oracle import random_map, step_allowed
 
-from planner_core import GridMap, Network, OutOfBoundsError, Params, Status
+from planner_core import (
+    GridMap,
+    Network,
+    OutOfBoundsError,
+    Params,
+    StartOccupiedError,
+    StartOutsideMapError,
+    Status,
+)
 from planner_core.obstacles import DynamicObstacle
 
 
@@ -264,3 +272,21 @@ def test_upsert_out_of_bounds_names_the_cell():
         net.upsert_obstacle("o", [(1, 0), (4, 0)], now=0.0)
     assert exc.value.field == "cells[1]"
     assert "o" not in net.obstacles
+
+
+def test_set_position_moves_the_vehicle_and_forgets_its_trail():
+    grid = GridMap.from_rows(["......", ".####.", "......"])
+    net = Network(grid, goal=(5, 2), start=(0, 0))
+    net.advance(2)
+    assert net.visited().any() and net.heading is not None
+    net.set_position((0, 2))
+    assert net.position == (0, 2) and net.heading is None and not net.visited().any()
+    steps = net.advance(20)
+    assert steps[-1].status == "arrived" and net.position == (5, 2)
+    with pytest.raises(StartOccupiedError):
+        net.set_position((2, 1))
+    with pytest.raises(StartOutsideMapError):
+        net.set_position((6, 0))
+    net.upsert_obstacle("car", [(3, 0)])
+    with pytest.raises(StartOccupiedError):  # a moving obstacle blocks it too
+        net.set_position((3, 0))
