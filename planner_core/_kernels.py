@@ -60,74 +60,136 @@ def _lse_add(v, top, acc):
 
 @nb.njit(cache=True, inline="always")
 def _lateral8(i, L, kind, W, H, clw, cc):
-    """The default 8-neighbour table (straight before diagonal), unrolled for speed."""
+    """The default 8-neighbour table (straight before diagonal), unrolled for speed.
+
+    Branch-free where it can be: terms of cut or missing connections are -inf, the
+    maximum is taken first, then one sum of exponentials (exp(-inf) is 0).
+    """
     x = i % W
     y = i // W
-    n = y > 0 and kind[i - W] != OBSTACLE
-    s = y < H - 1 and kind[i + W] != OBSTACLE
-    w = x > 0 and kind[i - 1] != OBSTACLE
-    e = x < W - 1 and kind[i + 1] != OBSTACLE
+    top_ok = y > 0
+    bot_ok = y < H - 1
+    lft_ok = x > 0
+    rgt_ok = x < W - 1
+    n = top_ok and kind[i - W] != OBSTACLE
+    s = bot_ok and kind[i + W] != OBSTACLE
+    w = lft_ok and kind[i - 1] != OBSTACLE
+    e = rgt_ok and kind[i + 1] != OBSTACLE
+    t0 = L[i - W] + clw[0] if n else NEG
+    t1 = L[i - 1] + clw[1] if w else NEG
+    t2 = L[i + 1] + clw[2] if e else NEG
+    t3 = L[i + W] + clw[3] if s else NEG
+    ok = top_ok and lft_ok and ((n and w) or (cc and kind[i - W - 1] != OBSTACLE))
+    t4 = L[i - W - 1] + clw[4] if ok else NEG
+    ok = top_ok and rgt_ok and ((n and e) or (cc and kind[i - W + 1] != OBSTACLE))
+    t5 = L[i - W + 1] + clw[5] if ok else NEG
+    ok = bot_ok and lft_ok and ((s and w) or (cc and kind[i + W - 1] != OBSTACLE))
+    t6 = L[i + W - 1] + clw[6] if ok else NEG
+    ok = bot_ok and rgt_ok and ((s and e) or (cc and kind[i + W + 1] != OBSTACLE))
+    t7 = L[i + W + 1] + clw[7] if ok else NEG
+    top = max(max(max(t0, t1), max(t2, t3)), max(max(t4, t5), max(t6, t7)))
+    if top == NEG:
+        return NEG
+    acc = (
+        math.exp(t0 - top)
+        + math.exp(t1 - top)
+        + math.exp(t2 - top)
+        + math.exp(t3 - top)
+        + math.exp(t4 - top)
+        + math.exp(t5 - top)
+        + math.exp(t6 - top)
+        + math.exp(t7 - top)
+    )
+    return top + math.log(acc)
+
+
+# Not inlined: kept out of the hot 8-neighbour path, where its loop costs ~2x per cell.
+@nb.njit(cache=True)
+def _lateral_table(i, L, kind, W, H, cdx, cdy, clw, mptr, mdx, mdy):
+    """Any connection table: one pass of a streaming logsumexp."""
+    x = i % W
+    y = i // W
     top = NEG
     acc = 0.0
-    if n:
-        top, acc = _lse_add(L[i - W] + clw[0], top, acc)
-    if w:
-        top, acc = _lse_add(L[i - 1] + clw[1], top, acc)
-    if e:
-        top, acc = _lse_add(L[i + 1] + clw[2], top, acc)
-    if s:
-        top, acc = _lse_add(L[i + W] + clw[3], top, acc)
-    if y > 0 and x > 0 and ((n and w) or (cc and kind[i - W - 1] != OBSTACLE)):
-        top, acc = _lse_add(L[i - W - 1] + clw[4], top, acc)
-    if y > 0 and x < W - 1 and ((n and e) or (cc and kind[i - W + 1] != OBSTACLE)):
-        top, acc = _lse_add(L[i - W + 1] + clw[5], top, acc)
-    if y < H - 1 and x > 0 and ((s and w) or (cc and kind[i + W - 1] != OBSTACLE)):
-        top, acc = _lse_add(L[i + W - 1] + clw[6], top, acc)
-    if y < H - 1 and x < W - 1 and ((s and e) or (cc and kind[i + W + 1] != OBSTACLE)):
-        top, acc = _lse_add(L[i + W + 1] + clw[7], top, acc)
+    for k in range(cdx.shape[0]):
+        j = _connected(x, y, k, W, H, kind, cdx, cdy, mptr, mdx, mdy)
+        if j >= 0:
+            top, acc = _lse_add(L[j] + clw[k], top, acc)
     return NEG if top == NEG else top + math.log(acc)
 
 
 @nb.njit(cache=True, inline="always")
-def _excitation(i, L, kind, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts):
-    """log of the lateral input sum_j w_ij [x_j]+, plus E at the target."""
-    if consts[8] >= 0.0:
-        s = _lateral8(i, L, kind, W, H, clw, consts[8] > 0.0)
-    else:
-        x = i % W
-        y = i // W
-        # One pass of a streaming logsumexp over the generic connection table.
-        top = NEG
-        acc = 0.0
-        for k in range(cdx.shape[0]):
-            j = _connected(x, y, k, W, H, kind, cdx, cdy, mptr, mdx, mdy)
-            if j >= 0:
-                top, acc = _lse_add(L[j] + clw[k], top, acc)
-        s = NEG if top == NEG else top + math.log(acc)
-    if kind[i] == GOAL:
-        le = consts[2]
-        if s == NEG:
-            s = le
-        elif s > le:
-            s = s + math.log1p(math.exp(le - s))
-        else:
-            s = le + math.log1p(math.exp(s - le))
-    return s
+def _with_target(s, k, consts):
+    """Add the target's input E to the lateral input ``s`` (log domain) if ``k`` is GOAL."""
+    if k != GOAL:
+        return s
+    le = consts[2]
+    if s == NEG:
+        return le
+    if s > le:
+        return s + math.log1p(math.exp(le - s))
+    return le + math.log1p(math.exp(s - le))
 
 
 @nb.njit(cache=True, inline="always")
-def _equilibrium(i, L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts):
-    """The cell's value given its neighbours: eq. (1)-(4), or B e / (A + e) (shunting)."""
-    if kind[i] == OBSTACLE:
-        return NEG
-    e = _excitation(i, L, kind, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts)
+def _excitation(i, k, L, kind, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts):
+    """log of the lateral input sum_j w_ij [x_j]+, plus E at the target (``k`` = kind)."""
+    if consts[8] >= 0.0:
+        s = _lateral8(i, L, kind, W, H, clw, consts[8] > 0.0)
+    else:
+        s = _lateral_table(i, L, kind, W, H, cdx, cdy, clw, mptr, mdx, mdy)
+    return _with_target(s, k, consts)
+
+
+@nb.njit(cache=True, inline="always")
+def _output(e, i, k, pen, consts):
+    """The cell's value for the excitation ``e``: eq. (4), or B e / (A + e) (shunting)."""
     if e == NEG:
         return NEG
     if consts[0] == 0.0:
         v = 0.0 if e >= 0.0 else consts[1] + e
     else:
         v = consts[4] + e - math.log(consts[5] + math.exp(e))
-    if pen.shape[0] > 1 and kind[i] != GOAL:
+    if pen.shape[0] > 1 and k != GOAL:
+        v -= pen[i]
+    return v
+
+
+@nb.njit(cache=True)
+def _equilibrium_table(i, L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts):
+    k = kind[i]
+    if k == OBSTACLE:
+        return NEG
+    s = _lateral_table(i, L, kind, W, H, cdx, cdy, clw, mptr, mdx, mdy)
+    return _output(_with_target(s, k, consts), i, k, pen, consts)
+
+
+@nb.njit(cache=True, inline="always")
+def _equilibrium(i, L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts):
+    """The cell's value given its neighbours: eq. (1)-(4), or B e / (A + e) (shunting)."""
+    # Written out rather than composed from the helpers above: that measured ~1.4x slower
+    # per cell on the 8-neighbour path.
+    if consts[8] < 0.0:
+        return _equilibrium_table(i, L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts)
+    k = kind[i]
+    if k == OBSTACLE:
+        return NEG
+    e = _lateral8(i, L, kind, W, H, clw, consts[8] > 0.0)
+    if k == GOAL:
+        le = consts[2]
+        if e == NEG:
+            e = le
+        elif e > le:
+            e = e + math.log1p(math.exp(le - e))
+        else:
+            e = le + math.log1p(math.exp(e - le))
+    if e == NEG:
+        return NEG
+    if consts[0] == 0.0:
+        v = 0.0 if e >= 0.0 else consts[1] + e
+    else:
+        v = consts[4] + e - math.log(consts[5] + math.exp(e))
+    if pen.shape[0] > 1 and k != GOAL:
         v -= pen[i]
     return v
 
@@ -137,15 +199,16 @@ def _step_value(i, L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts):
     """One iteration of the model for one cell (the reference step, cell-wise)."""
     if consts[0] == 0.0:
         return _equilibrium(i, L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts)
-    if kind[i] == OBSTACLE:
+    k = kind[i]
+    if k == OBSTACLE:
         return NEG
-    e = _excitation(i, L, kind, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts)
+    e = _excitation(i, k, L, kind, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts)
     if e == NEG:
         return L[i] - consts[5] * consts[7]
     rate = consts[5] + math.exp(e)
     decay = -rate * consts[7]
     log_eq = consts[4] + e - math.log(rate)
-    if pen.shape[0] > 1 and kind[i] != GOAL:
+    if pen.shape[0] > 1 and k != GOAL:
         log_eq -= pen[i]
     b = log_eq + math.log(-math.expm1(decay))
     a = L[i] + decay
@@ -280,19 +343,29 @@ def _pop(hkey, hid, pos, n):
 
 
 @nb.njit(cache=True, inline="always")
-def _moves(old, v, lj, pj, k, clw, consts, log_tol):
-    """Can a change of cell i from ``old`` to ``v`` move neighbour j by more than tol?
+def _gain(old, v, consts, log_tol):
+    """How far a change of a cell from ``old`` to ``v`` reaches, for :func:`_moves`.
 
-    In the discrete model j's activity is ``beta * sum w x`` (times its soft attenuation),
-    so i's share of it is ``beta * w * x_i / x_j`` and j moves by about share * |dL_i|
-    (log units). Upstream neighbours hold shares ~(beta w)^2 ~ 2.5e-7: most feedback can
-    be left out. Other cases (newly reached cells, saturation, the shunting model) answer
-    True.
+    In the discrete model a neighbour j's activity is ``beta * sum w x`` (times its soft
+    attenuation), so the cell's share of it is ``beta * w * x_i / x_j`` and j moves by at
+    most share * |dL_i| (log units), or by the share itself when the cell is newly reached.
+    Upstream neighbours hold shares ~(beta w)^2 ~ 2.5e-7: most feedback can be left out.
+    Returns ``log(beta * |change|) - log(tol)`` with the cell's activity factored in, or
+    +inf where this bound does not apply (the shunting model).
     """
-    if consts[0] != 0.0 or old == NEG or lj == NEG or lj >= 0.0:
-        return True
-    d = abs(v - old)
-    return consts[1] + clw[k] - pj + max(v, old) - lj + math.log(d) > log_tol
+    if consts[0] != 0.0:
+        return np.inf
+    if old == NEG:
+        return v + consts[1] - log_tol
+    return max(v, old) + math.log(abs(v - old)) + consts[1] - log_tol
+
+
+@nb.njit(cache=True, inline="always")
+def _moves(gain, lj, pj, k, clw):
+    """Can the change summarised by ``gain`` move neighbour j by more than the tolerance?"""
+    if lj == NEG or lj + pj >= 0.0:
+        return True  # newly reached or saturated: recompute
+    return gain + clw[k] - pj - lj > 0.0
 
 
 # -- the fixed-point solver ---------------------------------------------------------------
@@ -398,6 +471,7 @@ def solve(
             continue
         old = L[i]
         L[i] = v
+        gain = _gain(old, v, consts, log_tol)
         x = i % W
         y = i // W
         # Neighbours by offset only: one not really connected (a cut corner) is merely
@@ -412,7 +486,7 @@ def solve(
                 continue
             if flags[j] & DONE:
                 pj = pen[j] if pen.shape[0] > 1 else 0.0
-                if flags[j] & ACTIVE == 0 and _moves(old, v, L[j], pj, kk, clw, consts, log_tol):
+                if flags[j] & ACTIVE == 0 and _moves(gain, L[j], pj, kk, clw):
                     flags[j] |= ACTIVE
             else:
                 n = _push(hkey, hid, pos, n, v + clw[kk], j)
@@ -434,6 +508,7 @@ def solve(
                 continue
             old = L[i]
             L[i] = v
+            gain = _gain(old, v, consts, log_tol)
             x = i % W
             y = i // W
             for kk in range(K):
@@ -445,7 +520,7 @@ def solve(
                 if kind[j] == OBSTACLE:
                     continue
                 pj = pen[j] if pen.shape[0] > 1 else 0.0
-                if flags[j] & ACTIVE == 0 and _moves(old, v, L[j], pj, kk, clw, consts, log_tol):
+                if flags[j] & ACTIVE == 0 and _moves(gain, L[j], pj, kk, clw):
                     flags[j] |= ACTIVE
                     pending = True
                     if flags[j] & INORDER == 0:
@@ -543,3 +618,42 @@ def rollout(L, kind, W, H, start, goal, cc, turn_tol, limit, flags):
     for t in range(npath):
         flags[path[t]] &= ~SEEN
     return path[:npath].copy(), stuck
+
+
+# -- clearance -----------------------------------------------------------------------------
+
+
+@nb.njit(cache=True, inline="always")
+def _sq_dist_if_blocked(blocked, W, H, x, y, px, py, best2):
+    if 0 <= px < W and 0 <= py < H and blocked[py * W + px]:
+        d2 = float((px - x) ** 2 + (py - y) ** 2)
+        if d2 < best2:
+            return d2
+    return best2
+
+
+@nb.njit(cache=True, nogil=True)
+def nearest_blocked(blocked, W, H, cells, rmax):
+    """Euclidean distance (cells) from each cell to the nearest ``blocked`` cell.
+
+    Searches square rings outwards and stops once a ring cannot hold anything nearer (ring
+    r is at least r away), so on cluttered maps it reads a few dozen cells per query
+    instead of transforming the whole map. Returns -1 where nothing lies within Chebyshev
+    distance ``rmax`` and the answer is therefore not known.
+    """
+    out = np.empty(cells.shape[0], np.float64)
+    for t in range(cells.shape[0]):
+        c = cells[t]
+        x = c % W
+        y = c // W
+        best2 = 0.0 if blocked[c] else np.inf
+        r = 1
+        while r <= rmax and r * r < best2:
+            for d in range(-r, r + 1):
+                best2 = _sq_dist_if_blocked(blocked, W, H, x, y, x + d, y - r, best2)
+                best2 = _sq_dist_if_blocked(blocked, W, H, x, y, x + d, y + r, best2)
+                best2 = _sq_dist_if_blocked(blocked, W, H, x, y, x - r, y + d, best2)
+                best2 = _sq_dist_if_blocked(blocked, W, H, x, y, x + r, y + d, best2)
+            r += 1
+        out[t] = math.sqrt(best2) if best2 <= r * r else -1.0
+    return out

@@ -50,6 +50,8 @@ Cell = tuple[int, int]
 # A cell whose value falls by more than this (log units) is rebuilt from its neighbours
 # rather than left to decay geometrically; see planner_core._kernels.solve.
 _DROP_TOL = 0.5
+# Chebyshev radius of the local clearance search before falling back to a full transform.
+_CLEARANCE_SEARCH = 24
 # A budgeted converge sizes its kernel calls from the measured update rate (cell updates
 # per second), starting from a conservative guess; a call never does less than this.
 _START_RATE = 500_000.0
@@ -690,16 +692,22 @@ class Network:
     def _clearance(self, path: list[Cell]) -> NDArray[np.float64] | None:
         """Distance from each cell of ``path`` to the nearest real obstacle (None: none)."""
         moving = [c for o in self._obstacles.values() for c in o.cells]
-        if self._static_clearance is None:
-            static = self._grid.blocked
-            self._static_clearance = (
-                ndimage.distance_transform_edt(~static)
-                if static.any()
-                else np.full(static.shape, np.inf)
-            )
+        static = self._grid.blocked
+        h, w = static.shape
         xs = np.array([c[0] for c in path])
         ys = np.array([c[1] for c in path])
-        out = self._static_clearance[ys, xs]
+        out = np.full(len(path), np.inf)
+        if static.any():
+            # A local search around each path cell; the whole-map transform only for cells
+            # with no obstacle nearby (open maps), computed once.
+            out = _kernels.nearest_blocked(
+                static.reshape(-1), w, h, ys.astype(np.int64) * w + xs, _CLEARANCE_SEARCH
+            )
+            far = out < 0
+            if far.any():
+                if self._static_clearance is None:
+                    self._static_clearance = ndimage.distance_transform_edt(~static)
+                out[far] = self._static_clearance[ys[far], xs[far]]
         if moving:
             dist, _ = cKDTree(np.array(moving)).query(np.column_stack([xs, ys]))
             out = np.minimum(out, dist)

@@ -1,0 +1,48 @@
+"""Path clearance: the local ring search equals the Euclidean distance transform."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy import ndimage
+
+from planner_core import GridMap, Network, _kernels
+
+
+@settings(max_examples=80, deadline=None)
+@given(
+    seed=st.integers(0, 10**6),
+    size=st.integers(1, 70),
+    density=st.sampled_from([0.0, 0.002, 0.02, 0.2, 0.6]),
+    rmax=st.sampled_from([1, 3, 24]),
+)
+def test_nearest_blocked_matches_the_distance_transform(seed, size, density, rmax):
+    rng = np.random.default_rng(seed)
+    blocked = rng.random((size, size)) < density
+    cells = rng.integers(0, size * size, 50).astype(np.int64)
+    got = _kernels.nearest_blocked(blocked.reshape(-1), size, size, cells, rmax)
+    if blocked.any():
+        want = ndimage.distance_transform_edt(~blocked).reshape(-1)[cells]
+    else:
+        want = np.full(cells.size, np.inf)
+    known = got >= 0
+    np.testing.assert_allclose(got[known], want[known], rtol=0, atol=1e-12)
+    # unknown only where the nearest obstacle is really beyond the search radius
+    assert (want[~known] > rmax).all()
+
+
+@pytest.mark.parametrize("far", [False, True], ids=["obstacle-near", "obstacle-far"])
+def test_plan_path_clearance_near_and_beyond_the_local_search(far):
+    """One obstacle; beyond the search radius the full transform answers (same values)."""
+    n = 80
+    blocked = np.zeros((n, n), dtype=bool)
+    blocked[40 if far else 8, 79 if far else 12] = True  # 35+ or 3 cells off the path
+    net = Network(GridMap.from_array(blocked), (70, 5), (5, 5))
+    res = net.plan_path()
+    xs = np.array([c[0] for c in res.path])
+    ys = np.array([c[1] for c in res.path])
+    edt = ndimage.distance_transform_edt(~blocked)[ys, xs]
+    assert res.min_clearance == pytest.approx(edt.min())
+    assert res.mean_clearance == pytest.approx(edt.mean())
