@@ -626,7 +626,7 @@ def rollout(L, kind, W, H, start, goal, cc, turn_tol, limit, flags):
 @nb.njit(cache=True, inline="always")
 def _sq_dist_if_blocked(blocked, W, H, x, y, px, py, best2):
     if 0 <= px < W and 0 <= py < H and blocked[py * W + px]:
-        d2 = float((px - x) ** 2 + (py - y) ** 2)
+        d2 = float((px - x) * (px - x) + (py - y) * (py - y))
         if d2 < best2:
             return d2
     return best2

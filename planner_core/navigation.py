@@ -153,17 +153,19 @@ def choose_move(
 
 
 def path_metrics(
-    path: Sequence[Cell], clearance: NDArray[np.float64] | None
+    path: Sequence[Cell] | NDArray[np.int64], clearance: NDArray[np.float64] | None
 ) -> tuple[float, int, float | None, float | None]:
     """Octile length (cells), turns, min and mean clearance (cells) of a path.
 
-    ``clearance`` is the distance of each path cell to the nearest real obstacle, shape
-    (len(path),), or None when there are no obstacles.
+    ``path`` is a sequence of cells ``(x, y)`` or an array of shape (n, 2). ``clearance``
+    is the distance of each path cell to the nearest real obstacle, shape (n,), or None
+    when there are no obstacles.
     """
-    steps = np.diff(np.asarray(path, dtype=np.int64).reshape(-1, 2), axis=0)
+    cells = np.asarray(path, dtype=np.int64).reshape(-1, 2)
+    steps = np.diff(cells, axis=0)
     diagonal = np.count_nonzero(steps[:, 0] & steps[:, 1])
     length = float(len(steps) - diagonal) + math.sqrt(2.0) * diagonal
     turns = int(np.count_nonzero(np.any(steps[1:] != steps[:-1], axis=1)))
-    if clearance is None or not path:
+    if clearance is None or cells.shape[0] == 0:
         return length, turns, None, None
     return length, turns, float(clearance.min()), float(clearance.mean())

@@ -462,7 +462,7 @@ class Network:
             self.converged and self._L[start[1], start[0]] == -np.inf and (stuck or len(path) == 1)
         ):
             status = Status.UNREACHABLE
-            path = [start]
+            path, xs, ys = [start], xs[:1], ys[:1]
             reason = self._unreachable_reason(start)
         elif not self.converged:
             status = Status.WAITING
@@ -470,7 +470,8 @@ class Network:
         else:
             status = Status.DEADLOCK
             reason = "the roll-out stopped before the goal"
-        length, turns, min_c, mean_c = path_metrics(path, self._clearance(path))
+        xy = np.column_stack([xs, ys])
+        length, turns, min_c, mean_c = path_metrics(xy, self._clearance(xs, ys))
         res = self._grid.resolution
         return PathResult(
             status, path, length, None if res is None else length * res, turns,
@@ -689,20 +690,18 @@ class Network:
         if ys.size:
             self._pending.append((ys + y0).astype(np.int64) * self._grid.width + xs + x0)
 
-    def _clearance(self, path: list[Cell]) -> NDArray[np.float64] | None:
-        """Distance from each cell of ``path`` to the nearest real obstacle (None: none)."""
+    def _clearance(
+        self, xs: NDArray[np.int64], ys: NDArray[np.int64]
+    ) -> NDArray[np.float64] | None:
+        """Distance from each cell (xs, ys) to the nearest real obstacle (None: none)."""
         moving = [c for o in self._obstacles.values() for c in o.cells]
         static = self._grid.blocked
         h, w = static.shape
-        xs = np.array([c[0] for c in path])
-        ys = np.array([c[1] for c in path])
-        out = np.full(len(path), np.inf)
+        out = np.full(xs.shape[0], np.inf)
         if static.any():
             # A local search around each path cell; the whole-map transform only for cells
             # with no obstacle nearby (open maps), computed once.
-            out = _kernels.nearest_blocked(
-                static.reshape(-1), w, h, ys.astype(np.int64) * w + xs, _CLEARANCE_SEARCH
-            )
+            out = _kernels.nearest_blocked(static.reshape(-1), w, h, ys * w + xs, _CLEARANCE_SEARCH)
             far = out < 0
             if far.any():
                 if self._static_clearance is None:
