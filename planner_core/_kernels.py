@@ -62,31 +62,36 @@ def _lse_add(v, top, acc):
 def _lateral8(i, L, kind, W, H, clw, cc):
     """The default 8-neighbour table (straight before diagonal), unrolled for speed.
 
-    Branch-free where it can be: terms of cut or missing connections are -inf, the
-    maximum is taken first, then one sum of exponentials (exp(-inf) is 0).
+    Without short-circuit tests (indices clamped into the map, ``&`` rather than ``and``)
+    so that the tests compile to selects; a cut or missing connection contributes
+    exp(-inf) = 0.
     """
     x = i % W
     y = i // W
-    top_ok = y > 0
-    bot_ok = y < H - 1
-    lft_ok = x > 0
-    rgt_ok = x < W - 1
-    n = top_ok and kind[i - W] != OBSTACLE
-    s = bot_ok and kind[i + W] != OBSTACLE
-    w = lft_ok and kind[i - 1] != OBSTACLE
-    e = rgt_ok and kind[i + 1] != OBSTACLE
-    t0 = L[i - W] + clw[0] if n else NEG
-    t1 = L[i - 1] + clw[1] if w else NEG
-    t2 = L[i + 1] + clw[2] if e else NEG
-    t3 = L[i + W] + clw[3] if s else NEG
-    ok = top_ok and lft_ok and ((n and w) or (cc and kind[i - W - 1] != OBSTACLE))
-    t4 = L[i - W - 1] + clw[4] if ok else NEG
-    ok = top_ok and rgt_ok and ((n and e) or (cc and kind[i - W + 1] != OBSTACLE))
-    t5 = L[i - W + 1] + clw[5] if ok else NEG
-    ok = bot_ok and lft_ok and ((s and w) or (cc and kind[i + W - 1] != OBSTACLE))
-    t6 = L[i + W - 1] + clw[6] if ok else NEG
-    ok = bot_ok and rgt_ok and ((s and e) or (cc and kind[i + W + 1] != OBSTACLE))
-    t7 = L[i + W + 1] + clw[7] if ok else NEG
+    up = y > 0
+    down = y < H - 1
+    left = x > 0
+    right = x < W - 1
+    jn = i - W if up else i
+    js = i + W if down else i
+    dw = -1 if left else 0
+    de = 1 if right else 0
+    n = up & (kind[jn] != OBSTACLE)
+    s = down & (kind[js] != OBSTACLE)
+    w = left & (kind[i + dw] != OBSTACLE)
+    e = right & (kind[i + de] != OBSTACLE)
+    nw = up & left & (kind[jn + dw] != OBSTACLE) & ((n & w) | cc)
+    ne = up & right & (kind[jn + de] != OBSTACLE) & ((n & e) | cc)
+    sw = down & left & (kind[js + dw] != OBSTACLE) & ((s & w) | cc)
+    se = down & right & (kind[js + de] != OBSTACLE) & ((s & e) | cc)
+    t0 = L[jn] + clw[0] if n else NEG
+    t1 = L[i + dw] + clw[1] if w else NEG
+    t2 = L[i + de] + clw[2] if e else NEG
+    t3 = L[js] + clw[3] if s else NEG
+    t4 = L[jn + dw] + clw[4] if nw else NEG
+    t5 = L[jn + de] + clw[5] if ne else NEG
+    t6 = L[js + dw] + clw[6] if sw else NEG
+    t7 = L[js + de] + clw[7] if se else NEG
     top = max(max(max(t0, t1), max(t2, t3)), max(max(t4, t5), max(t6, t7)))
     if top == NEG:
         return NEG
@@ -165,11 +170,16 @@ def _equilibrium_table(i, L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, con
 
 
 @nb.njit(cache=True, inline="always")
-def _equilibrium(i, L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts):
-    """The cell's value given its neighbours: eq. (1)-(4), or B e / (A + e) (shunting)."""
-    # Written out rather than composed from the helpers above: that measured ~1.4x slower
-    # per cell on the 8-neighbour path.
-    if consts[8] < 0.0:
+def _equilibrium(i, L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts, table):
+    """The cell's value given its neighbours: eq. (1)-(4), or B e / (A + e) (shunting).
+
+    ``table`` is None for the plain 8-neighbour table (unrolled below) and the offsets
+    ``cdx`` otherwise. Numba compiles the kernels once per type of this argument and drops
+    the untaken branch: compiled with both branches, the 8-neighbour path ran ~1.5x slower
+    per cell (measured), and written out rather than composed from the helpers above,
+    another ~1.4x.
+    """
+    if table is not None:
         return _equilibrium_table(i, L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts)
     k = kind[i]
     if k == OBSTACLE:
@@ -195,10 +205,10 @@ def _equilibrium(i, L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts):
 
 
 @nb.njit(cache=True, inline="always")
-def _step_value(i, L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts):
+def _step_value(i, L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts, table):
     """One iteration of the model for one cell (the reference step, cell-wise)."""
     if consts[0] == 0.0:
-        return _equilibrium(i, L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts)
+        return _equilibrium(i, L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts, table)
     k = kind[i]
     if k == OBSTACLE:
         return NEG
@@ -233,12 +243,12 @@ def _significant(old, new, tol):
 
 # nogil: the service converges in worker threads; other requests must keep running.
 @nb.njit(cache=True, nogil=True)
-def jacobi(L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts, active, k, tol, flags):
+def jacobi(L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts, active, k, tol, flags, table):
     """Run up to ``k`` synchronous iterations from the active cells.
 
     Returns ``(iterations, next_active)``; ``next_active`` is empty when the landscape is
     stationary (no cell changed by more than ``tol`` and none was newly reached).
-    ``flags`` is scratch, all zero on entry and on exit.
+    ``flags`` is scratch, all zero on entry and on exit. ``table``: see _equilibrium.
     """
     K = cdx.shape[0]
     cur = active.copy()
@@ -249,7 +259,9 @@ def jacobi(L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts, active, k,
         if buf.shape[0] < n:
             buf = np.empty(n, np.float64)
         for t in range(n):
-            buf[t] = _step_value(cur[t], L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts)
+            buf[t] = _step_value(
+                cur[t], L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts, table
+            )
         nxt = np.empty(n * (K + 1), np.int64)
         m = 0
         for t in range(n):
@@ -375,7 +387,7 @@ def _moves(gain, lj, pj, k, clw):
 def solve(
     L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts,
     seeds, refine, tol, drop_tol, max_updates, max_passes,
-    flags, pos, hkey, hid, order, fifo,
+    flags, pos, hkey, hid, order, fifo, table,
 ):  # fmt: skip
     """Bring the landscape to its fixed point after the inputs of ``seeds`` changed.
 
@@ -387,7 +399,8 @@ def solve(
     spent: ``frontier`` holds
     the cells still waiting in the ordered pass (pass them as ``seeds``) and ``refine_left``
     the placed cells still changing (pass them as ``refine``). The workspace arrays
-    (``flags`` zero, ``pos`` -1) are left as they were found.
+    (``flags`` zero, ``pos`` -1) are left as they were found. ``table``: None for the plain
+    8-neighbour table, else ``cdx`` (see _equilibrium).
     """
     N = W * H
     K = cdx.shape[0]
@@ -429,7 +442,7 @@ def solve(
         head = (head + 1) % N
         nq -= 1
         flags[i] &= ~QUEUED
-        v = _equilibrium(i, L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts)
+        v = _equilibrium(i, L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts, table)
         updates += 1
         old = L[i]
         x = i % W
@@ -458,7 +471,7 @@ def solve(
     # Phase 1: one Gauss-Seidel pass in order of decreasing activity.
     while n > 0 and updates < max_updates:
         i, n = _pop(hkey, hid, pos, n)
-        v = _equilibrium(i, L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts)
+        v = _equilibrium(i, L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts, table)
         updates += 1
         if v == NEG:
             continue  # no support yet; a neighbour will push it again
@@ -502,7 +515,7 @@ def solve(
             if flags[i] & ACTIVE == 0:
                 continue
             flags[i] &= ~ACTIVE
-            v = _equilibrium(i, L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts)
+            v = _equilibrium(i, L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts, table)
             updates += 1
             if not _significant(L[i], v, tol):
                 continue

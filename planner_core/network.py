@@ -117,6 +117,8 @@ class Network:
         self._params = params if params is not None else Params()
         self._conn = Connections.build(self._params)
         self._consts = model_constants(self._params, self._conn)
+        # None selects the kernels compiled for the plain 8-neighbour table (_kernels)
+        self._table = None if self._consts[8] >= 0.0 else self._conn.dx
         self._margin = Margin.from_params(self._params, grid.resolution)
         h, w = grid.shape
         self._goal = self._check_cell(goal, "goal", GoalOutsideMapError, GoalOccupiedError)
@@ -288,7 +290,7 @@ class Network:
         its, left = _kernels.jacobi(
             self._L.reshape(-1), self._kind.reshape(-1), self._pen.reshape(-1), w, h,
             c.dx, c.dy, c.log_w, c.mid_ptr, c.mid_dx, c.mid_dy, self._consts,
-            active, k, self._params.tolerance, ws.flags,
+            active, k, self._params.tolerance, ws.flags, self._table,
         )  # fmt: skip
         self._iteration += int(its)
         if left.size:
@@ -336,7 +338,7 @@ class Network:
                 self._L.reshape(-1), self._kind.reshape(-1), self._pen.reshape(-1), w, h,
                 c.dx, c.dy, c.log_w, c.mid_ptr, c.mid_dx, c.mid_dy, self._consts,
                 seeds, refine, self._params.tolerance, _DROP_TOL, chunk, cap - passes,
-                ws.flags, ws.pos, ws.hkey, ws.hid, ws.order, ws.fifo,
+                ws.flags, ws.pos, ws.hkey, ws.hid, ws.order, ws.fifo, self._table,
             )  # fmt: skip
             rate = max(rate, u / max(time.perf_counter() - t1, 1e-6))
             passes += int(p)
