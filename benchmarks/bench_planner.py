@@ -107,9 +107,8 @@ def _reset_hwm() -> bool:
 
 
 def state_bytes(net: Network) -> int:
-    arrays = [net._L, net._kind, net._visited, net._pen, net._real, net._obstacles.count]
-    if net._depth is not None:
-        arrays.append(net._depth)
+    arrays = [net._L, net._kind, net._visited, net._real, net._obstacles.count]
+    arrays += [a for a in (net._pen, net._depth) if a is not None]
     return sum(int(a.nbytes) for a in arrays)
 
 

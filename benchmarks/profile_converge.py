@@ -35,7 +35,7 @@ def make_runner(net: Network):  # type: ignore[no-untyped-def]
     c = net._conn
     L0 = net._L.reshape(-1).copy()
     kind = net._kind.reshape(-1)
-    pen = net._pen.reshape(-1)
+    pen = net._pen_arg()
     seeds = np.unique(np.concatenate(net._pending))
     no_refine = np.empty(0, np.int64)
     ws = _Workspace(h * w)

@@ -155,7 +155,7 @@ def _output(e, i, k, pen, consts):
         v = 0.0 if e >= 0.0 else consts[1] + e
     else:
         v = consts[4] + e - math.log(consts[5] + math.exp(e))
-    if pen.shape[0] > 1 and k != GOAL:
+    if pen is not None and k != GOAL:
         v -= pen[i]
     return v
 
@@ -199,7 +199,7 @@ def _equilibrium(i, L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts, t
         v = 0.0 if e >= 0.0 else consts[1] + e
     else:
         v = consts[4] + e - math.log(consts[5] + math.exp(e))
-    if pen.shape[0] > 1 and k != GOAL:
+    if pen is not None and k != GOAL:
         v -= pen[i]
     return v
 
@@ -218,7 +218,7 @@ def _step_value(i, L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts, ta
     rate = consts[5] + math.exp(e)
     decay = -rate * consts[7]
     log_eq = consts[4] + e - math.log(rate)
-    if pen.shape[0] > 1 and k != GOAL:
+    if pen is not None and k != GOAL:
         log_eq -= pen[i]
     b = log_eq + math.log(-math.expm1(decay))
     a = L[i] + decay
@@ -400,7 +400,8 @@ def solve(
     the cells still waiting in the ordered pass (pass them as ``seeds``) and ``refine_left``
     the placed cells still changing (pass them as ``refine``). The workspace arrays
     (``flags`` zero, ``pos`` -1) are left as they were found. ``table``: None for the plain
-    8-neighbour table, else ``cdx`` (see _equilibrium).
+    8-neighbour table, else ``cdx`` (see _equilibrium). ``pen``: soft mode's attenuation
+    per cell (log units), or None without it (compiled out the same way).
     """
     N = W * H
     K = cdx.shape[0]
@@ -498,7 +499,7 @@ def solve(
             if kind[j] == OBSTACLE:
                 continue
             if flags[j] & DONE:
-                pj = pen[j] if pen.shape[0] > 1 else 0.0
+                pj = pen[j] if pen is not None else 0.0
                 if flags[j] & ACTIVE == 0 and _moves(gain, L[j], pj, kk, clw):
                     flags[j] |= ACTIVE
             else:
@@ -532,7 +533,7 @@ def solve(
                 j = ny * W + nx
                 if kind[j] == OBSTACLE:
                     continue
-                pj = pen[j] if pen.shape[0] > 1 else 0.0
+                pj = pen[j] if pen is not None else 0.0
                 if flags[j] & ACTIVE == 0 and _moves(gain, L[j], pj, kk, clw):
                     flags[j] |= ACTIVE
                     pending = True

@@ -138,7 +138,9 @@ class Network:
         if self._margin.active:
             self._depth = self._margin.depth(self._real).astype(np.float32)
         soft = self._params.safety_mode == "soft" and self._depth is not None
-        self._pen = np.zeros((h, w) if soft else (1, 1), dtype=np.float32)
+        # Soft mode's attenuation of each cell (log units); None, and compiled out of the
+        # kernels, otherwise.
+        self._pen = np.zeros((h, w), dtype=np.float32) if soft else None
         self._exempt: frozenset[Cell] = frozenset()
         # Cells whose inputs changed (seeds), and cells an interrupted converge placed but
         # had not finished refining; both empty when the landscape is at its fixed point.
@@ -288,7 +290,7 @@ class Network:
         c = self._conn
         h, w = self._grid.shape
         its, left = _kernels.jacobi(
-            self._L.reshape(-1), self._kind.reshape(-1), self._pen.reshape(-1), w, h,
+            self._L.reshape(-1), self._kind.reshape(-1), self._pen_arg(), w, h,
             c.dx, c.dy, c.log_w, c.mid_ptr, c.mid_dx, c.mid_dy, self._consts,
             active, k, self._params.tolerance, ws.flags, self._table,
         )  # fmt: skip
@@ -335,7 +337,7 @@ class Network:
             ws = self._workspace()
             t1 = time.perf_counter()
             p, u, seeds, refine = _kernels.solve(
-                self._L.reshape(-1), self._kind.reshape(-1), self._pen.reshape(-1), w, h,
+                self._L.reshape(-1), self._kind.reshape(-1), self._pen_arg(), w, h,
                 c.dx, c.dy, c.log_w, c.mid_ptr, c.mid_dx, c.mid_dy, self._consts,
                 seeds, refine, self._params.tolerance, _DROP_TOL, chunk, cap - passes,
                 ws.flags, ws.pos, ws.hkey, ws.hid, ws.order, ws.fifo, self._table,
@@ -683,7 +685,7 @@ class Network:
             kind[gy - y0, gx - x0] = GOAL
         changed = kind != self._kind[y0:y1, x0:x1]
         self._kind[y0:y1, x0:x1] = kind
-        if self._pen.shape != (1, 1):
+        if self._pen is not None:
             assert self._depth is not None
             pen = (self._depth[y0:y1, x0:x1] * self._params.attenuation).astype(np.float32)
             changed |= pen != self._pen[y0:y1, x0:x1]
@@ -691,6 +693,9 @@ class Network:
         ys, xs = np.nonzero(changed)
         if ys.size:
             self._pending.append((ys + y0).astype(np.int64) * self._grid.width + xs + x0)
+
+    def _pen_arg(self) -> NDArray[np.float32] | None:
+        return None if self._pen is None else self._pen.reshape(-1)
 
     def _clearance(
         self, xs: NDArray[np.int64], ys: NDArray[np.int64]
