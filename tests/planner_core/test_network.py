@@ -18,6 +18,7 @@ from oracle import (
 )
 
 from planner_core import GridMap, Network, Params, Status
+from planner_core.navigation import choose_move
 
 # Issue 2 asks for 1.015, the price of a diagonal in the model's single best path. Eq. (1)
 # sums activity over all paths, so where many near-shortest routes crowd together they can
@@ -240,3 +241,31 @@ def test_large_perfect_maze():
     # A perfect maze has one simple path between two cells: it must be exactly that one.
     assert res.length == pytest.approx(opt, rel=1e-12)
     print(f"\n[maze 301x301] path cells={len(res.path)} optimum={opt:.1f}")
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(map_specs, st.booleans())
+def test_turning_preference_never_lengthens_a_static_path(spec, corner_cutting):
+    """Issue 2, item 6: the least-turning tie-break may change the path, never its length."""
+    blocked, start, goal = build(spec)
+    _, plain = _plan(blocked, start, goal, corner_cutting=corner_cutting, turn_tolerance=0.0)
+    _, turning = _plan(blocked, start, goal, corner_cutting=corner_cutting)
+    assert turning.status == plain.status
+    assert turning.length <= plain.length + 1e-9
+
+
+@pytest.mark.parametrize(
+    ("gap", "keeps_heading"), [(0.0, True), (5e-7, True), (2e-6, False)]
+)
+def test_turning_preference_breaks_only_near_ties(gap, keeps_heading):
+    """Heading east, the east neighbour within turn_tolerance (1e-6) of the best is kept."""
+    L = np.full((3, 3), -30.0)
+    L[1, 1] = -20.0  # the vehicle's cell
+    L[0, 2] = -10.0  # north-east: the best neighbour
+    L[1, 2] = -10.0 - gap  # east, straight ahead
+    kind = np.zeros((3, 3), dtype=np.uint8)
+    move, _ = choose_move(
+        L, kind, (1, 1), (1, 0), None, corner_cutting=False,
+        turn_tolerance=Params().turn_tolerance,
+    )  # fmt: skip
+    assert move == ((2, 1) if keeps_heading else (2, 0))
