@@ -383,7 +383,12 @@ def _moves(gain, lj, pj, k, clw):
 # -- the fixed-point solver ---------------------------------------------------------------
 
 
-@nb.njit(cache=True, nogil=True)
+# _nrt=False (an option numba's own library code uses, absent from its public docs and
+# stubs): without numba's runtime there is no reference counting of the arrays handed to
+# every inlined helper; with it, a profile of the 1024² converge spent 26% of its time in
+# the atomic NRT_incref/NRT_decref. The price: solve may not allocate, so it reports into
+# the workspace (frontier in hid, the refine list in fifo) instead of returning arrays.
+@nb.njit(cache=True, nogil=True, _nrt=False)  # type: ignore[call-overload]
 def solve(
     L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts,
     seeds, refine, tol, drop_tol, max_updates, max_passes,
@@ -394,12 +399,12 @@ def solve(
     ``refine`` lists cells a previous, interrupted run had already placed but not yet
     refined: they rejoin the pass order directly instead of going through the heap.
 
-    Returns ``(passes, updates, frontier, refine_left)``, both lists empty when the fixed
-    point was reached. Otherwise ``max_updates`` cell updates or ``max_passes`` passes were
-    spent: ``frontier`` holds
-    the cells still waiting in the ordered pass (pass them as ``seeds``) and ``refine_left``
-    the placed cells still changing (pass them as ``refine``). The workspace arrays
-    (``flags`` zero, ``pos`` -1) are left as they were found. ``table``: None for the plain
+    Returns ``(passes, updates, n_frontier, n_refine)``, both counts 0 when the fixed point
+    was reached. Otherwise ``max_updates`` cell updates or ``max_passes`` passes were spent:
+    ``hid[:n_frontier]`` holds the cells still waiting in the ordered pass (pass them as
+    ``seeds``) and ``fifo[:n_refine]`` the placed cells still changing, in pass order (pass
+    them as ``refine``); copy both before the next call. The workspace arrays (``flags``
+    zero, ``pos`` -1) are left as they were found. ``table``: None for the plain
     8-neighbour table, else ``cdx`` (see _equilibrium). ``pen``: soft mode's attenuation
     per cell (log units), or None without it (compiled out the same way).
     """
@@ -544,23 +549,16 @@ def solve(
         passes += 1
     # Hand back what is left to do, and clean the workspace. Placed cells that are not
     # ACTIVE agree with their neighbours: only the ACTIVE ones need refining later.
-    frontier = np.empty(n, np.int64)
     for t in range(n):
-        frontier[t] = hid[t]
         pos[hid[t]] = -1
-    m = 0
-    for t in range(norder):
-        if flags[order[t]] & ACTIVE:
-            m += 1
-    refine_left = np.empty(m, np.int64)
     m = 0
     for t in range(norder):
         i = order[t]
         if flags[i] & ACTIVE:
-            refine_left[m] = i
+            fifo[m] = i
             m += 1
         flags[i] = 0
-    return passes, updates, frontier, refine_left
+    return passes, updates, n, m
 
 
 # -- roll-out ------------------------------------------------------------------------------

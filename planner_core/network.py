@@ -336,12 +336,14 @@ class Network:
                 chunk = max(_MIN_CHUNK, int(rate * left))
             ws = self._workspace()
             t1 = time.perf_counter()
-            p, u, seeds, refine = _kernels.solve(
+            p, u, n_frontier, n_refine = _kernels.solve(
                 self._L.reshape(-1), self._kind.reshape(-1), self._pen_arg(), w, h,
                 c.dx, c.dy, c.log_w, c.mid_ptr, c.mid_dx, c.mid_dy, self._consts,
                 seeds, refine, self._params.tolerance, _DROP_TOL, chunk, cap - passes,
                 ws.flags, ws.pos, ws.hkey, ws.hid, ws.order, ws.fifo, self._table,
             )  # fmt: skip
+            seeds = ws.hid[:n_frontier].astype(np.int64)
+            refine = ws.fifo[:n_refine].astype(np.int64)
             rate = max(rate, u / max(time.perf_counter() - t1, 1e-6))
             passes += int(p)
             updates += int(u)
