@@ -49,6 +49,30 @@ def _connected(x, y, k, W, H, kind, cdx, cdy, mptr, mdx, mdy):
     return ny * W + nx
 
 
+# exp(z) for z <= 0, inlined into the 8-neighbour sum: libm's exp is reached through three
+# calls per term (numba_exp, exp, __exp_compat, as a profile shows), and this measured ~4%
+# faster on the 1024² converge. Terms below e^-40 are under one ulp of a sum whose largest
+# term is 1, so they are 0 here. Cody-Waite reduction to |r| <= ln2/2 (fdlibm's split of
+# ln 2, exact in k * _LN2_HI), the Taylor series to r^13 (remainder < 1e-17), and 2^k from
+# a table: within 1 ulp of math.exp (tests/planner_core/test_numerics.py).
+_INV_LN2 = 1.0 / math.log(2.0)
+_LN2_HI = 6.93147180369123816490e-01
+_LN2_LO = 1.90821492927058770002e-10
+_EXP_TAYLOR = tuple(1.0 / math.factorial(n) for n in range(13, -1, -1))  # r^13 ... r^0
+_POW2 = np.array([2.0**k for k in range(-58, 1)])
+
+
+@nb.njit(cache=True, inline="always")
+def _exp_neg(z):
+    zc = z if z > -40.0 else -40.0
+    k = math.floor(zc * _INV_LN2 + 0.5)
+    r = (zc - k * _LN2_HI) - k * _LN2_LO
+    p = 0.0
+    for c in _EXP_TAYLOR:
+        p = p * r + c
+    return p * _POW2[int(k) + 58] if z > -40.0 else 0.0
+
+
 @nb.njit(cache=True, inline="always")
 def _lse_add(v, top, acc):
     if v == NEG:
@@ -96,14 +120,14 @@ def _lateral8(i, L, kind, W, H, clw, cc):
     if top == NEG:
         return NEG
     acc = (
-        math.exp(t0 - top)
-        + math.exp(t1 - top)
-        + math.exp(t2 - top)
-        + math.exp(t3 - top)
-        + math.exp(t4 - top)
-        + math.exp(t5 - top)
-        + math.exp(t6 - top)
-        + math.exp(t7 - top)
+        _exp_neg(t0 - top)
+        + _exp_neg(t1 - top)
+        + _exp_neg(t2 - top)
+        + _exp_neg(t3 - top)
+        + _exp_neg(t4 - top)
+        + _exp_neg(t5 - top)
+        + _exp_neg(t6 - top)
+        + _exp_neg(t7 - top)
     )
     return top + math.log(acc)
 

@@ -5,13 +5,14 @@ from __future__ import annotations
 import math
 import zlib
 
+import numba
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from oracle import SQRT2, decimal_log, random_map, textbook_decimal, textbook_float64
 
-from planner_core import GridMap, Network, Params
+from planner_core import GridMap, Network, Params, _kernels
 from planner_core.landscape import FREE, GOAL, OBSTACLE, Connections, reference_step
 
 TINY = np.finfo(np.float64).tiny  # smallest normal float64
@@ -263,3 +264,31 @@ def test_step_zero_and_negative():
     assert L[0, 0] == 0.0 and np.isneginf(L[0, 1:]).all()
     assert net.step(1) == 1
     assert net.activity()[0, 1] == pytest.approx(math.log(0.01) - 3.0, abs=1e-12)
+
+
+# -- the kernels' own exp ----------------------------------------------------------------
+
+
+@numba.njit
+def _exp_neg_many(z):
+    out = np.empty_like(z)
+    for t in range(z.shape[0]):
+        out[t] = _kernels._exp_neg(z[t])
+    return out
+
+
+def test_kernel_exp_within_one_ulp_of_math_exp():
+    z = -np.random.default_rng(7).random(200_000) * 40.0
+    z = np.concatenate([z, [0.0, -0.0, -1e-300, -math.log(2) / 2, -39.999999]])
+    got = _exp_neg_many(z)
+    want = np.exp(z)
+    assert np.all(np.abs(got - want) <= np.spacing(want))
+    # below e^-40 a term is under one ulp of the 8-neighbour sum: exactly 0, as is exp(-inf)
+    assert np.all(_exp_neg_many(np.array([-40.0, -41.0, -1e300, -np.inf])) == 0.0)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.floats(min_value=-39.99, max_value=0.0))
+def test_kernel_exp_property(z):
+    got = float(_exp_neg_many(np.array([z]))[0])
+    assert abs(got - math.exp(z)) <= np.spacing(math.exp(z))
