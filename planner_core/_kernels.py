@@ -15,6 +15,9 @@ at a time, and only where something can still change:
   this is the same fixed point the reference iteration reaches.
 
 Connections are a table of offsets (see :class:`planner_core.landscape.Connections`).
+Both kernels take ``table`` (the plain 8-neighbour table) and ``pen`` (no soft margin) as
+None where unused: numba compiles one version per argument type, without the branch that
+is not taken, which measured ~1.5x faster per cell (see :func:`_equilibrium`).
 """
 
 from __future__ import annotations
