@@ -39,17 +39,26 @@ QUEUED = np.uint8(8)  # in the phase-0 queue
 
 
 @nb.njit(cache=True, inline="always")
-def _connected(x, y, k, W, H, kind, cdx, cdy, mptr, mdx, mdy):
+def _offset(x, y, k, W, H, cdx, cdy):
+    """Index of the cell at offset ``k`` of (x, y), or -1 outside the map."""
     nx = x + cdx[k]
     ny = y + cdy[k]
     if nx < 0 or ny < 0 or nx >= W or ny >= H:
+        return -1
+    return ny * W + nx
+
+
+@nb.njit(cache=True, inline="always")
+def _connected(x, y, k, W, H, kind, cdx, cdy, mptr, mdx, mdy):
+    j = _offset(x, y, k, W, H, cdx, cdy)
+    if j < 0:
         return -1
     for m in range(mptr[k], mptr[k + 1]):
         mx = x + mdx[m]
         my = y + mdy[m]
         if mx < 0 or my < 0 or mx >= W or my >= H or kind[my * W + mx] == OBSTACLE:
             return -1
-    return ny * W + nx
+    return j
 
 
 # exp(z) for z <= 0, inlined into the 8-neighbour sum: libm's exp is reached through three
@@ -200,35 +209,18 @@ def _equilibrium_table(i, L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, con
 def _equilibrium(i, L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts, table):
     """The cell's value given its neighbours: eq. (1)-(4), or B e / (A + e) (shunting).
 
-    ``table`` is None for the plain 8-neighbour table (unrolled below) and the offsets
+    ``table`` is None for the plain 8-neighbour table (unrolled in _lateral8) and the offsets
     ``cdx`` otherwise. Numba compiles the kernels once per type of this argument and drops
     the untaken branch: compiled with both branches, the 8-neighbour path ran ~1.5x slower
-    per cell (measured), and written out rather than composed from the helpers above,
-    another ~1.4x.
+    per cell (measured).
     """
     if table is not None:
         return _equilibrium_table(i, L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts)
     k = kind[i]
     if k == OBSTACLE:
         return NEG
-    e = _lateral8(i, L, kind, W, H, clw, consts[8] > 0.0)
-    if k == GOAL:
-        le = consts[2]
-        if e == NEG:
-            e = le
-        elif e > le:
-            e = e + math.log1p(math.exp(le - e))
-        else:
-            e = le + math.log1p(math.exp(e - le))
-    if e == NEG:
-        return NEG
-    if consts[0] == 0.0:
-        v = 0.0 if e >= 0.0 else consts[1] + e
-    else:
-        v = consts[4] + e - math.log(consts[5] + math.exp(e))
-    if pen is not None and k != GOAL:
-        v -= pen[i]
-    return v
+    s = _lateral8(i, L, kind, W, H, clw, consts[8] > 0.0)
+    return _output(_with_target(s, k, consts), i, k, pen, consts)
 
 
 @nb.njit(cache=True, inline="always")
@@ -301,14 +293,11 @@ def jacobi(L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts, active, k,
                     nxt[m] = i
                     m += 1
                 for kk in range(K):
-                    nx = x + cdx[kk]
-                    ny = y + cdy[kk]
-                    if 0 <= nx < W and 0 <= ny < H:
-                        j = ny * W + nx
-                        if flags[j] & ACTIVE == 0:
-                            flags[j] |= ACTIVE
-                            nxt[m] = j
-                            m += 1
+                    j = _offset(x, y, kk, W, H, cdx, cdy)
+                    if j >= 0 and flags[j] & ACTIVE == 0:
+                        flags[j] |= ACTIVE
+                        nxt[m] = j
+                        m += 1
             L[i] = buf[t]
         cur = nxt[:m].copy()
         for t in range(m):
@@ -459,15 +448,8 @@ def solve(
         x = c % W
         y = c // W
         for kk in range(-1, K):
-            if kk < 0:
-                j = c
-            else:
-                nx = x + cdx[kk]
-                ny = y + cdy[kk]
-                if nx < 0 or ny < 0 or nx >= W or ny >= H:
-                    continue
-                j = ny * W + nx
-            if flags[j] & QUEUED == 0:
+            j = c if kk < 0 else _offset(x, y, kk, W, H, cdx, cdy)
+            if j >= 0 and flags[j] & QUEUED == 0:
                 flags[j] |= QUEUED
                 fifo[tail] = j
                 tail = (tail + 1) % N
@@ -486,15 +468,12 @@ def solve(
         if old > NEG and (v == NEG or v < old - drop_tol):
             L[i] = NEG
             for kk in range(K):
-                nx = x + cdx[kk]
-                ny = y + cdy[kk]
-                if 0 <= nx < W and 0 <= ny < H:
-                    j = ny * W + nx
-                    if flags[j] & QUEUED == 0 and L[j] > NEG:
-                        flags[j] |= QUEUED
-                        fifo[tail] = j
-                        tail = (tail + 1) % N
-                        nq += 1
+                j = _offset(x, y, kk, W, H, cdx, cdy)
+                if j >= 0 and flags[j] & QUEUED == 0 and L[j] > NEG:
+                    flags[j] |= QUEUED
+                    fifo[tail] = j
+                    tail = (tail + 1) % N
+                    nq += 1
             continue
         if _significant(old, v, tol):
             n = _push(hkey, hid, pos, n, v, i)
@@ -526,12 +505,8 @@ def solve(
         # Neighbours by offset only: one not really connected (a cut corner) is merely
         # recomputed from its own connections, which is cheaper than testing them here.
         for kk in range(K):
-            nx = x + cdx[kk]
-            ny = y + cdy[kk]
-            if nx < 0 or ny < 0 or nx >= W or ny >= H:
-                continue
-            j = ny * W + nx
-            if kind[j] == OBSTACLE:
+            j = _offset(x, y, kk, W, H, cdx, cdy)
+            if j < 0 or kind[j] == OBSTACLE:
                 continue
             if flags[j] & DONE:
                 pj = pen[j] if pen is not None else 0.0
@@ -561,12 +536,8 @@ def solve(
             x = i % W
             y = i // W
             for kk in range(K):
-                nx = x + cdx[kk]
-                ny = y + cdy[kk]
-                if nx < 0 or ny < 0 or nx >= W or ny >= H:
-                    continue
-                j = ny * W + nx
-                if kind[j] == OBSTACLE:
+                j = _offset(x, y, kk, W, H, cdx, cdy)
+                if j < 0 or kind[j] == OBSTACLE:
                     continue
                 pj = pen[j] if pen is not None else 0.0
                 if flags[j] & ACTIVE == 0 and _moves(gain, L[j], pj, kk, clw):
