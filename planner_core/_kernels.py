@@ -95,12 +95,12 @@ def _lse_add(v, top, acc):
 
 
 @nb.njit(cache=True, inline="always")
-def _lateral8(i, L, kind, W, H, clw, cc):
-    """The default 8-neighbour table (straight before diagonal), unrolled for speed.
+def _links8(i, kind, W, H, cc):
+    """The default 8 connections of cell ``i`` (straight before diagonal).
 
-    Without short-circuit tests (indices clamped into the map, ``&`` rather than ``and``)
-    so that the tests compile to selects; a cut or missing connection contributes
-    exp(-inf) = 0.
+    Returns the neighbours' indices, clamped into the map, and whether each connection
+    exists. Without short-circuit tests (``&`` rather than ``and``) so that the tests
+    compile to selects.
     """
     x = i % W
     y = i // W
@@ -120,14 +120,22 @@ def _lateral8(i, L, kind, W, H, clw, cc):
     ne = up & right & (kind[jn + de] != OBSTACLE) & ((n & e) | cc)
     sw = down & left & (kind[js + dw] != OBSTACLE) & ((s & w) | cc)
     se = down & right & (kind[js + de] != OBSTACLE) & ((s & e) | cc)
-    t0 = L[jn] + clw[0] if n else NEG
-    t1 = L[i + dw] + clw[1] if w else NEG
-    t2 = L[i + de] + clw[2] if e else NEG
-    t3 = L[js] + clw[3] if s else NEG
-    t4 = L[jn + dw] + clw[4] if nw else NEG
-    t5 = L[jn + de] + clw[5] if ne else NEG
-    t6 = L[js + dw] + clw[6] if sw else NEG
-    t7 = L[js + de] + clw[7] if se else NEG
+    j = (jn, i + dw, i + de, js, jn + dw, jn + de, js + dw, js + de)
+    return j, (n, w, e, s, nw, ne, sw, se)
+
+
+@nb.njit(cache=True, inline="always")
+def _lateral8(i, L, kind, W, H, clw, cc):
+    """The default 8-neighbour table, unrolled for speed; a missing connection adds exp(-inf)."""
+    j, ok = _links8(i, kind, W, H, cc)
+    t0 = L[j[0]] + clw[0] if ok[0] else NEG
+    t1 = L[j[1]] + clw[1] if ok[1] else NEG
+    t2 = L[j[2]] + clw[2] if ok[2] else NEG
+    t3 = L[j[3]] + clw[3] if ok[3] else NEG
+    t4 = L[j[4]] + clw[4] if ok[4] else NEG
+    t5 = L[j[5]] + clw[5] if ok[5] else NEG
+    t6 = L[j[6]] + clw[6] if ok[6] else NEG
+    t7 = L[j[7]] + clw[7] if ok[7] else NEG
     top = max(max(max(t0, t1), max(t2, t3)), max(max(t4, t5), max(t6, t7)))
     if top == NEG:
         return NEG
@@ -399,6 +407,261 @@ def _moves(gain, lj, pj, k, clw):
     return gain + clw[k] - pj - lj > 0.0
 
 
+# -- phase 2 in the linear form ------------------------------------------------------------
+#
+# Between obstacles and saturation the discrete model is linear: x_i = beta sum_j w_ij x_j.
+# Phase 2 of the plain 8-neighbour discrete model therefore holds each cell it touches as
+# x = m * 2**(512 k) with m in [1, 2**512) and an integer k, which cannot underflow either:
+# an update is 8 multiply-adds instead of 8 exp and a log. Connected cells lie within a
+# factor 1/(beta w) ~ 4e4 of each other, so their k differ by at most 1, and a term two or
+# more blocks below the largest is below 2**-500 of it. Measured on the 1024² converge:
+# refinement 0.80-1.02 s in the log domain, 0.52-0.53 s here (same updates).
+# The heap is empty in phase 2, so its key and position arrays hold m and k.
+
+_LIN_LOG = 512.0 * math.log(2.0)
+_LIN_UP = 2.0**512
+_LIN_DOWN = 2.0**-512
+ZERO_K = -(2**30)  # k of x = 0 (m = 0)
+# 2**(512 d) for d = clip(k_i - k_j, -2, 2): the factor from block k_j to block k_i
+_LIN_F = np.array([0.0, _LIN_DOWN, 1.0, _LIN_UP, np.inf])
+LINEAR = np.uint8(16)  # held in the linear form in this phase 2
+MOVED = np.uint8(32)  # changed in this phase 2: its log-activity is written back
+
+
+@nb.njit(cache=True, inline="always")
+def _to_lin(v):
+    """Log-activity to (m, k)."""
+    if v == NEG:
+        return 0.0, ZERO_K
+    k = math.floor(v / _LIN_LOG)
+    m = math.exp(v - k * _LIN_LOG)
+    if m < 1.0:  # rounding at a block edge
+        return m * _LIN_UP, int(k) - 1
+    if m >= _LIN_UP:
+        return m * _LIN_DOWN, int(k) + 1
+    return m, int(k)
+
+
+@nb.njit(cache=True, inline="always")
+def _to_log(m, k):
+    return NEG if m == 0.0 else math.log(m) + k * _LIN_LOG
+
+
+@nb.njit(cache=True, inline="always")
+def _same_block(k, kmax):
+    """The factor that brings a term of block ``k`` into block ``kmax`` >= k."""
+    return 1.0 if k == kmax else (_LIN_DOWN if k == kmax - 1 else 0.0)
+
+
+@nb.njit(cache=True, inline="always")
+def _mark_lin(flags, M, K, j, ok, a, ka):
+    """Mark neighbour j if it is connected and the change summarised by ``a`` (in block
+    ``ka``) can move it by more than the tolerance, or it is unreached or saturated."""
+    kj = K[j]
+    f = _LIN_F[min(max(ka - kj, -2), 2) + 2]
+    mv = ok & ((kj == 0) | (a * f > M[j]))
+    flags[j] |= ACTIVE * np.uint8(mv)
+    return mv
+
+
+@nb.njit(cache=True, inline="always")
+def _relax_lin(i, M, K, kind, flags, W, H, lw, cc, consts, beta, tol, up, down, inv_tol):
+    """Recompute cell i from its neighbours and mark those its change can move.
+
+    Returns 0 (within ``tol``), 1 (changed) or 2 (changed, and marked a cell that is not
+    yet in the pass order). ``up``/``down`` are e**tol and e**-tol. The marking rule is
+    :func:`_gain` and :func:`_moves` in this form: a neighbour j moves by at most
+    ``beta w x_i |dL_i| / x_j``, with |dm| / min(m) >= |dL| standing in for |dL|.
+    """
+    kd = kind[i]
+    if kd == OBSTACLE:
+        return 0
+    j, ok = _links8(i, kind, W, H, cc)
+    k0 = K[j[0]] if ok[0] else ZERO_K
+    k1 = K[j[1]] if ok[1] else ZERO_K
+    k2 = K[j[2]] if ok[2] else ZERO_K
+    k3 = K[j[3]] if ok[3] else ZERO_K
+    k4 = K[j[4]] if ok[4] else ZERO_K
+    k5 = K[j[5]] if ok[5] else ZERO_K
+    k6 = K[j[6]] if ok[6] else ZERO_K
+    k7 = K[j[7]] if ok[7] else ZERO_K
+    kmax = max(max(max(k0, k1), max(k2, k3)), max(max(k4, k5), max(k6, k7)))
+    s = (
+        lw[0] * M[j[0]] * _same_block(k0, kmax)
+        + lw[1] * M[j[1]] * _same_block(k1, kmax)
+        + lw[2] * M[j[2]] * _same_block(k2, kmax)
+        + lw[3] * M[j[3]] * _same_block(k3, kmax)
+        + lw[4] * M[j[4]] * _same_block(k4, kmax)
+        + lw[5] * M[j[5]] * _same_block(k5, kmax)
+        + lw[6] * M[j[6]] * _same_block(k6, kmax)
+        + lw[7] * M[j[7]] * _same_block(k7, kmax)
+    )
+    if kd == GOAL or kmax == ZERO_K:
+        # the target's input, or no lit neighbour: rare, so through the log domain
+        e = NEG if kmax == ZERO_K else math.log(s) + kmax * _LIN_LOG
+        m_new, k_new = _to_lin(_output(_with_target(e, kd, consts), i, kd, None, consts))
+    elif kmax >= -1 and s >= (1.0 if kmax == 0 else _LIN_UP):
+        m_new, k_new = 1.0, 0  # the excitation reaches 1: g saturates (eq. (4))
+    else:
+        # s < 8 * w * 2**512, so beta * s stays below 2**512; beta * s >= beta * w_diag
+        m_new = beta * s
+        k_new = kmax
+        if m_new < 1.0:
+            m_new *= _LIN_UP
+            k_new -= 1
+    m_old = M[i]
+    k_old = K[i]
+    if k_old == k_new:
+        if not (m_new > up * m_old or m_new < down * m_old):
+            return 0  # within tol (this also covers x = 0 staying 0)
+        a = beta * abs(m_new - m_old) / min(m_old, m_new) * max(m_old, m_new) * inv_tol
+        ka = k_new
+    else:
+        l_old = _to_log(m_old, k_old)
+        l_new = _to_log(m_new, k_new)
+        if l_old == NEG or l_new == NEG:
+            # reached, or lost all support: the whole value is the change
+            a = beta * (m_old + m_new) * inv_tol
+            ka = k_new if l_old == NEG else k_old
+        elif abs(l_new - l_old) <= tol:
+            return 0
+        else:
+            a = beta * abs(l_new - l_old) * (m_new if l_new > l_old else m_old) * inv_tol
+            ka = k_new if l_new > l_old else k_old
+    M[i] = m_new
+    K[i] = k_new
+    flags[i] |= MOVED
+    mv = _mark_lin(flags, M, K, j[0], ok[0], a * lw[0], ka)
+    mv |= _mark_lin(flags, M, K, j[1], ok[1], a * lw[1], ka)
+    mv |= _mark_lin(flags, M, K, j[2], ok[2], a * lw[2], ka)
+    mv |= _mark_lin(flags, M, K, j[3], ok[3], a * lw[3], ka)
+    mv |= _mark_lin(flags, M, K, j[4], ok[4], a * lw[4], ka)
+    mv |= _mark_lin(flags, M, K, j[5], ok[5], a * lw[5], ka)
+    mv |= _mark_lin(flags, M, K, j[6], ok[6], a * lw[6], ka)
+    mv |= _mark_lin(flags, M, K, j[7], ok[7], a * lw[7], ka)
+    if mv:
+        for q in range(8):
+            if ok[q] and flags[j[q]] & (ACTIVE | INORDER) == ACTIVE:
+                return 2
+    return 1
+
+
+@nb.njit(cache=True, inline="always")
+def _enter_lin(L, M, K, flags, W, H, cdx, cdy, c):
+    """Convert cell c and its neighbours (the cells its update reads) to the linear form."""
+    x = c % W
+    y = c // W
+    for kk in range(-1, 8):
+        j = c if kk < 0 else _offset(x, y, kk, W, H, cdx, cdy)
+        if j >= 0 and flags[j] & LINEAR == 0:
+            flags[j] |= LINEAR
+            M[j], K[j] = _to_lin(L[j])
+
+
+@nb.njit(cache=True, nogil=True, _nrt=False)  # type: ignore[call-overload]
+def _refine_lin(
+    L, kind, W, H, cdx, cdy, lw, consts, tol, max_updates, max_passes, updates,
+    flags, order, norder, M, K,
+):  # fmt: skip
+    """Phase 2 of :func:`solve` in the linear form (discrete model, 8 neighbours, no soft
+    margin). ``M`` and ``K`` are scratch (the heap's arrays); ``K`` is left all -1.
+    Returns ``(passes, updates, norder)``."""
+    cc = consts[8] > 0.0
+    beta = math.exp(consts[1])
+    up = math.exp(tol)
+    down = math.exp(-tol)
+    inv_tol = 1.0 / tol
+    for t in range(norder):
+        _enter_lin(L, M, K, flags, W, H, cdx, cdy, order[t])
+    passes = 1
+    pending = True
+    while pending and updates < max_updates and passes < max_passes:
+        pending = False
+        t = 0
+        while t < norder and updates < max_updates:
+            i = order[t]
+            t += 1
+            if flags[i] & ACTIVE == 0:
+                continue
+            flags[i] &= ~ACTIVE
+            r = _relax_lin(i, M, K, kind, flags, W, H, lw, cc, consts, beta, tol, up, down, inv_tol)
+            updates += 1
+            if r == 0:
+                continue
+            pending = True
+            if r == 2:
+                x = i % W
+                y = i // W
+                for kk in range(8):
+                    j = _offset(x, y, kk, W, H, cdx, cdy)
+                    if j >= 0 and flags[j] & (ACTIVE | INORDER) == ACTIVE:
+                        flags[j] |= INORDER
+                        order[norder] = j
+                        norder += 1
+                        _enter_lin(L, M, K, flags, W, H, cdx, cdy, j)
+        passes += 1
+    # Write back first: clearing a cell's neighbours clears MOVED bits not yet read.
+    for t in range(norder):
+        i = order[t]
+        if flags[i] & MOVED:
+            L[i] = _to_log(M[i], K[i])
+    for t in range(norder):
+        i = order[t]
+        x = i % W
+        y = i // W
+        for kk in range(-1, 8):
+            j = i if kk < 0 else _offset(x, y, kk, W, H, cdx, cdy)
+            if j >= 0:
+                flags[j] &= ~(LINEAR | MOVED)
+                K[j] = -1
+    return passes, updates, norder
+
+
+@nb.njit(cache=True, nogil=True, _nrt=False)  # type: ignore[call-overload]
+def _refine_log(
+    L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts, tol, max_updates, max_passes,
+    updates, flags, order, norder, table,
+):  # fmt: skip
+    """Phase 2 of :func:`solve` in the log domain (any model and connection table).
+    Returns ``(passes, updates, norder)``."""
+    K = cdx.shape[0]
+    log_tol = math.log(tol)
+    passes = 1
+    pending = True
+    while pending and updates < max_updates and passes < max_passes:
+        pending = False
+        t = 0
+        while t < norder and updates < max_updates:
+            i = order[t]
+            t += 1
+            if flags[i] & ACTIVE == 0:
+                continue
+            flags[i] &= ~ACTIVE
+            v = _equilibrium(i, L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts, table)
+            updates += 1
+            if not _significant(L[i], v, tol):
+                continue
+            old = L[i]
+            L[i] = v
+            gain = _gain(old, v, consts, log_tol)
+            x = i % W
+            y = i // W
+            for kk in range(K):
+                j = _offset(x, y, kk, W, H, cdx, cdy)
+                if j < 0 or kind[j] == OBSTACLE:
+                    continue
+                pj = pen[j] if pen is not None else 0.0
+                if flags[j] & ACTIVE == 0 and _moves(gain, L[j], pj, kk, clw):
+                    flags[j] |= ACTIVE
+                    pending = True
+                    if flags[j] & INORDER == 0:
+                        flags[j] |= INORDER
+                        order[norder] = j
+                        norder += 1
+        passes += 1
+    return passes, updates, norder
+
+
 # -- the fixed-point solver ---------------------------------------------------------------
 
 
@@ -516,38 +779,21 @@ def solve(
                 n = _push(hkey, hid, pos, n, v + clw[kk], j)
     # Phase 2: Gauss-Seidel passes in that order over the cells still changing.
     passes = 1
-    pending = True
-    while n == 0 and pending and updates < max_updates and passes < max_passes:
-        pending = False
-        t = 0
-        while t < norder and updates < max_updates:
-            i = order[t]
-            t += 1
-            if flags[i] & ACTIVE == 0:
-                continue
-            flags[i] &= ~ACTIVE
-            v = _equilibrium(i, L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts, table)
-            updates += 1
-            if not _significant(L[i], v, tol):
-                continue
-            old = L[i]
-            L[i] = v
-            gain = _gain(old, v, consts, log_tol)
-            x = i % W
-            y = i // W
-            for kk in range(K):
-                j = _offset(x, y, kk, W, H, cdx, cdy)
-                if j < 0 or kind[j] == OBSTACLE:
-                    continue
-                pj = pen[j] if pen is not None else 0.0
-                if flags[j] & ACTIVE == 0 and _moves(gain, L[j], pj, kk, clw):
-                    flags[j] |= ACTIVE
-                    pending = True
-                    if flags[j] & INORDER == 0:
-                        flags[j] |= INORDER
-                        order[norder] = j
-                        norder += 1
-        passes += 1
+    if n == 0:
+        if consts[0] == 0.0 and table is None and pen is None:
+            lw = (
+                math.exp(clw[0]), math.exp(clw[1]), math.exp(clw[2]), math.exp(clw[3]),
+                math.exp(clw[4]), math.exp(clw[5]), math.exp(clw[6]), math.exp(clw[7]),
+            )  # fmt: skip
+            passes, updates, norder = _refine_lin(
+                L, kind, W, H, cdx, cdy, lw, consts, tol, max_updates, max_passes, updates,
+                flags, order, norder, hkey, pos,
+            )  # fmt: skip
+        else:
+            passes, updates, norder = _refine_log(
+                L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts, tol, max_updates,
+                max_passes, updates, flags, order, norder, table,
+            )  # fmt: skip
     # Hand back what is left to do, and clean the workspace. Placed cells that are not
     # ACTIVE agree with their neighbours: only the ACTIVE ones need refining later.
     for t in range(n):

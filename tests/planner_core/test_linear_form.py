@@ -1,0 +1,127 @@
+"""Phase 2 of the solver in the linear form m * 2**(512 k) against the log-domain phase 2.
+
+The plain discrete model refines in the linear form; any soft margin sends it through the
+log domain. A soft margin of zero attenuation is the same model, so handing the kernel an
+all-zero ``pen`` instead of None runs the same solve the other way.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from oracle import random_map
+
+from planner_core import GridMap, Network, Params, _kernels
+from planner_core.network import _DROP_TOL, _Workspace
+
+
+def _solve(net, L, seeds, pen, ws, *, max_updates=1 << 62):
+    h, w = net.grid.shape
+    c = net._conn
+    return _kernels.solve(
+        L, net._kind.reshape(-1), pen, w, h, c.dx, c.dy, c.log_w, c.mid_ptr, c.mid_dx,
+        c.mid_dy, net._consts, seeds, np.empty(0, np.int64), net.params.tolerance, _DROP_TOL,
+        max_updates, 1 << 30, ws.flags, ws.pos, ws.hkey, ws.hid, ws.order, ws.fifo, None,
+    )  # fmt: skip
+
+
+def _assert_clean(ws):
+    assert not ws.flags.any()
+    assert (ws.pos == -1).all()
+
+
+def _both_ways(net, L0, seeds):
+    """The landscape after solving from ``L0`` in the linear form and in the log domain."""
+    n = net.grid.n_cells
+    out = []
+    for pen in (None, np.zeros(n, np.float32)):
+        L = L0.copy()
+        ws = _Workspace(n)
+        _, _, n_frontier, n_refine = _solve(net, L, seeds, pen, ws)
+        assert n_frontier == 0 and n_refine == 0
+        _assert_clean(ws)
+        out.append(L)
+    return out
+
+
+def _assert_same_landscape(lin, log, tol):
+    assert np.array_equal(np.isneginf(lin), np.isneginf(log))
+    f = np.isfinite(log)
+    # both stop within tol per cell; the difference accumulates along a path
+    assert np.all(np.abs(lin[f] - log[f]) <= 1e-9 * np.maximum(1.0, np.abs(log[f])) + 1e3 * tol)
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    st.integers(2, 30),
+    st.integers(2, 30),
+    st.integers(0, 2**32 - 1),
+    st.booleans(),
+    st.sampled_from([1e-12, 1e-9, 1e-6]),
+)
+def test_linear_refinement_equals_log_domain(h, w, seed, cc, tol):
+    blocked, start, goal = random_map(np.random.default_rng(seed), h, w)
+    params = Params(corner_cutting=cc, tolerance=tol)
+    net = Network(GridMap.from_array(blocked), goal, start, params)
+    seeds = np.unique(np.concatenate(net._pending))
+    lin, log = _both_ways(net, net._L.reshape(-1), seeds)
+    _assert_same_landscape(lin, log, tol)
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.booleans())
+def test_linear_refinement_after_a_moved_obstacle(seed, cc):
+    rng = np.random.default_rng(seed)
+    blocked, start, goal = random_map(rng, 24, 24)
+    net = Network(GridMap.from_array(blocked), goal, None, Params(corner_cutting=cc))
+    net.converge()
+    free = np.argwhere(~blocked)
+    x, y = (int(v) for v in free[rng.integers(len(free))][::-1])
+    if (x, y) == goal:
+        return
+    net.upsert_obstacle("car", [(x, y)])
+    seeds = np.unique(np.concatenate(net._pending))
+    lin, log = _both_ways(net, net._L.reshape(-1), seeds)
+    _assert_same_landscape(lin, log, net.params.tolerance)
+
+
+def test_interrupted_linear_refinement_hands_back_and_resumes():
+    blocked, start, goal = random_map(np.random.default_rng(11), 40, 40)
+    net = Network(GridMap.from_array(blocked), goal, start)
+    whole = Network(GridMap.from_array(blocked), goal, start)
+    whole.converge()
+    ws = _Workspace(net.grid.n_cells)
+    L = net._L.reshape(-1)
+    seeds = np.unique(np.concatenate(net._pending))
+    _, _, n_frontier, _ = _solve(net, L, seeds, None, ws, max_updates=2 * int((~blocked).sum()))
+    assert n_frontier == 0  # the ordered pass finished; refinement was cut short
+    _assert_clean(ws)
+    net.converge()
+    _assert_same_landscape(net._L.reshape(-1), whole._L.reshape(-1), net.params.tolerance)
+
+
+@numba.njit
+def _round_trip(v):
+    out = np.empty_like(v)
+    ms = np.empty_like(v)
+    for t in range(v.shape[0]):
+        m, k = _kernels._to_lin(v[t])
+        ms[t] = m
+        out[t] = _kernels._to_log(m, k)
+    return out, ms
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.floats(min_value=-1e7, max_value=0.0))
+def test_linear_form_round_trip(v):
+    edge = 512 * math.log(2.0)
+    vs = np.array([v, -edge, -2 * edge, np.nextafter(-edge, 0.0), np.nextafter(-edge, -1.0)])
+    back, m = _round_trip(vs)
+    assert np.all((m >= 1.0) & (m < 2.0**512))
+    assert np.all(np.abs(back - vs) <= 4 * np.spacing(np.maximum(np.abs(vs), edge)))
+    back, m = _round_trip(np.array([-np.inf]))
+    assert back[0] == -np.inf and m[0] == 0.0
