@@ -11,7 +11,10 @@ edge, so narrow doors stay usable while wide passages are taken down the middle.
 
 The margin never covers the vehicle's cell or the goal. When either lies inside the band,
 the shortest way out of the band is exempted too (:func:`escape_path`), so a vehicle that
-starts inside the margin can leave it and a goal inside it can be reached.
+starts inside the margin can leave it and a goal inside it can be reached. The way out is
+looked for near the cell only (see :func:`escape_limit`): where the band has no edge nearby,
+as along a corridor narrower than the margin, only the cell itself is exempt, and a plan
+reports that the margin closes the route instead of quietly dropping the margin.
 """
 
 from __future__ import annotations
@@ -27,7 +30,7 @@ from scipy import ndimage
 from .errors import InvalidParameterError
 from .params import Params
 
-__all__ = ["Margin", "band_window", "escape_path"]
+__all__ = ["Margin", "band_window", "escape_limit", "escape_path"]
 
 Cell = tuple[int, int]
 BoolGrid = NDArray[np.bool_]
@@ -109,16 +112,25 @@ def band_window(
     return depth[y0 - ey0 : y1 - ey0, x0 - ex0 : x1 - ex0]
 
 
+def escape_limit(margin: Margin) -> int:
+    """Chebyshev radius around a cell within which :func:`escape_path` looks for a way out.
+
+    The band is ``margin.reach`` cells deep, so around an obstacle of any shape its edge
+    is within about twice that; a few cells more allow for a bend.
+    """
+    return 4 * margin.reach + 4
+
+
 def escape_path(
-    start: Cell, depth: NDArray[np.floating], blocked: BoolGrid, *, corner_cutting: bool
+    start: Cell, depth: NDArray[np.floating], blocked: BoolGrid, *, corner_cutting: bool, limit: int
 ) -> list[Cell]:
     """Shortest 8-connected way from ``start`` out of the band, through free cells.
 
     ``depth`` is the band depth (> 0 inside the margin band) and ``blocked`` the real
-    obstacles, both shape (h, w). Returns the band cells of that way (``start`` first), or
-    ``[]`` when ``start`` is not in the band. When no cell outside the band can be reached,
-    returns every band cell reachable from ``start``, so the vehicle is never walled in by
-    virtual obstacles alone.
+    obstacles, both shape (h, w). The search stays within Chebyshev distance ``limit`` of
+    ``start``. Returns the band cells of that way (``start`` first), ``[]`` when ``start``
+    is not in the band, and ``[start]`` when no cell outside the band is in reach: the
+    margin then walls the cell in, which the plan reports.
     """
     sx, sy = start
 
@@ -132,6 +144,8 @@ def escape_path(
     if not in_band(sx, sy):
         return []
     h, w = blocked.shape
+    x0, x1 = max(0, sx - limit), min(w, sx + limit + 1)
+    y0, y1 = max(0, sy - limit), min(h, sy + limit + 1)
     parent: dict[Cell, Cell | None] = {start: None}
     queue = deque([start])
     while queue:
@@ -139,7 +153,7 @@ def escape_path(
         for dx in (-1, 0, 1):
             for dy in (-1, 0, 1):
                 nx, ny = cx + dx, cy + dy
-                if (dx == 0 and dy == 0) or not (0 <= nx < w and 0 <= ny < h):
+                if (dx == 0 and dy == 0) or not (x0 <= nx < x1 and y0 <= ny < y1):
                     continue
                 if blocked[ny, nx] or (nx, ny) in parent:
                     continue
@@ -156,4 +170,4 @@ def escape_path(
                         node = parent[node]
                     return way[::-1]
                 queue.append((nx, ny))
-    return list(parent)
+    return [start]

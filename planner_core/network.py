@@ -28,7 +28,7 @@ from scipy import ndimage
 from scipy.spatial import cKDTree
 
 from . import _kernels, _state
-from .enlargement import Margin, band_window, escape_path
+from .enlargement import Margin, band_window, escape_limit, escape_path
 from .errors import (
     GoalOccupiedError,
     GoalOutsideMapError,
@@ -653,23 +653,36 @@ class Network:
         vehicle, so they are recomputed first and every cell entering or leaving the set is
         refreshed too.
         """
-        todo = list(cells)
+        todo = set(cells)
         if self._depth is not None and self._params.safety_mode == "hard":
             new = self._compute_exempt()
-            todo.extend(self._exempt ^ new)
+            todo.update(self._exempt ^ new)
             self._exempt = new
         for window in windows:
             self._refresh_window(*window)
-        for x, y in todo:
-            self._refresh_window(y, y + 1, x, x + 1)
+        if todo:
+            # Every window call reads the whole exempt set, so the cells (usually around the
+            # vehicle) go as one window over their bounding box when that is small.
+            xs = [x for x, _ in todo]
+            ys = [y for _, y in todo]
+            y0, y1, x0, x1 = min(ys), max(ys) + 1, min(xs), max(xs) + 1
+            if (y1 - y0) * (x1 - x0) <= 64 * len(todo):
+                self._refresh_window(y0, y1, x0, x1)
+            else:
+                for x, y in todo:
+                    self._refresh_window(y, y + 1, x, x + 1)
 
     def _compute_exempt(self) -> frozenset[Cell]:
         assert self._depth is not None
         cc = self._params.corner_cutting
-        keep = {self._goal, *escape_path(self._goal, self._depth, self._real, corner_cutting=cc)}
-        if self._position is not None:
-            keep.add(self._position)
-            keep.update(escape_path(self._position, self._depth, self._real, corner_cutting=cc))
+        limit = escape_limit(self._margin)
+        keep: set[Cell] = set()
+        for cell in (self._goal, self._position):
+            if cell is not None:
+                keep.add(cell)
+                keep.update(
+                    escape_path(cell, self._depth, self._real, corner_cutting=cc, limit=limit)
+                )
         return frozenset(keep)
 
     def _refresh_window(self, y0: int, y1: int, x0: int, x1: int) -> None:
@@ -726,7 +739,11 @@ class Network:
     def _unreachable_reason(self, start: Cell) -> str:
         if self._depth is None or self._params.safety_mode != "hard":
             return "no free route connects the start to the goal"
-        label, _ = ndimage.label(~self._real, structure=np.ones((3, 3), dtype=bool))
+        # Without corner cutting a diagonal needs both orthogonal cells free, so routes are
+        # exactly the 4-connected ones.
+        cc = self._params.corner_cutting
+        structure = np.ones((3, 3), bool) if cc else ndimage.generate_binary_structure(2, 1)
+        label, _ = ndimage.label(~self._real, structure=structure)
         if label[start[1], start[0]] == label[self._goal[1], self._goal[0]]:
             return (
                 "the safety margin closes every route to the goal (a passage narrower "

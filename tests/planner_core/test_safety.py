@@ -138,6 +138,61 @@ def test_door_narrower_than_margin(door):
     assert any(y == 6 for _, y in soft.path)  # through the door
 
 
+def _corridor_maze(k: int) -> np.ndarray:
+    """A (2k+1)² maze of 1-wide corridors: every free cell is next to a wall."""
+    rng = np.random.default_rng(k)
+    b = np.ones((2 * k + 1, 2 * k + 1), dtype=bool)
+    seen = {(0, 0)}
+    stack = [(0, 0)]
+    b[1, 1] = False
+    while stack:
+        cx, cy = stack[-1]
+        nxt = [
+            (cx + dx, cy + dy)
+            for dx, dy in ((1, 0), (-1, 0), (0, 1), (0, -1))
+            if 0 <= cx + dx < k and 0 <= cy + dy < k and (cx + dx, cy + dy) not in seen
+        ]
+        if not nxt:
+            stack.pop()
+            continue
+        nx, ny = nxt[rng.integers(len(nxt))]
+        b[2 * ny + 1, 2 * nx + 1] = False
+        b[cy + ny + 1, cx + nx + 1] = False
+        seen.add((nx, ny))
+        stack.append((nx, ny))
+    return b
+
+
+def test_margin_wider_than_every_corridor_is_reported_not_dropped():
+    # Regression: the vehicle's way out of the band used to take in every band cell it
+    # could reach, which here is the whole maze: the hard margin vanished without a word,
+    # and building the network took 25 s at 201² (one window refresh per exempt cell).
+    blocked = _corridor_maze(100)
+    grid = GridMap.from_array(blocked)
+    start, goal = (1, 1), (199, 199)
+    assert Network(grid, goal, start).plan_path().status == Status.ARRIVED
+    hard = Network(grid, goal, start, Params(safety_margin=1))
+    assert hard.virtual().sum() > 0.9 * (~blocked).sum()
+    res = hard.plan_path()
+    assert res.status == Status.UNREACHABLE
+    assert res.reason is not None and "margin" in res.reason
+    soft = Network(grid, goal, start, Params(safety_margin=1, safety_mode="soft")).plan_path()
+    assert soft.status == Status.ARRIVED
+
+
+@pytest.mark.parametrize("margin", [0, 1])
+def test_unreachable_reason_follows_the_corner_cutting_rule(margin):
+    # Regression: the reason used 8-connectivity, so a route that only a cut corner joins
+    # was blamed on the margin. Without corner cutting no route exists at all.
+    grid = GridMap.from_rows(["...#", "...#", "##.#", "#.##", "#..."])
+    start, goal = (0, 0), (3, 4)
+    res = Network(grid, goal, start, Params(safety_margin=margin)).plan_path()
+    assert res.status == Status.UNREACHABLE
+    assert res.reason == "no free route connects the start to the goal"
+    cut = Network(grid, goal, start, Params(corner_cutting=True)).plan_path()
+    assert cut.status == Status.ARRIVED
+
+
 def test_door_as_wide_as_needed_stays_open_in_hard_mode():
     grid, start, goal = door_map(3)  # the middle door cell is 2 cells from the jambs
     res = Network(grid, goal, start, Params(safety_margin=1)).plan_path()
