@@ -274,11 +274,17 @@ class Network:
 
     # -- dynamics -------------------------------------------------------------------------
 
-    def step(self, k: int = 1) -> int:
+    def step(self, k: int = 1, *, now: float | None = None) -> int:
         """Run ``k`` synchronous iterations of the model (the paper's real-time mode).
 
-        Returns the iterations run: fewer than ``k`` when the landscape became stationary.
+        Moving obstacles whose time-to-live ran out at ``now`` (default: the clock) are
+        removed first. Returns the iterations run: fewer than ``k`` when the landscape
+        became stationary.
         """
+        self.expire(now)
+        return self._step(k)
+
+    def _step(self, k: int) -> int:
         if k < 0:
             raise PlannerError(f"k={k} must be >= 0", field="iterations", value=k)
         if k == 0 or self.converged:
@@ -300,7 +306,11 @@ class Network:
         return int(its)
 
     def converge(
-        self, *, max_iterations: int | None = None, time_budget: float | None = None
+        self,
+        *,
+        max_iterations: int | None = None,
+        time_budget: float | None = None,
+        now: float | None = None,
     ) -> ConvergeResult:
         """Iterate until the landscape is stationary.
 
@@ -315,7 +325,14 @@ class Network:
             Cap on Gauss-Seidel passes (default ``params.max_iterations``).
         time_budget : float, optional
             Seconds; when spent, returns with ``converged=False`` and the work left pending.
+        now : float, optional
+            Moving obstacles whose time-to-live ran out at ``now`` (default: the clock,
+            ``time.time()``) are removed first.
         """
+        self.expire(now)
+        return self._converge(max_iterations, time_budget)
+
+    def _converge(self, max_iterations: int | None, time_budget: float | None) -> ConvergeResult:
         t0 = time.perf_counter()
         cap = self._params.max_iterations if max_iterations is None else max_iterations
         # The refine list keeps its pass order (the kernel skips repeats): sorting it by
@@ -398,9 +415,9 @@ class Network:
             return Status.ARRIVED
         if iterations is None:
             left = None if budget is None else max(0.0, budget - (time.perf_counter() - t0))
-            self.converge(time_budget=left)
+            self._converge(None, left)
         else:
-            self.step(iterations)
+            self._step(iterations)
         p = self._params
         move, deadlock = choose_move(
             self._L, self._kind, pos, self._heading, self._visited,
@@ -429,6 +446,7 @@ class Network:
         *,
         max_length: int | None = None,
         time_budget: float | None = None,
+        now: float | None = None,
     ) -> PathResult:
         """Roll the converged landscape out from ``start`` to the goal; the vehicle stays.
 
@@ -440,8 +458,12 @@ class Network:
             Most cells in the path (default: the number of cells in the map).
         time_budget : float, optional
             Seconds for converging first; the path is rolled out on whatever was reached.
+        now : float, optional
+            Moving obstacles whose time-to-live ran out at ``now`` (default: the clock)
+            are removed first.
         """
-        conv = self.converge(time_budget=time_budget)
+        self.expire(now)
+        conv = self._converge(None, time_budget)
         if start is None:
             if self._position is None:
                 raise PlannerError("no start and no vehicle position", field="start", value=None)

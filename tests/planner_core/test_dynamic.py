@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -164,7 +166,7 @@ def apply_ops(net: Network, ops, now: float = 0.0) -> float:
             if net.position is not None:
                 net.advance(op[1], now=now)
         elif kind == "converge" and op[1]:
-            net.converge()
+            net.converge(now=now)
     return now
 
 
@@ -220,8 +222,8 @@ def test_ttl_expiry_happens_at_the_right_time():
     net = Network(grid, goal=(9, 1), start=(0, 1))
     net.upsert_obstacle("car", [(5, 0), (5, 1), (5, 2)], ttl=5.0, now=100.0)
     assert net.obstacles["car"] == DynamicObstacle(((5, 0), (5, 1), (5, 2)), 105.0)
-    net.converge()
-    assert net.plan_path().status == Status.UNREACHABLE
+    net.converge(now=100.0)
+    assert net.plan_path(now=104.0).status == Status.UNREACHABLE
     assert net.expire(now=104.999) == []
     assert "car" in net.obstacles and net.blocked_now()[:, 5].all()
     # Refreshing the obstacle restarts its time-to-live.
@@ -229,7 +231,7 @@ def test_ttl_expiry_happens_at_the_right_time():
     assert net.expire(now=105.0) == []
     assert net.expire(now=109.0) == ["car"]
     assert "car" not in net.obstacles and not net.blocked_now().any()
-    assert net.plan_path().status == Status.ARRIVED
+    assert net.plan_path(now=109.0).status == Status.ARRIVED
     # advance(now=...) expires obstacles before moving.
     net.upsert_obstacle("wall", [(1, 0), (1, 1), (1, 2)], ttl=1.0, now=0.0)
     net.upsert_obstacle("forever", [(3, 0)], now=0.0)
@@ -239,6 +241,30 @@ def test_ttl_expiry_happens_at_the_right_time():
     assert "wall" not in net.obstacles and "forever" in net.obstacles
     assert r.position == (1, 1) and r.status == Status.MOVING
     assert_same_landscape(net, fresh_like(net))
+
+
+def test_converge_step_and_plan_path_apply_time_to_live():
+    # Regression: only advance() and expire() dropped expired obstacles, so plan_path()
+    # still routed around a car whose time-to-live had run out.
+    grid = GridMap.from_rows(["." * 10, "." * 10, "." * 10])
+    wall = [(5, 0), (5, 1), (5, 2)]
+    for call in (
+        lambda net, now: net.plan_path(now=now),
+        lambda net, now: net.converge(now=now),
+        lambda net, now: net.step(3, now=now),
+    ):
+        net = Network(grid, goal=(9, 1), start=(0, 1))
+        net.upsert_obstacle("car", wall, ttl=2.0, now=50.0)
+        call(net, 51.0)
+        assert "car" in net.obstacles
+        call(net, 52.5)
+        assert "car" not in net.obstacles
+        assert net.plan_path(now=52.5).status == Status.ARRIVED
+    # Without ``now`` the clock is time.time(), as for upsert_obstacle.
+    net = Network(grid, goal=(9, 1), start=(0, 1))
+    net.upsert_obstacle("car", wall, ttl=0.01)
+    time.sleep(0.05)
+    assert net.plan_path().status == Status.ARRIVED and "car" not in net.obstacles
 
 
 def test_set_goal_warm_start_and_errors():
