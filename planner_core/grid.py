@@ -184,6 +184,18 @@ def _check_unit_interval(value: object, field: str) -> float:
     return float(value)
 
 
+def _has_bool(items: object) -> bool:
+    """Whether a list (of pairs) holds a Python bool, which numpy would take for 0 or 1."""
+    if isinstance(items, np.ndarray):
+        return bool(items.dtype == np.bool_)
+    for item in items:  # type: ignore[attr-defined]
+        if isinstance(item, bool):
+            return True
+        if isinstance(item, list | tuple) and any(isinstance(v, bool) for v in item):
+            return True
+    return False
+
+
 def _cell_of(cell: object, field: str) -> Cell:
     if (
         isinstance(cell, str | bytes)
@@ -602,7 +614,7 @@ class GridMap:
             plus everything :meth:`from_ros` raises.
         """
         yaml_path = Path(path)
-        text = yaml_path.read_text(encoding="utf-8")
+        text = yaml_path.read_text(encoding="utf-8-sig")
         try:
             meta = yaml.safe_load(text)
         except yaml.YAMLError as exc:
@@ -741,7 +753,8 @@ class GridMap:
         p = Path(path)
         suffix = p.suffix.lower()
         if suffix == ".txt":
-            lines = p.read_text(encoding="utf-8").splitlines()
+            # utf-8-sig: a byte-order mark (Windows editors write one) is not a column
+            lines = p.read_text(encoding="utf-8-sig").splitlines()
             while lines and not lines[-1].strip():
                 lines.pop()
             return cls.from_rows(
@@ -752,7 +765,7 @@ class GridMap:
             )
         if suffix == ".json":
             try:
-                obj = json.loads(p.read_text(encoding="utf-8"))
+                obj = json.loads(p.read_text(encoding="utf-8-sig"))
             except json.JSONDecodeError as exc:
                 _bad(f"{str(p)!r} is not valid JSON: {exc}", "path", str(p))
             return cls.from_json(obj, resolution=resolution, origin=origin, max_cells=max_cells)
@@ -1040,7 +1053,8 @@ def _parse_cells(
         arr = np.asarray(items)
     except (ValueError, TypeError):
         arr = np.empty(0, dtype=object)
-    if arr.ndim != 2 or arr.shape[1] != 2 or arr.dtype.kind not in "iu":
+    # numpy turns True into 1 when it sits beside integers, so look for it in the input.
+    if arr.ndim != 2 or arr.shape[1] != 2 or arr.dtype.kind not in "iu" or _has_bool(items):
         # Slow path only to name the first malformed entry.
         for i, c in enumerate(items):
             if (
@@ -1051,6 +1065,12 @@ def _parse_cells(
             ):
                 _bad(
                     f"{field}[{i}] must be an [x, y] pair of integers, got {c!r}",
+                    f"{field}[{i}]",
+                    c,
+                )
+            if not (0 <= c[0] < width and 0 <= c[1] < height):  # before int64 can overflow
+                _bad(
+                    f"{field}[{i}] = {[int(c[0]), int(c[1])]} is outside the {width}x{height} map",
                     f"{field}[{i}]",
                     c,
                 )
@@ -1092,8 +1112,9 @@ def _occupancy_values(data: object, n: int) -> NDArray[np.int64]:
             i = int(nonint[0])
             v = arr[i].item()
             _bad(f"data[{i}] must be an integer in -1..100, got {v!r}", f"data[{i}]", v)
-    elif arr.dtype.kind not in "iu":
-        # Mixed or non-numeric input: name the first element that is not an integer.
+    elif arr.dtype.kind not in "iu" or (not isinstance(data, np.ndarray) and _has_bool(data)):
+        # Mixed or non-numeric input (True beside integers becomes 1 in numpy): name the
+        # first element that is not an integer.
         for i, v in enumerate(data):  # type: ignore[arg-type]
             if not _is_int(v):
                 _bad(f"data[{i}] must be an integer in -1..100, got {v!r}", f"data[{i}]", v)

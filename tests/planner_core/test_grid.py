@@ -724,6 +724,31 @@ ERROR_CASES += [
         "10000",
         id="ros-too-large",
     ),
+    # Regressions: numpy reads True beside integers as 1, and a coordinate beyond int64
+    # overflowed with a message that named no field.
+    pytest.param(
+        lambda: GridMap.from_cells(4, 3, [(0, 0), (True, 1)]),
+        InvalidMapError,
+        "obstacles[1]",
+        "True",
+        id="cell-bool",
+    ),
+    pytest.param(
+        lambda: GridMap.from_json({"width": 4, "height": 3, "obstacles": [[10**23, 1]]}),
+        InvalidMapError,
+        "obstacles[0]",
+        "outside the 4x3 map",
+        id="cell-huge",
+    ),
+    pytest.param(
+        lambda: GridMap.from_occupancy_grid(
+            {"info": {"width": 2, "height": 2}, "data": [0, 0, 0, True]}
+        ),
+        InvalidMapError,
+        "data[3]",
+        "True",
+        id="occupancy-bool",
+    ),
 ]
 
 
@@ -753,6 +778,14 @@ def test_ragged_message_says_expected_and_got() -> None:
         GridMap.from_rows(["....", "....", "..."])
     assert "has length 3, expected 4" in info.value.message
     assert info.value.value == "..."
+
+
+def test_text_and_json_files_may_start_with_a_byte_order_mark(tmp_path: Path) -> None:
+    # Regression: the mark counted as a column of row 0 ("rows[1] has length 4, expected 5").
+    (tmp_path / "bom.txt").write_bytes(b"\xef\xbb\xbf..#\n...\n")
+    assert GridMap.load(tmp_path / "bom.txt").to_rows() == ["..#", "..."]
+    (tmp_path / "bom.json").write_bytes(b'\xef\xbb\xbf{"rows": ["#."]}')
+    assert GridMap.load(tmp_path / "bom.json").to_rows() == ["#."]
 
 
 def test_file_errors(tmp_path: Path) -> None:
