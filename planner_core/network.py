@@ -285,8 +285,7 @@ class Network:
         return self._step(k)
 
     def _step(self, k: int) -> int:
-        if k < 0:
-            raise PlannerError(f"k={k} must be >= 0", field="iterations", value=k)
+        _check_count(k, "iterations", 0)
         if k == 0 or self.converged:
             return 0
         seeds = _unique(self._pending + self._refine)
@@ -298,7 +297,7 @@ class Network:
         its, left = _kernels.jacobi(
             self._L.reshape(-1), self._kind.reshape(-1), self._pen_arg(), w, h,
             c.dx, c.dy, c.log_w, c.mid_ptr, c.mid_dx, c.mid_dy, self._consts,
-            active, k, self._params.tolerance, ws.flags, self._table,
+            active, int(k), self._params.tolerance, ws.flags, self._table,
         )  # fmt: skip
         self._iteration += int(its)
         if left.size:
@@ -334,7 +333,9 @@ class Network:
 
     def _converge(self, max_iterations: int | None, time_budget: float | None) -> ConvergeResult:
         t0 = time.perf_counter()
-        cap = self._params.max_iterations if max_iterations is None else max_iterations
+        if max_iterations is not None:
+            _check_count(max_iterations, "max_iterations", 0)
+        cap = self._params.max_iterations if max_iterations is None else int(max_iterations)
         # The refine list keeps its pass order (the kernel skips repeats): sorting it by
         # index would refine in memory order, which converges far more slowly.
         seeds, refine = _unique(self._pending), _ordered(self._refine)
@@ -395,8 +396,9 @@ class Network:
         """
         if self._position is None:
             raise PlannerError("the network has no vehicle position", field="start", value=None)
-        if moves < 1:
-            raise PlannerError(f"moves={moves} must be >= 1", field="moves", value=moves)
+        _check_count(moves, "moves", 1)
+        if iterations is not None:
+            _check_count(iterations, "iterations", 0)
         self.expire(now)
         t0 = time.perf_counter()
         out: list[StepResult] = []
@@ -794,6 +796,13 @@ def _unique(parts: list[NDArray[np.int64]]) -> NDArray[np.int64]:
 def _ordered(parts: list[NDArray[np.int64]]) -> NDArray[np.int64]:
     """The cells of several index arrays, in order (repeats kept)."""
     return np.concatenate(parts) if parts else np.empty(0, np.int64)
+
+
+def _check_count(value: object, field: str, minimum: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < minimum:
+        raise PlannerError(
+            f"{field}={value!r} must be an integer >= {minimum}", field=field, value=value
+        )
 
 
 def _now(now: float | None) -> float:

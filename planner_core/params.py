@@ -127,12 +127,17 @@ class Params:
                 _bad(name, value, "must be a finite number of metres >= 0")
         if not isinstance(self.corner_cutting, bool):
             _bad("corner_cutting", self.corner_cutting, "must be a boolean")
-        if not (math.isfinite(self.turn_tolerance) and self.turn_tolerance >= 0):
-            _bad("turn_tolerance", self.turn_tolerance, "must be a finite number >= 0")
-        if self.soft_attenuation is not None and not (
-            math.isfinite(self.soft_attenuation) and self.soft_attenuation >= 0
-        ):
-            _bad("soft_attenuation", self.soft_attenuation, "must be a finite number >= 0")
+        for name in ("turn_tolerance", "soft_attenuation"):
+            value = getattr(self, name)
+            if name == "soft_attenuation" and value is None:
+                continue
+            if (
+                isinstance(value, bool)
+                or not isinstance(value, (int, float))
+                or not math.isfinite(value)
+                or value < 0
+            ):
+                _bad(name, value, "must be a finite number >= 0")
         if (
             isinstance(self.max_iterations, bool)
             or not isinstance(self.max_iterations, int)

@@ -1,0 +1,86 @@
+"""Bad parameters and counts raise errors that name the field and the value."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import pytest
+
+from planner_core import GridMap, InvalidParameterError, Network, Params, PlannerError
+
+BAD_PARAMS: list[tuple[str, Any]] = [
+    ("model", "hopfield"),
+    ("safety_mode", "medium"),
+    ("gamma", 0.0),
+    ("gamma", "3"),
+    ("beta", float("nan")),
+    ("beta", True),
+    ("tolerance", -1e-12),
+    ("radius", 0.5),
+    ("E", 0.5),
+    ("E", "200"),
+    ("safety_margin", 1.5),
+    ("safety_margin", -1),
+    ("safety_margin", True),
+    ("robot_radius", -0.1),
+    ("inflation_radius", "0.3"),
+    ("corner_cutting", 1),
+    # Regressions: these raised a bare TypeError that named no field.
+    ("turn_tolerance", "x"),
+    ("turn_tolerance", None),
+    ("soft_attenuation", "x"),
+    ("soft_attenuation", float("inf")),
+    ("max_iterations", 0),
+    ("max_iterations", 2.5),
+]
+
+
+@pytest.mark.parametrize(("field", "value"), BAD_PARAMS)
+def test_bad_parameter_names_field_and_value(field: str, value: Any) -> None:
+    with pytest.raises(InvalidParameterError) as info:
+        Params(**{field: value})
+    assert info.value.field == field
+    assert repr(value) in info.value.message
+
+
+def _net() -> Network:
+    return Network(GridMap.from_rows(["....."]), (4, 0), (0, 0))
+
+
+@pytest.mark.parametrize("k", [-1, 2.5, "3", None, True])
+def test_step_counts_must_be_integers(k: Any) -> None:
+    # Regression: step(2.5) ran 3 iterations and step("3") raised a bare TypeError.
+    with pytest.raises(PlannerError) as info:
+        _net().step(k)
+    assert info.value.field == "iterations"
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "field"),
+    [
+        ({"moves": 0}, "moves"),
+        ({"moves": 1.5}, "moves"),
+        ({"moves": "2"}, "moves"),
+        ({"moves": 1, "iterations": -2}, "iterations"),
+        ({"moves": 1, "iterations": 0.5}, "iterations"),
+    ],
+)
+def test_advance_counts_must_be_integers(kwargs: dict[str, Any], field: str) -> None:
+    with pytest.raises(PlannerError) as info:
+        _net().advance(**kwargs)
+    assert info.value.field == field
+
+
+@pytest.mark.parametrize("cap", [-1, 1.5, "10"])
+def test_converge_cap_must_be_an_integer(cap: Any) -> None:
+    with pytest.raises(PlannerError) as info:
+        _net().converge(max_iterations=cap)
+    assert info.value.field == "max_iterations"
+
+
+def test_numpy_integers_are_counts() -> None:
+    import numpy as np
+
+    net = _net()
+    assert net.step(np.int64(2)) == 2
+    assert net.converge(max_iterations=np.int32(50)).converged
