@@ -111,7 +111,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit status."""
-    args = build_parser().parse_args(argv)
+    args = build_parser().parse_args(_glue_negative_cells(sys.argv[1:] if argv is None else argv))
     try:
         if args.command == "plan":
             return _plan(args, sys.stdout)
@@ -120,6 +120,25 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _fail(str(exc))
     except PlannerError as exc:
         return _fail(exc.message)
+
+
+def _glue_negative_cells(argv: Sequence[str]) -> list[str]:
+    """``--goal -1,2`` as ``--goal=-1,2``: argparse takes "-1,2" for an option otherwise and
+    says only "expected one argument", where the cell check names the coordinate."""
+    out: list[str] = []
+    it = iter(argv)
+    for arg in it:
+        if arg in ("--start", "--goal"):
+            value = next(it, None)
+            if value is not None and value[:1] == "-" and value[1:2].isdigit():
+                out.append(f"{arg}={value}")
+                continue
+            out.append(arg)
+            if value is not None:
+                out.append(value)
+            continue
+        out.append(arg)
+    return out
 
 
 def _fail(message: str) -> int:

@@ -162,6 +162,8 @@ BAD_CASES = [
     ("start-syntax", ["plan", "map.txt", "--start", "1;2", "--goal", "1,0"], "--start"),
     ("goal-syntax", ["plan", "map.txt", "--start", "0,0", "--goal", "1,2,3"], "--goal"),
     ("goal-float", ["plan", "map.txt", "--start", "0,0", "--goal", "1.5,2"], "--goal"),
+    # Regression: argparse took "-1,2" for an option ("expected one argument").
+    ("goal-negative", ["plan", "map.txt", "--start", "0,0", "--goal", "-1,2"], "goal"),
     ("no-goal", ["plan", "map.txt", "--start", "0,0"], "--goal"),
     ("model", ["plan", "map.txt", "--start", "0,0", "--goal", "1,0", "--model", "x"], "--model"),
     ("margin", ["plan", "map.txt", "--start", "0,0", "--goal", "1,0", "--safety-margin", "-1"],
