@@ -228,6 +228,32 @@ def test_large_random_600x600():
 
 
 @pytest.mark.slow
+def test_4096_map_converges_without_underflow_and_takes_the_shortest_way():
+    # Issue 2, item 2: the state works on 4096x4096 maps. A wall across the middle with
+    # one gap, which a path must enter and leave straight (no corner cutting): the
+    # optimum is the octile distance to the cell before the gap, 2, and from the cell after.
+    n = 4096
+    blocked = np.zeros((n, n), dtype=bool)
+    yw, xg = n // 2, n // 4
+    blocked[yw, :] = True
+    blocked[yw, xg] = False
+    start, goal = (0, 0), (n - 1, n - 1)
+
+    def octile(a, b):
+        dx, dy = abs(a[0] - b[0]), abs(a[1] - b[1])
+        return max(dx, dy) - min(dx, dy) + math.sqrt(2) * min(dx, dy)
+
+    opt = octile(start, (xg, yw - 1)) + 2 + octile((xg, yw + 1), goal)
+    net = Network(GridMap.from_array(blocked), goal, start)
+    res = net.plan_path()
+    assert res.status == Status.ARRIVED, res.reason
+    check_path(blocked, res.path, start, goal)
+    assert res.length == pytest.approx(opt, rel=1e-12)
+    # ~e^-44700 at the start: float64 ends at e^-745
+    assert -50_000 < net.activity()[0, 0] < math.log(np.finfo(float).tiny)
+
+
+@pytest.mark.slow
 def test_large_perfect_maze():
     rng = np.random.default_rng(150)
     blocked = perfect_maze(rng, 150)  # 301 x 301
@@ -254,9 +280,7 @@ def test_turning_preference_never_lengthens_a_static_path(spec, corner_cutting):
     assert turning.length <= plain.length + 1e-9
 
 
-@pytest.mark.parametrize(
-    ("gap", "keeps_heading"), [(0.0, True), (5e-7, True), (2e-6, False)]
-)
+@pytest.mark.parametrize(("gap", "keeps_heading"), [(0.0, True), (5e-7, True), (2e-6, False)])
 def test_turning_preference_breaks_only_near_ties(gap, keeps_heading):
     """Heading east, the east neighbour within turn_tolerance (1e-6) of the best is kept."""
     L = np.full((3, 3), -30.0)
@@ -269,3 +293,92 @@ def test_turning_preference_breaks_only_near_ties(gap, keeps_heading):
         turn_tolerance=Params().turn_tolerance,
     )  # fmt: skip
     assert move == ((2, 1) if keeps_heading else (2, 0))
+
+
+# -- the paper's real-time mode: a few iterations per move ---------------------------------
+
+
+def test_real_time_mode_waits_for_the_wave_then_moves():
+    # advance(iterations=k): the vehicle waits while the activity has not reached it.
+    grid = GridMap.from_rows(["." * 30])
+    net = Network(grid, (29, 0), (0, 0))
+    first = net.advance(5, iterations=1)
+    assert [r.status for r in first] == [Status.WAITING] * 5
+    assert all(r.position == (0, 0) and r.command == (0, 0) for r in first)
+    statuses = []
+    for _ in range(200):
+        (r,) = net.advance(1, iterations=3)
+        statuses.append(r.status)
+        if r.status == Status.ARRIVED:
+            break
+    assert statuses[-1] == Status.ARRIVED and net.position == (29, 0)
+    assert Status.MOVING in statuses
+    # one cell per move, never backwards
+    assert statuses.count(Status.MOVING) == 28
+
+
+def test_deadlock_when_every_better_neighbour_was_visited():
+    # Fig. 4: the vehicle walks into a corridor, the corridor is closed ahead of it, and
+    # the only better cells left are the ones it came through: deadlock, and the visited
+    # flags are cleared so that the next move follows the new landscape back out.
+    grid = GridMap.from_rows([
+        "..........",
+        ".########.",
+        "..........",
+    ])  # fmt: skip
+    net = Network(grid, (9, 2), (0, 2))
+    for _ in range(3):
+        (r,) = net.advance(1)
+        assert r.status == Status.MOVING
+    assert net.position == (3, 2)
+    net.upsert_obstacle("block", [(5, 2)], now=0.0)
+    statuses = [r.status for r in net.advance(3, now=0.0)]
+    assert Status.DEADLOCK in statuses
+    assert not net.visited().any() or statuses[-1] == Status.MOVING
+    res = net.advance(40, now=0.0)
+    assert res[-1].status == Status.ARRIVED
+    assert (5, 2) not in [r.position for r in res]
+    assert any(y == 0 for _, y in (r.position for r in res))  # round by the top row
+
+
+# -- work after a local change ----------------------------------------------------------
+
+
+def _changed_cells(before, after, tol):
+    fin = np.isfinite(before) & np.isfinite(after)
+    moved = np.abs(after[fin] - before[fin]) > tol
+    return int((np.isfinite(before) != np.isfinite(after)).sum() + moved.sum())
+
+
+@pytest.mark.parametrize(("n", "seed"), [(64, 3), (256, 3), (512, 3)])
+def test_replan_work_is_proportional_to_the_changed_region(n, seed):
+    # Eq. (1) couples every cell, so which cells change after one obstacle moves depends
+    # on the map (on an open map its shadow spans the map); the solver's work must follow
+    # that region, not the map: a few updates per changed cell.
+    rng = np.random.default_rng(seed)
+    blocked = rng.random((n, n)) < 0.2
+    blocked[0, 0] = blocked[n - 1, n - 1] = False
+    net = Network(GridMap.from_array(blocked), (n - 1, n - 1), (0, 0))
+    net.converge()
+    path = net.plan_path().path
+    assert len(path) > 10  # seed 3 connects the corners at these sizes
+    before = net.activity()
+    net.upsert_obstacle("car", [path[len(path) // 3]])
+    res = net.converge()
+    assert res.converged
+    changed = _changed_cells(before, net.activity(), net.params.tolerance)
+    assert res.updates <= 6 * changed + 200, (res.updates, changed)
+    if n >= 256:
+        assert changed < 0.1 * n * n  # on a cluttered map the change stays local
+
+
+def test_replan_work_on_an_open_map_follows_the_obstacle_shadow():
+    blocked = np.zeros((128, 128), dtype=bool)
+    blocked[10:14, 20] = True
+    net = Network(GridMap.from_array(blocked), (24, 12), None)
+    net.converge()
+    before = net.activity()
+    net.upsert_obstacle("car", [(30, 12)])
+    res = net.converge()
+    changed = _changed_cells(before, net.activity(), net.params.tolerance)
+    assert res.updates <= 6 * changed + 200, (res.updates, changed)

@@ -213,6 +213,50 @@ def test_converge_equals_reference_iteration(model, radius, cc):
         assert np.abs(got[f] - ref[f]).max() <= 1e-8
 
 
+def _reference_converge_soft(L, kind, pen, params, cap=50_000):
+    conn = Connections.build(params)
+    for _ in range(cap):
+        new = reference_step(L, kind, pen, conn, params)
+        fin = np.isfinite(new)
+        if np.array_equal(fin, np.isfinite(L)) and (
+            not fin.any() or np.abs(new[fin] - L[fin]).max() < 1e-14
+        ):
+            return new
+        L = new
+    raise AssertionError("the reference iteration did not settle")
+
+
+@pytest.mark.parametrize("model", ["discrete", "shunting"])
+@pytest.mark.parametrize("cc", [False, True], ids=["nocut", "cut"])
+def test_soft_margin_converge_and_step_equal_reference(model, cc):
+    # The soft margin's attenuation goes through the kernels' log-domain paths only.
+    rng = np.random.default_rng(zlib.crc32(repr(("soft", model, cc)).encode()))
+    for margin in (1, 2):
+        params = Params(model=model, safety_margin=margin, safety_mode="soft", corner_cutting=cc)
+        blocked, start, goal = random_map(rng, int(rng.integers(6, 18)), int(rng.integers(6, 18)))
+        net = Network(GridMap.from_array(blocked), goal, start, params)
+        # soft mode: band cells stay free (net.virtual() lists them, _kind would block them)
+        kind, pen = net._kind.copy(), net._pen.astype(np.float64)
+        assert (pen > 0).any()
+        L0 = net.activity()
+        stepped = Network(GridMap.from_array(blocked), goal, start, params)
+        stepped.step(7)
+        ref = L0
+        conn = Connections.build(params)
+        for _ in range(7):
+            ref = reference_step(ref, kind, pen, conn, params)
+        got = stepped.activity()
+        assert np.array_equal(np.isneginf(got), np.isneginf(ref))
+        f = np.isfinite(ref)
+        assert np.abs(got[f] - ref[f]).max() <= 1e-12
+        net.converge()
+        ref = _reference_converge_soft(L0, kind, pen, params)
+        got = net.activity()
+        assert np.array_equal(np.isneginf(got), np.isneginf(ref))
+        f = np.isfinite(ref)
+        assert np.abs(got[f] - ref[f]).max() <= 1e-8
+
+
 @pytest.mark.parametrize("model", ["discrete", "shunting"])
 @pytest.mark.parametrize("radius", RADII, ids=["r8", "r4", "r2.3"])
 @pytest.mark.parametrize("tolerance", [1e-15, None], ids=["tol1e-15", "default-tol"])

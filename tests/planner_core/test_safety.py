@@ -6,10 +6,13 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from oracle import check_path, octile_dijkstra, random_map
 from scipy import ndimage
 
 from planner_core import GridMap, InvalidParameterError, Network, Params, Status
+from planner_core.enlargement import Margin, escape_limit
 
 
 def double_u() -> tuple[GridMap, tuple[int, int], tuple[int, int]]:
@@ -256,3 +259,27 @@ def test_metre_margin_needs_a_resolution():
     assert res.status == Status.ARRIVED
     assert res.length_m == pytest.approx(res.length * 0.25)
     assert res.min_clearance > 2.0
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.sampled_from([1, 2]), st.booleans())
+def test_hard_margin_paths_keep_out_of_the_band_on_random_maps(seed, margin, cc):
+    # The band is the oracle's (Chebyshev dilation); the planner may enter it only on the
+    # way out of the start's or the goal's own band, within escape_limit of them.
+    rng = np.random.default_rng(seed)
+    blocked, start, goal = random_map(rng, int(rng.integers(8, 24)), int(rng.integers(8, 24)), 0.12)
+    params = Params(safety_margin=margin, corner_cutting=cc)
+    res = Network(GridMap.from_array(blocked), goal, start, params).plan_path()
+    inside = band(blocked, margin)
+    near = escape_limit(Margin(cells=margin, radius=0.0))
+    if res.status == Status.ARRIVED:
+        check_path(blocked, res.path, start, goal, corner_cutting=cc)
+        for x, y in res.path:
+            if inside[y, x]:
+                assert min(max(abs(x - c[0]), abs(y - c[1])) for c in (start, goal)) <= near, (x, y)
+    # Blocking the whole band but the start and goal leaves fewer free cells than the
+    # planner has: if that map still connects them, the planner must arrive.
+    strict = blocked | inside
+    strict[start[1], start[0]] = strict[goal[1], goal[0]] = False
+    if np.isfinite(octile_dijkstra(strict, goal, corner_cutting=cc)[start[1], start[0]]):
+        assert res.status == Status.ARRIVED, res.reason
