@@ -261,6 +261,20 @@ def test_metre_margin_needs_a_resolution():
     assert res.min_clearance > 2.0
 
 
+@pytest.mark.parametrize(
+    ("robot", "inflation", "cells"), [(None, 0.5, 2.0), (0.25, 0.75, 3.0), (0.75, 0.25, 3.0)]
+)
+def test_inflation_radius_and_robot_radius_unite_into_one_euclidean_band(robot, inflation, cells):
+    # Both are metres between cell centres, as Nav2 inflates; the band is the wider one.
+    b = np.zeros((15, 15), dtype=bool)
+    b[7, 7] = True
+    grid = GridMap.from_array(b, resolution=0.25)
+    net = Network(grid, (0, 0), (14, 14), Params(robot_radius=robot, inflation_radius=inflation))
+    ys, xs = np.mgrid[0:15, 0:15]
+    want = (np.hypot(xs - 7, ys - 7) <= cells + 1e-9) & ~b
+    np.testing.assert_array_equal(net.virtual(), want)
+
+
 @settings(max_examples=60, deadline=None)
 @given(st.integers(0, 2**32 - 1), st.sampled_from([1, 2]), st.booleans())
 def test_hard_margin_paths_keep_out_of_the_band_on_random_maps(seed, margin, cc):
