@@ -11,8 +11,10 @@ at a time, and only where something can still change:
   Gauss-Seidel pass in order of decreasing activity (a Dijkstra-like sweep with an indexed
   heap), which is exact except for feedback from lower-activity neighbours. Phase 2 repeats
   Gauss-Seidel passes over the cells whose neighbours still change, until every change is
-  within ``tol``. The fixed point of eq. (1) is unique (the update is a contraction), so
-  this is the same fixed point the reference iteration reaches.
+  within ``tol``: in the log domain (:func:`_refine_log`), or for the plain discrete model
+  in a linear form that needs no exp (:func:`_refine_lin`). The fixed point of eq. (1) is
+  unique (the update is a contraction), so this is the same fixed point the reference
+  iteration reaches.
 
 Connections are a table of offsets (see :class:`planner_core.landscape.Connections`).
 Both kernels take ``table`` (the plain 8-neighbour table) and ``pen`` (no soft margin) as
