@@ -11,9 +11,9 @@ edge, so narrow doors stay usable while wide passages are taken down the middle.
 
 The margin never covers the vehicle's cell or the goal. When either lies inside the band,
 the shortest way out of the band is exempted too (:func:`escape_path`), so a vehicle that
-starts inside the margin can leave it and a goal inside it can be reached. The way out is
-looked for near the cell only (see :func:`escape_limit`): where the band has no edge nearby,
-as along a corridor narrower than the margin, only the cell itself is exempt, and a plan
+starts inside the margin can leave it and a goal inside it can be reached. The search for
+the way out is bounded (see :func:`escape_limit`): where it finds no edge of the band, as
+in a maze of corridors narrower than the margin, only the cell itself is exempt, and a plan
 reports that the margin closes the route instead of quietly dropping the margin.
 """
 
@@ -113,12 +113,13 @@ def band_window(
 
 
 def escape_limit(margin: Margin) -> int:
-    """Chebyshev radius around a cell within which :func:`escape_path` looks for a way out.
+    """Most cells :func:`escape_path` visits while looking for a way out of the band.
 
-    The band is ``margin.reach`` cells deep, so around an obstacle of any shape its edge
-    is within about twice that; a few cells more allow for a bend.
+    64 (reach + 1)² is a neighbourhood eight band widths across: enough for a way out
+    along a corridor hundreds of cells long, while a region that is all band costs a
+    bounded search on every move.
     """
-    return 4 * margin.reach + 4
+    return 64 * (margin.reach + 1) ** 2
 
 
 def escape_path(
@@ -127,10 +128,10 @@ def escape_path(
     """Shortest 8-connected way from ``start`` out of the band, through free cells.
 
     ``depth`` is the band depth (> 0 inside the margin band) and ``blocked`` the real
-    obstacles, both shape (h, w). The search stays within Chebyshev distance ``limit`` of
-    ``start``. Returns the band cells of that way (``start`` first), ``[]`` when ``start``
-    is not in the band, and ``[start]`` when no cell outside the band is in reach: the
-    margin then walls the cell in, which the plan reports.
+    obstacles, both shape (h, w). The search visits at most ``limit`` cells. Returns the
+    band cells of that way (``start`` first), ``[]`` when ``start`` is not in the band,
+    and ``[start]`` when the search finds no cell outside the band: the margin then walls
+    the cell in, which the plan reports.
     """
     sx, sy = start
 
@@ -144,16 +145,14 @@ def escape_path(
     if not in_band(sx, sy):
         return []
     h, w = blocked.shape
-    x0, x1 = max(0, sx - limit), min(w, sx + limit + 1)
-    y0, y1 = max(0, sy - limit), min(h, sy + limit + 1)
     parent: dict[Cell, Cell | None] = {start: None}
     queue = deque([start])
-    while queue:
+    while queue and len(parent) < limit:
         cx, cy = queue.popleft()
         for dx in (-1, 0, 1):
             for dy in (-1, 0, 1):
                 nx, ny = cx + dx, cy + dy
-                if (dx == 0 and dy == 0) or not (x0 <= nx < x1 and y0 <= ny < y1):
+                if (dx == 0 and dy == 0) or not (0 <= nx < w and 0 <= ny < h):
                     continue
                 if blocked[ny, nx] or (nx, ny) in parent:
                     continue

@@ -12,7 +12,6 @@ from oracle import check_path, octile_dijkstra, random_map
 from scipy import ndimage
 
 from planner_core import GridMap, InvalidParameterError, Network, Params, Status
-from planner_core.enlargement import Margin, escape_limit
 
 
 def double_u() -> tuple[GridMap, tuple[int, int], tuple[int, int]]:
@@ -183,6 +182,22 @@ def test_margin_wider_than_every_corridor_is_reported_not_dropped():
     assert soft.status == Status.ARRIVED
 
 
+def test_vehicle_deep_in_a_narrow_corridor_can_still_leave_it():
+    # A 1-wide dead end 40 cells long off a room: with margin 1 every corridor cell is in
+    # the band, and the vehicle's way out is the whole corridor.
+    b = np.ones((11, 60), dtype=bool)
+    b[1:10, 41:59] = False  # the room
+    b[5, 1:41] = False  # the corridor, entering the room at x = 41
+    grid = GridMap.from_array(b)
+    start, goal = (1, 5), (50, 5)
+    net = Network(grid, goal, start, Params(safety_margin=1))
+    res = net.plan_path()
+    assert res.status == Status.ARRIVED, res.reason
+    check_path(b, res.path, start, goal)
+    # the room's own band stays blocked
+    assert net.virtual()[1, 41:59].all() and net.virtual()[9, 41:59].all()
+
+
 @pytest.mark.parametrize("margin", [0, 1])
 def test_unreachable_reason_follows_the_corner_cutting_rule(margin):
     # Regression: the reason used 8-connectivity, so a route that only a cut corner joins
@@ -278,19 +293,25 @@ def test_inflation_radius_and_robot_radius_unite_into_one_euclidean_band(robot, 
 @settings(max_examples=60, deadline=None)
 @given(st.integers(0, 2**32 - 1), st.sampled_from([1, 2]), st.booleans())
 def test_hard_margin_paths_keep_out_of_the_band_on_random_maps(seed, margin, cc):
-    # The band is the oracle's (Chebyshev dilation); the planner may enter it only on the
-    # way out of the start's or the goal's own band, within escape_limit of them.
+    # The band is the oracle's (Chebyshev dilation). The planner may leave free only the
+    # start's and the goal's ways out of it: every band cell it does not block must connect
+    # to the start or the goal through such cells, and the path must avoid all the others.
     rng = np.random.default_rng(seed)
     blocked, start, goal = random_map(rng, int(rng.integers(8, 24)), int(rng.integers(8, 24)), 0.12)
     params = Params(safety_margin=margin, corner_cutting=cc)
-    res = Network(GridMap.from_array(blocked), goal, start, params).plan_path()
+    net = Network(GridMap.from_array(blocked), goal, start, params)
+    res = net.plan_path()
     inside = band(blocked, margin)
-    near = escape_limit(Margin(cells=margin, radius=0.0))
+    virtual = net.virtual()
+    assert not (virtual & ~inside).any()
+    exempt = inside & ~virtual
+    ends = exempt.copy()
+    for x, y in (start, goal):
+        ends[y, x] = True
+    label, _ = ndimage.label(ends, structure=np.ones((3, 3), bool))
+    assert set(np.unique(label[exempt])) <= {label[start[1], start[0]], label[goal[1], goal[0]]}
     if res.status == Status.ARRIVED:
-        check_path(blocked, res.path, start, goal, corner_cutting=cc)
-        for x, y in res.path:
-            if inside[y, x]:
-                assert min(max(abs(x - c[0]), abs(y - c[1])) for c in (start, goal)) <= near, (x, y)
+        check_path(blocked | virtual, res.path, start, goal, corner_cutting=cc)
     # Blocking the whole band but the start and goal leaves fewer free cells than the
     # planner has: if that map still connects them, the planner must arrive.
     strict = blocked | inside
