@@ -179,10 +179,10 @@ def _kind(net):
     return kind
 
 
-def _reference_converge(L, kind, params, cap=50_000):
+def _reference_converge(L, kind, params, cap=50_000, pen=None):
     conn = Connections.build(params)
     for _ in range(cap):
-        new = reference_step(L, kind, None, conn, params)
+        new = reference_step(L, kind, pen, conn, params)
         fin = np.isfinite(new)
         if np.array_equal(fin, np.isfinite(L)) and (
             not fin.any() or np.abs(new[fin] - L[fin]).max() < 1e-14
@@ -213,19 +213,6 @@ def test_converge_equals_reference_iteration(model, radius, cc):
         assert np.abs(got[f] - ref[f]).max() <= 1e-8
 
 
-def _reference_converge_soft(L, kind, pen, params, cap=50_000):
-    conn = Connections.build(params)
-    for _ in range(cap):
-        new = reference_step(L, kind, pen, conn, params)
-        fin = np.isfinite(new)
-        if np.array_equal(fin, np.isfinite(L)) and (
-            not fin.any() or np.abs(new[fin] - L[fin]).max() < 1e-14
-        ):
-            return new
-        L = new
-    raise AssertionError("the reference iteration did not settle")
-
-
 @pytest.mark.parametrize("model", ["discrete", "shunting"])
 @pytest.mark.parametrize("cc", [False, True], ids=["nocut", "cut"])
 def test_soft_margin_converge_and_step_equal_reference(model, cc):
@@ -250,7 +237,7 @@ def test_soft_margin_converge_and_step_equal_reference(model, cc):
         f = np.isfinite(ref)
         assert np.abs(got[f] - ref[f]).max() <= 1e-12
         net.converge()
-        ref = _reference_converge_soft(L0, kind, pen, params)
+        ref = _reference_converge(L0, kind, params, pen=pen)
         got = net.activity()
         assert np.array_equal(np.isneginf(got), np.isneginf(ref))
         f = np.isfinite(ref)
