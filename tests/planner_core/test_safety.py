@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from oracle import check_path, octile_dijkstra, random_map
+from oracle import check_path, octile_dijkstra, perfect_maze, random_map
 from scipy import ndimage
 
 from planner_core import GridMap, InvalidParameterError, Network, Params, Status
@@ -140,36 +140,11 @@ def test_door_narrower_than_margin(door):
     assert any(y == 6 for _, y in soft.path)  # through the door
 
 
-def _corridor_maze(k: int) -> np.ndarray:
-    """A (2k+1)² maze of 1-wide corridors: every free cell is next to a wall."""
-    rng = np.random.default_rng(k)
-    b = np.ones((2 * k + 1, 2 * k + 1), dtype=bool)
-    seen = {(0, 0)}
-    stack = [(0, 0)]
-    b[1, 1] = False
-    while stack:
-        cx, cy = stack[-1]
-        nxt = [
-            (cx + dx, cy + dy)
-            for dx, dy in ((1, 0), (-1, 0), (0, 1), (0, -1))
-            if 0 <= cx + dx < k and 0 <= cy + dy < k and (cx + dx, cy + dy) not in seen
-        ]
-        if not nxt:
-            stack.pop()
-            continue
-        nx, ny = nxt[rng.integers(len(nxt))]
-        b[2 * ny + 1, 2 * nx + 1] = False
-        b[cy + ny + 1, cx + nx + 1] = False
-        seen.add((nx, ny))
-        stack.append((nx, ny))
-    return b
-
-
 def test_margin_wider_than_every_corridor_is_reported_not_dropped():
     # Regression: the vehicle's way out of the band used to take in every band cell it
     # could reach, which here is the whole maze: the hard margin vanished without a word,
     # and building the network took 25 s at 201² (one window refresh per exempt cell).
-    blocked = _corridor_maze(100)
+    blocked = perfect_maze(np.random.default_rng(100), 100)  # 1-wide corridors, 201²
     grid = GridMap.from_array(blocked)
     start, goal = (1, 1), (199, 199)
     assert Network(grid, goal, start).plan_path().status == Status.ARRIVED
