@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import asyncio
+import gc
 import time
+from collections.abc import Callable
+from typing import Any
 
 import httpx
 import pytest
@@ -181,7 +184,19 @@ def test_big_session_does_not_stall_small_ones(tight_server: Server) -> None:
                 await heavy
             return waits
 
-    assert _second_worst(asyncio.run(main())) < 0.25
+    assert _second_worst(_without_gc(lambda: asyncio.run(main()))) < 0.25
+
+
+def _without_gc(run: Callable[[], Any]) -> Any:
+    """Run the polling client without Python's cyclic GC: late in the full suite this test
+    process holds millions of objects, and one full collection paused the client itself for
+    0.2-0.3 s, which the waits measured as if the server had stalled."""
+    gc.collect()
+    gc.disable()
+    try:
+        return run()
+    finally:
+        gc.enable()
 
 
 def _second_worst(waits: list[float]) -> float:
@@ -219,5 +234,5 @@ def test_big_activity_does_not_stall_small_ones(tight_server: Server, fmt: str) 
                 assert (await heavy).status_code == 200
             return waits
 
-    waits = asyncio.run(main())
+    waits = _without_gc(lambda: asyncio.run(main()))
     assert _second_worst(waits) < 0.2, (sorted(waits)[-3:], len(waits))
