@@ -8,7 +8,7 @@ import zlib
 import numba
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from oracle import SQRT2, decimal_log, random_map, textbook_decimal, textbook_float64
 
@@ -33,14 +33,17 @@ def _converged(blocked, goal, start=None, **params):
     st.integers(3, 20), st.integers(3, 20), st.integers(0, 2**32 - 1),
     st.sampled_from([0.0, 0.15, 0.3]), st.booleans(),
 )  # fmt: skip
+# A winding 18x20 map whose path runs ~60 cells: x reaches 3.5e-203 (the bound here was
+# 1e-200, on the belief that such maps have at most ~40 cells of path).
+@example(h=18, w=20, seed=99806, density=0.3, cc=False)
 def test_log_activity_equals_float64_textbook_iteration(h, w, seed, density, cc):
     blocked, _, goal = random_map(np.random.default_rng(seed), h, w, density)
     x, _ = textbook_float64(blocked, goal, corner_cutting=cc)
     L = _converged(blocked, goal, corner_cutting=cc).activity()
-    # Same support: activity > 0 exactly where the goal is reachable (maps this small
-    # never underflow: at most ~40 cells of path, x > 1e-140).
-    assert np.array_equal(np.isfinite(L), x > 0)
-    assert (x[x > 0] > 1e-200).all()
+    # Same support: activity > 0 where the textbook has it, and where only the log domain
+    # has it, the textbook underflowed (a rare long winding path on these small maps).
+    assert not (np.isneginf(L) & (x > 0)).any()
+    assert (L[np.isfinite(L) & (x == 0)] < math.log(TINY)).all()
     ok = x > TINY
     np.testing.assert_allclose(np.exp(L[ok]), x[ok], rtol=1e-9, atol=0)
     assert L.max() == 0.0 and L[goal[1], goal[0]] == 0.0  # the target saturates at 1
