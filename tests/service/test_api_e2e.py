@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import gc
+import statistics
 import time
 from collections.abc import Callable
 from typing import Any
@@ -235,4 +236,8 @@ def test_big_activity_does_not_stall_small_ones(tight_server: Server, fmt: str) 
             return waits
 
     waits = _without_gc(lambda: asyncio.run(main()))
-    assert _second_worst(waits) < 0.2, (sorted(waits)[-3:], len(waits))
+    # Encoding on the event loop holds every poll for the whole encoding (0.3-2 s): a
+    # handful of polls, all slow. Late in the full suite one wait per download can still
+    # reach 0.2-0.6 s (seen in 3 of 9 CI runs, never alone; likely the body's one big copy
+    # under the GIL), so the test bounds the typical wait and the count, not the worst.
+    assert len(waits) >= 20 and statistics.median(waits) < 0.05, (sorted(waits)[-3:], len(waits))
