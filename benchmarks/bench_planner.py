@@ -116,7 +116,8 @@ def workspace_bytes(net: Network) -> int:
     ws = net._ws
     if ws is None:
         return 0
-    return sum(int(getattr(ws, k).nbytes) for k in ("flags", "pos", "hkey", "hid", "order", "fifo"))
+    names = ("flags", "pos", "hkey", "hid", "order", "fifo", "lin")
+    return sum(int(getattr(ws, k).nbytes) for k in names)
 
 
 def converge_peaks(grid: GridMap, goal: Cell, start: Cell) -> tuple[float, float]:

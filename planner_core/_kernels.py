@@ -11,10 +11,10 @@ at a time, and only where something can still change:
   Gauss-Seidel pass in order of decreasing activity (a Dijkstra-like sweep with an indexed
   heap), which is exact except for feedback from lower-activity neighbours. Phase 2 repeats
   Gauss-Seidel passes over the cells whose neighbours still change, until every change is
-  within ``tol``: in the log domain (:func:`_refine_log`), or for the plain discrete model
-  in a linear form that needs no exp (:func:`_refine_lin`). The fixed point of eq. (1) is
-  unique (the update is a contraction), so this is the same fixed point the reference
-  iteration reaches.
+  within ``tol``: in the log domain (:func:`_phase1_log`, :func:`_refine_log`), or for the
+  plain discrete model in a linear form that needs no exp (:func:`_phase1_lin`,
+  :func:`_refine_lin`). The fixed point of eq. (1) is unique (the update is a
+  contraction), so this is the same fixed point the reference iteration reaches.
 
 Connections are a table of offsets (see :class:`planner_core.landscape.Connections`).
 Both kernels take ``table`` (the plain 8-neighbour table) and ``pen`` (no soft margin) as
@@ -409,16 +409,16 @@ def _moves(gain, lj, pj, k, clw):
     return gain + clw[k] - pj - lj > 0.0
 
 
-# -- phase 2 in the linear form ------------------------------------------------------------
+# -- phases 1 and 2 in the linear form -----------------------------------------------------
 #
 # Between obstacles and saturation the discrete model is linear: x_i = beta sum_j w_ij x_j.
-# Phase 2 of the plain 8-neighbour discrete model therefore holds each cell it touches as
+# Phases 1 and 2 of the plain 8-neighbour discrete model therefore hold each cell they touch as
 # x = m * 2**(512 k) with m in [1, 2**512) and an integer k, which cannot underflow either:
 # an update is 8 multiply-adds instead of 8 exp and a log. Connected cells lie within a
 # factor 1/(beta w) ~ 4e4 of each other, so their k differ by at most 1, and a term two or
 # more blocks below the largest is below 2**-500 of it. Measured on the 1024² converge:
-# refinement 0.80-1.02 s in the log domain, 0.52-0.53 s here (same updates).
-# The heap is empty in phase 2, so its key and position arrays hold m and k.
+# refinement 0.80-1.02 s in the log domain, 0.52-0.53 s here (same updates); the ordered
+# pass 356 ms in the log domain, 318 ms here. The workspace's ``lin`` holds m, ``fifo`` k.
 
 _LIN_LOG = 512.0 * math.log(2.0)
 _LIN_UP = 2.0**512
@@ -467,17 +467,9 @@ def _mark_lin(flags, M, K, j, ok, a, ka):
 
 
 @nb.njit(cache=True, inline="always")
-def _relax_lin(i, M, K, kind, flags, W, H, lw, cc, consts, beta, tol, up, down, inv_tol):
-    """Recompute cell i from its neighbours and mark those its change can move.
-
-    Returns 0 (within ``tol``), 1 (changed) or 2 (changed, and marked a cell that is not
-    yet in the pass order). ``up``/``down`` are e**tol and e**-tol. The marking rule is
-    :func:`_gain` and :func:`_moves` in this form: a neighbour j moves by at most
-    ``beta w x_i |dL_i| / x_j``, with |dm| / min(m) >= |dL| standing in for |dL|.
-    """
+def _value_lin(i, M, K, kind, W, H, lw, cc, consts, beta):
+    """Cell i's value given its neighbours, as (m, k), with its connections (_links8)."""
     kd = kind[i]
-    if kd == OBSTACLE:
-        return 0
     j, ok = _links8(i, kind, W, H, cc)
     k0 = K[j[0]] if ok[0] else ZERO_K
     k1 = K[j[1]] if ok[1] else ZERO_K
@@ -511,25 +503,48 @@ def _relax_lin(i, M, K, kind, flags, W, H, lw, cc, consts, beta, tol, up, down, 
         if m_new < 1.0:
             m_new *= _LIN_UP
             k_new -= 1
-    m_old = M[i]
-    k_old = K[i]
+    return m_new, k_new, j, ok
+
+
+@nb.njit(cache=True, inline="always")
+def _change_lin(m_old, k_old, m_new, k_new, beta, tol, up, down, inv_tol):
+    """Did the cell move by more than ``tol``? Returns ``(moved, a, ka)``: a neighbour j
+    behind a connection of weight w moves by more than the tolerance when
+    ``a * w > x_j`` with x_j brought into block ``ka`` (see :func:`_mark_lin`).
+
+    This is the rule of :func:`_gain` and :func:`_moves` in this form: a neighbour j moves
+    by at most ``beta w x_i |dL_i| / x_j``, with |dm| / min(m) >= |dL| standing in for |dL|.
+    """
     if k_old == k_new:
         if not (m_new > up * m_old or m_new < down * m_old):
-            return 0  # within tol (this also covers x = 0 staying 0)
+            return False, 0.0, 0  # within tol (this also covers x = 0 staying 0)
         a = beta * abs(m_new - m_old) / min(m_old, m_new) * max(m_old, m_new) * inv_tol
-        ka = k_new
-    else:
-        l_old = _to_log(m_old, k_old)
-        l_new = _to_log(m_new, k_new)
-        if l_old == NEG or l_new == NEG:
-            # reached, or lost all support: the whole value is the change
-            a = beta * (m_old + m_new) * inv_tol
-            ka = k_new if l_old == NEG else k_old
-        elif abs(l_new - l_old) <= tol:
-            return 0
-        else:
-            a = beta * abs(l_new - l_old) * (m_new if l_new > l_old else m_old) * inv_tol
-            ka = k_new if l_new > l_old else k_old
+        return True, a, k_new
+    l_old = _to_log(m_old, k_old)
+    l_new = _to_log(m_new, k_new)
+    if l_old == NEG or l_new == NEG:
+        # reached, or lost all support: the whole value is the change
+        return True, beta * (m_old + m_new) * inv_tol, (k_new if l_old == NEG else k_old)
+    if abs(l_new - l_old) <= tol:
+        return False, 0.0, 0
+    if l_new > l_old:
+        return True, beta * abs(l_new - l_old) * m_new * inv_tol, k_new
+    return True, beta * abs(l_new - l_old) * m_old * inv_tol, k_old
+
+
+@nb.njit(cache=True, inline="always")
+def _relax_lin(i, M, K, kind, flags, W, H, lw, cc, consts, beta, tol, up, down, inv_tol):
+    """Recompute cell i from its neighbours and mark those its change can move.
+
+    Returns 0 (within ``tol``), 1 (changed) or 2 (changed, and marked a cell that is not
+    yet in the pass order). ``up``/``down`` are e**tol and e**-tol.
+    """
+    if kind[i] == OBSTACLE:
+        return 0
+    m_new, k_new, j, ok = _value_lin(i, M, K, kind, W, H, lw, cc, consts, beta)
+    moved, a, ka = _change_lin(M[i], K[i], m_new, k_new, beta, tol, up, down, inv_tol)
+    if not moved:
+        return 0
     M[i] = m_new
     K[i] = k_new
     flags[i] |= MOVED
@@ -560,14 +575,70 @@ def _enter_lin(L, M, K, flags, W, H, cdx, cdy, c):
             M[j], K[j] = _to_lin(L[j])
 
 
+@nb.njit(cache=True, inline="always")
+def _leave_lin(L, M, K, flags, W, H, cdx, cdy, c):
+    """Undo :func:`_enter_lin` for cell c and its neighbours, writing back changed values."""
+    x = c % W
+    y = c // W
+    for kk in range(-1, 8):
+        j = c if kk < 0 else _offset(x, y, kk, W, H, cdx, cdy)
+        if j >= 0 and flags[j] & LINEAR:
+            if flags[j] & MOVED:
+                L[j] = _to_log(M[j], K[j])
+            flags[j] &= ~(LINEAR | MOVED)
+
+
+@nb.njit(cache=True, nogil=True, _nrt=False)  # type: ignore[call-overload]
+def _phase1_lin(
+    L, kind, W, H, cdx, cdy, clw, lw, consts, tol, max_updates, updates, flags, order, norder,
+    hkey, hid, pos, n, M, K,
+):  # fmt: skip
+    """Phase 1 of :func:`solve` in the linear form (discrete model, 8 neighbours, no soft
+    margin). Returns ``(updates, norder, n)``, ``n`` the cells left in the heap."""
+    cc = consts[8] > 0.0
+    beta = math.exp(consts[1])
+    up = math.exp(tol)
+    down = math.exp(-tol)
+    inv_tol = 1.0 / tol
+    while n > 0 and updates < max_updates:
+        i, n = _pop(hkey, hid, pos, n)
+        # Listed even without support (unlike the log-domain pass), so that the clean-up
+        # over the order's cells and their neighbours finds every converted cell.
+        if flags[i] & INORDER == 0:
+            flags[i] |= INORDER
+            order[norder] = i
+            norder += 1
+        _enter_lin(L, M, K, flags, W, H, cdx, cdy, i)
+        m_new, k_new, j, ok = _value_lin(i, M, K, kind, W, H, lw, cc, consts, beta)
+        updates += 1
+        if m_new == 0.0:
+            continue  # no support yet; a neighbour will push it again
+        flags[i] |= DONE
+        moved, a, ka = _change_lin(M[i], K[i], m_new, k_new, beta, tol, up, down, inv_tol)
+        if not moved:
+            continue
+        M[i] = m_new
+        K[i] = k_new
+        flags[i] |= MOVED
+        v = _to_log(m_new, k_new)
+        for q in range(8):
+            jq = j[q]
+            if not ok[q]:
+                continue
+            if flags[jq] & DONE:
+                _mark_lin(flags, M, K, jq, True, a * lw[q], ka)
+            else:
+                n = _push(hkey, hid, pos, n, v + clw[q], jq)
+    return updates, norder, n
+
+
 @nb.njit(cache=True, nogil=True, _nrt=False)  # type: ignore[call-overload]
 def _refine_lin(
     L, kind, W, H, cdx, cdy, lw, consts, tol, max_updates, max_passes, updates,
     flags, order, norder, M, K,
 ):  # fmt: skip
     """Phase 2 of :func:`solve` in the linear form (discrete model, 8 neighbours, no soft
-    margin). ``M`` and ``K`` are scratch (the heap's arrays); ``K`` is left all -1.
-    Returns ``(passes, updates, norder)``."""
+    margin), after :func:`_phase1_lin`. Returns ``(passes, updates, norder)``."""
     cc = consts[8] > 0.0
     beta = math.exp(consts[1])
     up = math.exp(tol)
@@ -602,20 +673,6 @@ def _refine_lin(
                         norder += 1
                         _enter_lin(L, M, K, flags, W, H, cdx, cdy, j)
         passes += 1
-    # Write back first: clearing a cell's neighbours clears MOVED bits not yet read.
-    for t in range(norder):
-        i = order[t]
-        if flags[i] & MOVED:
-            L[i] = _to_log(M[i], K[i])
-    for t in range(norder):
-        i = order[t]
-        x = i % W
-        y = i // W
-        for kk in range(-1, 8):
-            j = i if kk < 0 else _offset(x, y, kk, W, H, cdx, cdy)
-            if j >= 0:
-                flags[j] &= ~(LINEAR | MOVED)
-                K[j] = -1
     return passes, updates, norder
 
 
@@ -664,6 +721,48 @@ def _refine_log(
     return passes, updates, norder
 
 
+@nb.njit(cache=True, nogil=True, _nrt=False)  # type: ignore[call-overload]
+def _phase1_log(
+    L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts, tol, max_updates, updates,
+    flags, order, norder, hkey, hid, pos, n, table,
+):  # fmt: skip
+    """Phase 1 of :func:`solve` in the log domain (any model and connection table).
+    Returns ``(n, updates, norder)``, ``n`` the cells left in the heap."""
+    K = cdx.shape[0]
+    log_tol = math.log(tol)
+    while n > 0 and updates < max_updates:
+        i, n = _pop(hkey, hid, pos, n)
+        v = _equilibrium(i, L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts, table)
+        updates += 1
+        if v == NEG:
+            continue  # no support yet; a neighbour will push it again
+        flags[i] |= DONE
+        if flags[i] & INORDER == 0:
+            flags[i] |= INORDER
+            order[norder] = i
+            norder += 1
+        if not _significant(L[i], v, tol):
+            continue
+        old = L[i]
+        L[i] = v
+        gain = _gain(old, v, consts, log_tol)
+        x = i % W
+        y = i // W
+        # Neighbours by offset only: one not really connected (a cut corner) is merely
+        # recomputed from its own connections, which is cheaper than testing them here.
+        for kk in range(K):
+            j = _offset(x, y, kk, W, H, cdx, cdy)
+            if j < 0 or kind[j] == OBSTACLE:
+                continue
+            if flags[j] & DONE:
+                pj = pen[j] if pen is not None else 0.0
+                if flags[j] & ACTIVE == 0 and _moves(gain, L[j], pj, kk, clw):
+                    flags[j] |= ACTIVE
+            else:
+                n = _push(hkey, hid, pos, n, v + clw[kk], j)
+    return n, updates, norder
+
+
 # -- the fixed-point solver ---------------------------------------------------------------
 
 
@@ -676,7 +775,7 @@ def _refine_log(
 def solve(
     L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts,
     seeds, refine, tol, drop_tol, max_updates, max_passes,
-    flags, pos, hkey, hid, order, fifo, table,
+    flags, pos, hkey, hid, order, fifo, lin, table,
 ):  # fmt: skip
     """Bring the landscape to its fixed point after the inputs of ``seeds`` changed.
 
@@ -688,13 +787,13 @@ def solve(
     ``hid[:n_frontier]`` holds the cells still waiting in the ordered pass (pass them as
     ``seeds``) and ``fifo[:n_refine]`` the placed cells still changing, in pass order (pass
     them as ``refine``); copy both before the next call. The workspace arrays (``flags``
-    zero, ``pos`` -1) are left as they were found. ``table``: None for the plain
+    zero, ``pos`` -1) are left as they were found; ``lin`` (float64) and ``fifo`` hold the
+    linear form's m and k during the run. ``table``: None for the plain
     8-neighbour table, else ``cdx`` (see _equilibrium). ``pen``: soft mode's attenuation
     per cell (log units), or None without it (compiled out the same way).
     """
     N = W * H
     K = cdx.shape[0]
-    log_tol = math.log(tol)
     updates = 0
     norder = 0
     for s in range(refine.shape[0]):
@@ -749,49 +848,34 @@ def solve(
                 if j >= 0 and L[j] == NEG and kind[j] != OBSTACLE:
                     n = _push(hkey, hid, pos, n, L[i] + clw[kk], j)
     # Phase 1: one Gauss-Seidel pass in order of decreasing activity.
-    while n > 0 and updates < max_updates:
-        i, n = _pop(hkey, hid, pos, n)
-        v = _equilibrium(i, L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts, table)
-        updates += 1
-        if v == NEG:
-            continue  # no support yet; a neighbour will push it again
-        flags[i] |= DONE
-        if flags[i] & INORDER == 0:
-            flags[i] |= INORDER
-            order[norder] = i
-            norder += 1
-        if not _significant(L[i], v, tol):
-            continue
-        old = L[i]
-        L[i] = v
-        gain = _gain(old, v, consts, log_tol)
-        x = i % W
-        y = i // W
-        # Neighbours by offset only: one not really connected (a cut corner) is merely
-        # recomputed from its own connections, which is cheaper than testing them here.
-        for kk in range(K):
-            j = _offset(x, y, kk, W, H, cdx, cdy)
-            if j < 0 or kind[j] == OBSTACLE:
-                continue
-            if flags[j] & DONE:
-                pj = pen[j] if pen is not None else 0.0
-                if flags[j] & ACTIVE == 0 and _moves(gain, L[j], pj, kk, clw):
-                    flags[j] |= ACTIVE
-            else:
-                n = _push(hkey, hid, pos, n, v + clw[kk], j)
     # Phase 2: Gauss-Seidel passes in that order over the cells still changing.
     passes = 1
-    if n == 0:
-        if consts[0] == 0.0 and table is None and pen is None:
-            lw = (
-                math.exp(clw[0]), math.exp(clw[1]), math.exp(clw[2]), math.exp(clw[3]),
-                math.exp(clw[4]), math.exp(clw[5]), math.exp(clw[6]), math.exp(clw[7]),
-            )  # fmt: skip
+    if consts[0] == 0.0 and table is None and pen is None:
+        lw = (
+            math.exp(clw[0]), math.exp(clw[1]), math.exp(clw[2]), math.exp(clw[3]),
+            math.exp(clw[4]), math.exp(clw[5]), math.exp(clw[6]), math.exp(clw[7]),
+        )  # fmt: skip
+        for t in range(norder):  # the refine list: its cells are marked, not pushed
+            _enter_lin(L, lin, fifo, flags, W, H, cdx, cdy, order[t])
+        updates, norder, n = _phase1_lin(
+            L, kind, W, H, cdx, cdy, clw, lw, consts, tol, max_updates, updates, flags,
+            order, norder, hkey, hid, pos, n, lin, fifo,
+        )  # fmt: skip
+        if n == 0:
             passes, updates, norder = _refine_lin(
                 L, kind, W, H, cdx, cdy, lw, consts, tol, max_updates, max_passes, updates,
-                flags, order, norder, hkey, pos,
+                flags, order, norder, lin, fifo,
             )  # fmt: skip
-        else:
+        # Back to the log domain. Every converted cell is one of the order's cells or a
+        # neighbour of one.
+        for t in range(norder):
+            _leave_lin(L, lin, fifo, flags, W, H, cdx, cdy, order[t])
+    else:
+        n, updates, norder = _phase1_log(
+            L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts, tol, max_updates,
+            updates, flags, order, norder, hkey, hid, pos, n, table,
+        )  # fmt: skip
+        if n == 0:
             passes, updates, norder = _refine_log(
                 L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts, tol, max_updates,
                 max_passes, updates, flags, order, norder, table,

@@ -74,10 +74,13 @@ class _Workspace:
     def __init__(self, n: int) -> None:
         self.flags = np.zeros(n, np.uint8)
         self.pos = np.full(n, -1, np.int32)
-        self.hkey = np.empty(n, np.float64)
+        # Heap keys only order the ordered pass: float32 rounding (4e-3 log units at 4096²)
+        # can swap two nearly equal cells, which phase 2 corrects anyway.
+        self.hkey = np.empty(n, np.float32)
         self.hid = np.empty(n, np.int32)
         self.order = np.empty(n, np.int32)
         self.fifo = np.empty(n, np.int32)
+        self.lin = np.empty(n, np.float64)  # the linear form's m (fifo holds its k)
 
 
 class Network:
@@ -358,7 +361,7 @@ class Network:
                 self._L.reshape(-1), self._kind.reshape(-1), self._pen_arg(), w, h,
                 c.dx, c.dy, c.log_w, c.mid_ptr, c.mid_dx, c.mid_dy, self._consts,
                 seeds, refine, self._params.tolerance, _DROP_TOL, chunk, cap - passes,
-                ws.flags, ws.pos, ws.hkey, ws.hid, ws.order, ws.fifo, self._table,
+                ws.flags, ws.pos, ws.hkey, ws.hid, ws.order, ws.fifo, ws.lin, self._table,
             )  # fmt: skip
             seeds = ws.hid[:n_frontier].astype(np.int64)
             refine = ws.fifo[:n_refine].astype(np.int64)

@@ -19,13 +19,14 @@ from planner_core import GridMap, Network, Params, _kernels
 from planner_core.network import _DROP_TOL, _Workspace
 
 
-def _solve(net, L, seeds, pen, ws, *, max_updates=1 << 62):
+def _solve(net, L, seeds, pen, ws, *, max_updates=1 << 62, refine=None):
     h, w = net.grid.shape
     c = net._conn
+    refine = np.empty(0, np.int64) if refine is None else refine
     return _kernels.solve(
         L, net._kind.reshape(-1), pen, w, h, c.dx, c.dy, c.log_w, c.mid_ptr, c.mid_dx,
-        c.mid_dy, net._consts, seeds, np.empty(0, np.int64), net.params.tolerance, _DROP_TOL,
-        max_updates, 1 << 30, ws.flags, ws.pos, ws.hkey, ws.hid, ws.order, ws.fifo, None,
+        c.mid_dy, net._consts, seeds, refine, net.params.tolerance, _DROP_TOL,
+        max_updates, 1 << 30, ws.flags, ws.pos, ws.hkey, ws.hid, ws.order, ws.fifo, ws.lin, None,
     )  # fmt: skip
 
 
@@ -97,11 +98,37 @@ def test_interrupted_linear_refinement_hands_back_and_resumes():
     ws = _Workspace(net.grid.n_cells)
     L = net._L.reshape(-1)
     seeds = np.unique(np.concatenate(net._pending))
-    _, _, n_frontier, _ = _solve(net, L, seeds, None, ws, max_updates=2 * int((~blocked).sum()))
+    _, _, n_frontier, n_refine = _solve(
+        net, L, seeds, None, ws, max_updates=2 * int((~blocked).sum())
+    )
     assert n_frontier == 0  # the ordered pass finished; refinement was cut short
+    assert n_refine > 0
     _assert_clean(ws)
-    net.converge()
-    _assert_same_landscape(net._L.reshape(-1), whole._L.reshape(-1), net.params.tolerance)
+    # resume from what was handed back, as Network.converge does, and nothing else
+    refine = ws.fifo[:n_refine].astype(np.int64)
+    _, _, n_frontier, n_refine = _solve(net, L, np.empty(0, np.int64), None, ws, refine=refine)
+    assert n_frontier == 0 and n_refine == 0
+    _assert_clean(ws)
+    _assert_same_landscape(L, whole._L.reshape(-1), net.params.tolerance)
+
+
+def test_interrupted_linear_ordered_pass_hands_back_and_resumes():
+    blocked, start, goal = random_map(np.random.default_rng(12), 40, 40)
+    net = Network(GridMap.from_array(blocked), goal, start)
+    whole = Network(GridMap.from_array(blocked), goal, start)
+    whole.converge()
+    ws = _Workspace(net.grid.n_cells)
+    L = net._L.reshape(-1)
+    seeds = np.unique(np.concatenate(net._pending))
+    _, _, n_frontier, n_refine = _solve(net, L, seeds, None, ws, max_updates=300)
+    assert n_frontier > 0  # cut short inside the ordered pass
+    _assert_clean(ws)
+    frontier = ws.hid[:n_frontier].astype(np.int64)
+    refine = ws.fifo[:n_refine].astype(np.int64)
+    _, _, n_frontier, n_refine = _solve(net, L, frontier, None, ws, refine=refine)
+    assert n_frontier == 0 and n_refine == 0
+    _assert_clean(ws)
+    _assert_same_landscape(L, whole._L.reshape(-1), net.params.tolerance)
 
 
 @numba.njit
