@@ -507,6 +507,66 @@ def _value_lin(i, M, K, kind, W, H, lw, cc, consts, beta):
 
 
 @nb.njit(cache=True, inline="always")
+def _value_lin_ahead(i, M, K, kind, W, H, lw, cc, consts, beta):
+    """:func:`_value_lin` in a refinement pass.
+
+    The pass runs in order of decreasing activity, so the neighbours below this cell come
+    later and still hold last pass's values; they follow this cell and mostly inherit its
+    relative change. Predicting them as x_j * x_new / x_old turns
+    x_new = beta (s_above + s_below) into x_new = beta s_above / (1 - beta s_below / x_old),
+    which the fixed point satisfies equally, and removes most of the feedback error that
+    a plain Gauss-Seidel pass leaves (measured on the 1024² converge: 3 full passes
+    instead of 4-5).
+    """
+    kd = kind[i]
+    j, ok = _links8(i, kind, W, H, cc)
+    k0 = K[j[0]] if ok[0] else ZERO_K
+    k1 = K[j[1]] if ok[1] else ZERO_K
+    k2 = K[j[2]] if ok[2] else ZERO_K
+    k3 = K[j[3]] if ok[3] else ZERO_K
+    k4 = K[j[4]] if ok[4] else ZERO_K
+    k5 = K[j[5]] if ok[5] else ZERO_K
+    k6 = K[j[6]] if ok[6] else ZERO_K
+    k7 = K[j[7]] if ok[7] else ZERO_K
+    kmax = max(max(max(k0, k1), max(k2, k3)), max(max(k4, k5), max(k6, k7)))
+    c0 = M[j[0]] * _same_block(k0, kmax)
+    c1 = M[j[1]] * _same_block(k1, kmax)
+    c2 = M[j[2]] * _same_block(k2, kmax)
+    c3 = M[j[3]] * _same_block(k3, kmax)
+    c4 = M[j[4]] * _same_block(k4, kmax)
+    c5 = M[j[5]] * _same_block(k5, kmax)
+    c6 = M[j[6]] * _same_block(k6, kmax)
+    c7 = M[j[7]] * _same_block(k7, kmax)
+    if kd == GOAL or kmax == ZERO_K:
+        s = lw[0] * c0 + lw[1] * c1 + lw[2] * c2 + lw[3] * c3
+        s += lw[4] * c4 + lw[5] * c5 + lw[6] * c6 + lw[7] * c7
+        e = NEG if kmax == ZERO_K else math.log(s) + kmax * _LIN_LOG
+        m_new, k_new = _to_lin(_output(_with_target(e, kd, consts), i, kd, None, consts))
+        return m_new, k_new, j, ok
+    xo = M[i] * _LIN_F[min(max(K[i] - kmax, -2), 2) + 2]  # x_old in block kmax
+    above = (
+        lw[0] * c0 * (c0 >= xo) + lw[1] * c1 * (c1 >= xo) + lw[2] * c2 * (c2 >= xo)
+        + lw[3] * c3 * (c3 >= xo) + lw[4] * c4 * (c4 >= xo) + lw[5] * c5 * (c5 >= xo)
+        + lw[6] * c6 * (c6 >= xo) + lw[7] * c7 * (c7 >= xo)
+    )  # fmt: skip
+    below = (
+        lw[0] * c0 * (c0 < xo) + lw[1] * c1 * (c1 < xo) + lw[2] * c2 * (c2 < xo)
+        + lw[3] * c3 * (c3 < xo) + lw[4] * c4 * (c4 < xo) + lw[5] * c5 * (c5 < xo)
+        + lw[6] * c6 * (c6 < xo) + lw[7] * c7 * (c7 < xo)
+    )  # fmt: skip
+    q = beta * below / xo if xo > 0.0 else 1.0
+    s = above / (1.0 - q) if q < 0.5 else above + below  # else far from the fixed point
+    if kmax >= -1 and s >= (1.0 if kmax == 0 else _LIN_UP):
+        return 1.0, 0, j, ok  # the excitation reaches 1: g saturates (eq. (4))
+    m_new = beta * s
+    k_new = kmax
+    if m_new < 1.0:
+        m_new *= _LIN_UP
+        k_new -= 1
+    return m_new, k_new, j, ok
+
+
+@nb.njit(cache=True, inline="always")
 def _change_lin(m_old, k_old, m_new, k_new, beta, tol, up, down, inv_tol):
     """Did the cell move by more than ``tol``? Returns ``(moved, a, ka)``: a neighbour j
     behind a connection of weight w moves by more than the tolerance when
@@ -541,7 +601,7 @@ def _relax_lin(i, M, K, kind, flags, W, H, lw, cc, consts, beta, tol, up, down, 
     """
     if kind[i] == OBSTACLE:
         return 0
-    m_new, k_new, j, ok = _value_lin(i, M, K, kind, W, H, lw, cc, consts, beta)
+    m_new, k_new, j, ok = _value_lin_ahead(i, M, K, kind, W, H, lw, cc, consts, beta)
     moved, a, ka = _change_lin(M[i], K[i], m_new, k_new, beta, tol, up, down, inv_tol)
     if not moved:
         return 0
