@@ -554,8 +554,15 @@ def _value_lin_ahead(i, M, K, kind, W, H, lw, cc, consts, beta):
         + lw[3] * c3 * (c3 < xo) + lw[4] * c4 * (c4 < xo) + lw[5] * c5 * (c5 < xo)
         + lw[6] * c6 * (c6 < xo) + lw[7] * c7 * (c7 < xo)
     )  # fmt: skip
+    s = above + below
     q = beta * below / xo if xo > 0.0 else 1.0
-    s = above / (1.0 - q) if q < 0.5 else above + below  # else far from the fixed point
+    if q < 0.5:
+        ahead = above / (1.0 - q)
+        # Only a rising cell is predicted: beta * ahead >= x_old exactly when ahead >= s.
+        # A falling one (support cut off upstream) can have all its neighbours below it
+        # for a while, and predicting those would take it to 0 and back every pass.
+        if ahead >= s:
+            s = ahead
     if kmax >= -1 and s >= (1.0 if kmax == 0 else _LIN_UP):
         return 1.0, 0, j, ok  # the excitation reaches 1: g saturates (eq. (4))
     m_new = beta * s
@@ -566,26 +573,47 @@ def _value_lin_ahead(i, M, K, kind, W, H, lw, cc, consts, beta):
     return m_new, k_new, j, ok
 
 
+# Resolution of the stored state: the log-activity L is a float64, so converting a cell
+# into the linear form (x = e**L) carries up to ~2 ulp(L) of relative error, and
+# ulp(L) <= 2 eps |L| <= 1.6e-13 |k| for a cell in block k. Once |L| > ~5000 that exceeds
+# the default tolerance (1e-12), and a cell recomputed from freshly converted neighbours
+# would always look moved: in a warm start such phantom changes spread through the whole
+# far part of the map, in the order they spread rather than by activity (measured: one
+# cell per pass along a 4,200-cell corridor of a 511² maze). Changes below 4 ulp(L) are
+# not changes the state could hold, so they do not count.
+_ULP_PER_BLOCK = 4 * 2 * 2.0**-52 * 512 * math.log(2.0)
+
+
 @nb.njit(cache=True, inline="always")
-def _change_lin(m_old, k_old, m_new, k_new, beta, tol, up, down, inv_tol):
-    """Did the cell move by more than ``tol``? Returns ``(moved, a, ka)``: a neighbour j
-    behind a connection of weight w moves by more than the tolerance when
-    ``a * w > x_j`` with x_j brought into block ``ka`` (see :func:`_mark_lin`).
+def _change_lin(m_old, k_old, m_new, k_new, beta, tol, inv_tol):
+    """Did the cell move by more than ``tol`` (or the state's resolution)? Returns
+    ``(moved, a, ka)``: a neighbour j behind a connection of weight w moves by more than
+    the tolerance when ``a * w > x_j`` with x_j brought into block ``ka`` (see
+    :func:`_mark_lin`).
 
     This is the rule of :func:`_gain` and :func:`_moves` in this form: a neighbour j moves
     by at most ``beta w x_i |dL_i| / x_j``, with |dm| / min(m) >= |dL| standing in for |dL|.
     """
-    if k_old == k_new:
-        if not (m_new > up * m_old or m_new < down * m_old):
+    thr = max(tol, _ULP_PER_BLOCK * abs(k_old)) if k_old != ZERO_K else tol
+    if k_old == k_new or k_old == k_new + 1 or k_new == k_old + 1:
+        # the same block, or adjacent ones: compared as activities in the higher block
+        m_hi = m_new if k_new >= k_old else m_old
+        m_lo = m_old if k_new >= k_old else m_new
+        if k_old != k_new:
+            m_lo *= _LIN_DOWN
+        lo = min(m_hi, m_lo)
+        d = abs(m_hi - m_lo)
+        if not d > thr * lo:
             return False, 0.0, 0  # within tol (this also covers x = 0 staying 0)
-        a = beta * abs(m_new - m_old) / min(m_old, m_new) * max(m_old, m_new) * inv_tol
-        return True, a, k_new
+        if lo == 0.0:  # reached, or lost all support: the whole value is the change
+            return True, beta * (m_hi + m_lo) * inv_tol, max(k_old, k_new)
+        return True, beta * d / lo * max(m_hi, m_lo) * inv_tol, max(k_old, k_new)
     l_old = _to_log(m_old, k_old)
     l_new = _to_log(m_new, k_new)
     if l_old == NEG or l_new == NEG:
         # reached, or lost all support: the whole value is the change
         return True, beta * (m_old + m_new) * inv_tol, (k_new if l_old == NEG else k_old)
-    if abs(l_new - l_old) <= tol:
+    if abs(l_new - l_old) <= thr:
         return False, 0.0, 0
     if l_new > l_old:
         return True, beta * abs(l_new - l_old) * m_new * inv_tol, k_new
@@ -593,16 +621,16 @@ def _change_lin(m_old, k_old, m_new, k_new, beta, tol, up, down, inv_tol):
 
 
 @nb.njit(cache=True, inline="always")
-def _relax_lin(i, M, K, kind, flags, W, H, lw, cc, consts, beta, tol, up, down, inv_tol):
+def _relax_lin(i, M, K, kind, flags, W, H, lw, cc, consts, beta, tol, inv_tol):
     """Recompute cell i from its neighbours and mark those its change can move.
 
     Returns 0 (within ``tol``), 1 (changed) or 2 (changed, and marked a cell that is not
-    yet in the pass order). ``up``/``down`` are e**tol and e**-tol.
+    yet in the pass order).
     """
     if kind[i] == OBSTACLE:
         return 0
     m_new, k_new, j, ok = _value_lin_ahead(i, M, K, kind, W, H, lw, cc, consts, beta)
-    moved, a, ka = _change_lin(M[i], K[i], m_new, k_new, beta, tol, up, down, inv_tol)
+    moved, a, ka = _change_lin(M[i], K[i], m_new, k_new, beta, tol, inv_tol)
     if not moved:
         return 0
     M[i] = m_new
@@ -657,8 +685,6 @@ def _phase1_lin(
     margin). Returns ``(updates, norder, n)``, ``n`` the cells left in the heap."""
     cc = consts[8] > 0.0
     beta = math.exp(consts[1])
-    up = math.exp(tol)
-    down = math.exp(-tol)
     inv_tol = 1.0 / tol
     while n > 0 and updates < max_updates:
         i, n = _pop(hkey, hid, pos, n)
@@ -674,7 +700,7 @@ def _phase1_lin(
         if m_new == 0.0:
             continue  # no support yet; a neighbour will push it again
         flags[i] |= DONE
-        moved, a, ka = _change_lin(M[i], K[i], m_new, k_new, beta, tol, up, down, inv_tol)
+        moved, a, ka = _change_lin(M[i], K[i], m_new, k_new, beta, tol, inv_tol)
         if not moved:
             continue
         M[i] = m_new
@@ -701,8 +727,6 @@ def _refine_lin(
     margin), after :func:`_phase1_lin`. Returns ``(passes, updates, norder)``."""
     cc = consts[8] > 0.0
     beta = math.exp(consts[1])
-    up = math.exp(tol)
-    down = math.exp(-tol)
     inv_tol = 1.0 / tol
     for t in range(norder):
         _enter_lin(L, M, K, flags, W, H, cdx, cdy, order[t])
@@ -717,7 +741,7 @@ def _refine_lin(
             if flags[i] & ACTIVE == 0:
                 continue
             flags[i] &= ~ACTIVE
-            r = _relax_lin(i, M, K, kind, flags, W, H, lw, cc, consts, beta, tol, up, down, inv_tol)
+            r = _relax_lin(i, M, K, kind, flags, W, H, lw, cc, consts, beta, tol, inv_tol)
             updates += 1
             if r == 0:
                 continue

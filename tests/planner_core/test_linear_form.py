@@ -152,3 +152,37 @@ def test_linear_form_round_trip(v):
     assert np.all(np.abs(back - vs) <= 4 * np.spacing(np.maximum(np.abs(vs), edge)))
     back, m = _round_trip(np.array([-np.inf]))
     assert back[0] == -np.inf and m[0] == 0.0
+
+
+def _serpentine(rows, width):
+    """One corridor winding through ``rows`` rows of ``width`` cells, walls between them."""
+    h = 2 * rows - 1
+    blocked = np.ones((h, width), dtype=bool)
+    blocked[0::2, :] = False
+    for r in range(rows - 1):
+        x = width - 1 if r % 2 == 0 else 0  # the opening to the next row alternates sides
+        blocked[2 * r + 1, x] = False
+    return blocked
+
+
+def test_replan_far_from_the_goal_converges_in_a_few_passes():
+    # Regression: converting a cell with |L| > ~5000 into the linear form carries more
+    # relative error than the 1e-12 tolerance. In a warm start those phantom changes spread
+    # up the corridor in the order they spread, one cell per pass (a 511² maze took
+    # thousands of passes; this map took more than 50).
+    blocked = _serpentine(60, 200)  # one corridor of 11,999 cells; L reaches about -91,700
+    goal, start = (0, 0), (0, 118)
+    cut = (100, 116)
+    net = Network(GridMap.from_array(blocked), goal, start)
+    assert net.converge().converged
+    assert net.activity()[cut[1], cut[0]] < -80_000
+    net.upsert_obstacle("car", [cut])
+    result = net.converge(max_iterations=50)
+    assert result.converged and result.iterations <= 6
+    fresh = Network(GridMap.from_array(blocked), goal, start)
+    fresh.upsert_obstacle("car", [cut])
+    fresh.converge()
+    a, b = net.activity(), fresh.activity()
+    f = np.isfinite(b)
+    assert np.array_equal(f, np.isfinite(a))
+    assert np.allclose(a[f], b[f], rtol=1e-14, atol=0)
