@@ -11,6 +11,7 @@ import math
 
 import numba
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from oracle import random_map
@@ -186,3 +187,25 @@ def test_replan_far_from_the_goal_converges_in_a_few_passes():
     f = np.isfinite(b)
     assert np.array_equal(f, np.isfinite(a))
     assert np.allclose(a[f], b[f], rtol=1e-14, atol=0)
+
+
+@numba.njit
+def _ahead(i, M, K, kind, W, H, lw, consts, beta):
+    m, k, _, _ = _kernels._value_lin_ahead(i, M, K, kind, W, H, lw, False, consts, beta)
+    return m, k
+
+
+def test_prediction_leaves_a_falling_cell_to_plain_gauss_seidel():
+    # A cell whose support was cut upstream can sit above all its neighbours for a pass.
+    # Predicting them as following it would give 0 (no neighbour above), then the plain
+    # value on the next pass, and so on: it gets the plain value instead.
+    net = Network(GridMap.from_rows(["...", "...", "..."]), (0, 0))
+    lw = tuple(math.exp(v) for v in net._conn.log_w)
+    beta = math.exp(net._consts[1])
+    kind = np.zeros(9, np.uint8)
+    M = np.full(9, 2.0**100)  # x = 2**(100 - 512) around the centre
+    K = np.full(9, -1, np.int32)
+    M[4] = 2.0**200  # the centre, far above its neighbours
+    m, k = _ahead(4, M, K, kind, 3, 3, lw, net._consts, beta)
+    plain = beta * sum(lw) * 2.0**100
+    assert k == -1 and m == pytest.approx(plain, rel=1e-12)
