@@ -11,7 +11,13 @@ import numpy as np
 import numpy.typing as npt
 from pydantic import TypeAdapter
 
-__all__ = ["activity_json", "heatmap_png", "npy_bytes"]
+__all__ = [
+    "activity_json",
+    "activity_json_chunk",
+    "heatmap_png",
+    "json_rows_per_chunk",
+    "npy_bytes",
+]
 
 # A perceptual ramp (dark blue -> teal -> yellow), interpolated over the finite log-activity.
 _RAMP = np.array(
@@ -47,25 +53,46 @@ _ROW: TypeAdapter[list[float | None]] = TypeAdapter(list[float | None])
 
 
 def activity_json(log_activity: npt.NDArray[np.float64], iteration: int) -> bytes:
-    """The ``Activity`` body, byte for byte as pydantic dumps the model, built a row at a time
-    so a worker thread never holds the GIL for more than one row (the loop keeps serving)."""
+    """The ``Activity`` body, byte for byte as pydantic dumps the model."""
+    h = log_activity.shape[0]
+    step = json_rows_per_chunk(log_activity.shape[1])
+    return b"".join(
+        activity_json_chunk(log_activity, iteration, y, min(h, y + step)) for y in range(0, h, step)
+    )
+
+
+def json_rows_per_chunk(width: int) -> int:
+    """Rows per streamed piece of the JSON body: about 1 MB (~20 bytes per value)."""
+    return max(1, (1 << 20) // (20 * max(1, width)))
+
+
+def activity_json_chunk(
+    log_activity: npt.NDArray[np.float64], iteration: int, y0: int, y1: int
+) -> bytes:
+    """Rows ``y0:y1`` of :func:`activity_json`'s body, with the header before row 0 and the
+    closing after the last row: the pieces for ``0:k, k:2k, ...`` join to the whole body.
+
+    Built a row at a time, so a worker thread never holds the GIL for more than one row
+    (the event loop keeps serving).
+    """
     h, w = log_activity.shape
-    finite = np.isfinite(log_activity)
+    block = log_activity[y0:y1]
+    finite = np.isfinite(block)
     # Per-row flags up front: a numpy reduction per row drops and retakes the GIL each time,
     # and a thread doing that thousands of times starves the event loop waiting for it.
     whole: list[bool] = np.all(finite, axis=1).tolist()
     rows: list[bytes] = []
-    for y in range(h):
-        row: list[float | None] = log_activity[y].tolist()
-        if not whole[y]:
-            row = [v if ok else None for v, ok in zip(row, finite[y].tolist(), strict=True)]
+    for k in range(y1 - y0):
+        row: list[float | None] = block[k].tolist()
+        if not whole[k]:
+            row = [v if ok else None for v, ok in zip(row, finite[k].tolist(), strict=True)]
         rows.append(_ROW.dump_json(row))
-    rows[0] = (
+    head = (
         b'{"encoding":"log","width":%d,"height":%d,"iteration":%d,"data":[' % (w, h, iteration)
-        + rows[0]
+        if y0 == 0
+        else b","
     )
-    rows[-1] += b"]}"
-    return b",".join(rows)  # one copy of the whole body
+    return head + b",".join(rows) + (b"]}" if y1 == h else b"")
 
 
 def npy_bytes(a: npt.NDArray[Any]) -> bytes:

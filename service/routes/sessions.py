@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+from collections.abc import AsyncIterator
 from typing import Annotated, Literal
 
 import anyio.to_thread
 from fastapi import APIRouter, Query, Response
+from fastapi.responses import StreamingResponse
 
 from ..deps import IfMatchDep, PlannerDep, TenantDep
-from ..render import activity_json, heatmap_png, npy_bytes
+from ..render import activity_json_chunk, heatmap_png, json_rows_per_chunk, npy_bytes
 from ..schemas import (
     Activity,
     GoalUpdate,
@@ -162,9 +164,23 @@ async def get_activity(
     format: Annotated[Literal["json", "npy", "png"], Query()] = "json",
 ) -> Response:
     snap = await planner.activity(tenant, session_id)
+    if format == "json":
+        # Streamed in ~1 MB pieces (chunked, no Content-Length): a 2000² landscape is ~50 MB
+        # of JSON, and joining it into one body held the GIL long enough to delay other
+        # requests by 0.2-0.6 s.
+        return StreamingResponse(_json_pieces(snap), media_type=_MEDIA[format])
     # Encoding a big landscape takes up to seconds: in a worker thread, off the event loop.
     body = await anyio.to_thread.run_sync(_encode, snap, format)
     return Response(body, media_type=_MEDIA[format])
+
+
+async def _json_pieces(snap: ActivitySnapshot) -> AsyncIterator[bytes]:
+    h, w = snap.log_activity.shape
+    step = json_rows_per_chunk(w)
+    for y in range(0, h, step):
+        yield await anyio.to_thread.run_sync(
+            activity_json_chunk, snap.log_activity, snap.iteration, y, min(h, y + step)
+        )
 
 
 _MEDIA = {"json": "application/json", "npy": "application/x-npy", "png": "image/png"}
@@ -173,13 +189,11 @@ _MEDIA = {"json": "application/json", "npy": "application/x-npy", "png": "image/
 def _encode(snap: ActivitySnapshot, format: str) -> bytes:
     if format == "npy":
         return npy_bytes(snap.log_activity)
-    if format == "png":
-        return heatmap_png(
-            snap.log_activity,
-            blocked=snap.blocked,
-            dynamic=snap.dynamic,
-            virtual=snap.virtual,
-            position=snap.position,
-            goal=snap.goal,
-        )
-    return activity_json(snap.log_activity, snap.iteration)
+    return heatmap_png(
+        snap.log_activity,
+        blocked=snap.blocked,
+        dynamic=snap.dynamic,
+        virtual=snap.virtual,
+        position=snap.position,
+        goal=snap.goal,
+    )

@@ -232,12 +232,17 @@ def test_big_activity_does_not_stall_small_ones(tight_server: Server, fmt: str) 
                     r = await c.get(f"/v1/sessions/{small['id']}")
                     assert r.status_code == 200
                     waits.append(time.monotonic() - t0)
-                assert (await heavy).status_code == 200
+                done = await heavy
+                assert done.status_code == 200
+                if fmt == "json":  # streamed in ~1 MB pieces, not joined into one body
+                    assert done.headers.get("transfer-encoding") == "chunked"
+                    assert "content-length" not in done.headers
             return waits
 
     waits = _without_gc(lambda: asyncio.run(main()))
     # Encoding on the event loop holds every poll for the whole encoding (0.3-2 s): a
-    # handful of polls, all slow. Late in the full suite one wait per download can still
-    # reach 0.2-0.6 s (seen in 3 of 9 CI runs, never alone; likely the body's one big copy
-    # under the GIL), so the test bounds the typical wait and the count, not the worst.
+    # handful of polls, all slow. When the JSON body was joined into one ~50 MB bytes, one
+    # wait per download late in the full suite reached 0.2-0.6 s (3 of 9 CI runs, never
+    # alone); it now streams in ~1 MB pieces. The test still bounds the typical wait and
+    # the count, not the worst: this machine is shared.
     assert len(waits) >= 20 and statistics.median(waits) < 0.05, (sorted(waits)[-3:], len(waits))

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import base64
 import io
+import json
 import struct
 import zlib
 
@@ -150,6 +151,23 @@ def test_activity_encodings(client: TestClient, api: PlannerClient) -> None:
     w, h = struct.unpack(">II", data[16:24])
     assert (w, h) == (8 * 16, 5 * 16)
     assert zlib.decompress(data[41:-12])  # IDAT is the single data chunk
+
+
+def test_big_json_activity_streams_in_pieces(client: TestClient) -> None:
+    n = 300  # 174 rows per ~1 MB piece: two pieces
+    sid = client.post(
+        "/v1/sessions", json={"map": {"rows": ["." * n] * n}, "start": [0, 0], "goal": [n - 1, 0]}
+    ).json()["id"]
+    client.get(f"/v1/sessions/{sid}/path")
+    with client.stream("GET", f"/v1/sessions/{sid}/activity") as resp:
+        assert resp.status_code == 200
+        assert resp.headers["content-type"] == "application/json"
+        assert "content-length" not in resp.headers
+        body = json.loads(resp.read())
+    npy = np.load(io.BytesIO(client.get(f"/v1/sessions/{sid}/activity?format=npy").content))
+    data = np.array([[-np.inf if v is None else v for v in row] for row in body["data"]])
+    assert body["width"] == body["height"] == n
+    assert np.array_equal(data, npy)
 
 
 def test_health_and_metrics(client: TestClient, api: PlannerClient) -> None:
