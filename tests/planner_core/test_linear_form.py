@@ -91,7 +91,8 @@ def test_linear_refinement_after_a_moved_obstacle(seed, cc):
     _assert_same_landscape(lin, log, net.params.tolerance)
 
 
-def test_interrupted_linear_refinement_hands_back_and_resumes():
+@pytest.mark.parametrize("in_ordered_pass", [False, True])
+def test_interrupted_linear_solve_hands_back_and_resumes(in_ordered_pass):
     blocked, start, goal = random_map(np.random.default_rng(11), 40, 40)
     net = Network(GridMap.from_array(blocked), goal, start)
     whole = Network(GridMap.from_array(blocked), goal, start)
@@ -99,31 +100,13 @@ def test_interrupted_linear_refinement_hands_back_and_resumes():
     ws = _Workspace(net.grid.n_cells)
     L = net._L.reshape(-1)
     seeds = np.unique(np.concatenate(net._pending))
-    _, _, n_frontier, n_refine = _solve(
-        net, L, seeds, None, ws, max_updates=2 * int((~blocked).sum())
-    )
-    assert n_frontier == 0  # the ordered pass finished; refinement was cut short
-    assert n_refine > 0
+    # 300 updates stop inside the ordered pass; two per free cell, inside the refinement
+    budget = 300 if in_ordered_pass else 2 * int((~blocked).sum())
+    _, _, n_frontier, n_refine = _solve(net, L, seeds, None, ws, max_updates=budget)
+    assert (n_frontier > 0) == in_ordered_pass
+    assert n_frontier > 0 or n_refine > 0
     _assert_clean(ws)
     # resume from what was handed back, as Network.converge does, and nothing else
-    refine = ws.fifo[:n_refine].astype(np.int64)
-    _, _, n_frontier, n_refine = _solve(net, L, np.empty(0, np.int64), None, ws, refine=refine)
-    assert n_frontier == 0 and n_refine == 0
-    _assert_clean(ws)
-    _assert_same_landscape(L, whole._L.reshape(-1), net.params.tolerance)
-
-
-def test_interrupted_linear_ordered_pass_hands_back_and_resumes():
-    blocked, start, goal = random_map(np.random.default_rng(12), 40, 40)
-    net = Network(GridMap.from_array(blocked), goal, start)
-    whole = Network(GridMap.from_array(blocked), goal, start)
-    whole.converge()
-    ws = _Workspace(net.grid.n_cells)
-    L = net._L.reshape(-1)
-    seeds = np.unique(np.concatenate(net._pending))
-    _, _, n_frontier, n_refine = _solve(net, L, seeds, None, ws, max_updates=300)
-    assert n_frontier > 0  # cut short inside the ordered pass
-    _assert_clean(ws)
     frontier = ws.hid[:n_frontier].astype(np.int64)
     refine = ws.fifo[:n_refine].astype(np.int64)
     _, _, n_frontier, n_refine = _solve(net, L, frontier, None, ws, refine=refine)
