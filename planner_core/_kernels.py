@@ -467,9 +467,9 @@ def _mark_lin(flags, M, K, j, ok, a, ka):
 
 
 @nb.njit(cache=True, inline="always")
-def _value_lin(i, M, K, kind, W, H, lw, cc, consts, beta):
-    """Cell i's value given its neighbours, as (m, k), with its connections (_links8)."""
-    kd = kind[i]
+def _inputs_lin(i, M, K, kind, W, H, lw, cc):
+    """Cell i's lateral inputs w_ij x_j in the block ``kmax`` of the largest neighbour (0
+    where there is no connection), with its connections (_links8): ``(u, kmax, j, ok)``."""
     j, ok = _links8(i, kind, W, H, cc)
     k0 = K[j[0]] if ok[0] else ZERO_K
     k1 = K[j[1]] if ok[1] else ZERO_K
@@ -480,29 +480,41 @@ def _value_lin(i, M, K, kind, W, H, lw, cc, consts, beta):
     k6 = K[j[6]] if ok[6] else ZERO_K
     k7 = K[j[7]] if ok[7] else ZERO_K
     kmax = max(max(max(k0, k1), max(k2, k3)), max(max(k4, k5), max(k6, k7)))
-    s = (
-        lw[0] * M[j[0]] * _same_block(k0, kmax)
-        + lw[1] * M[j[1]] * _same_block(k1, kmax)
-        + lw[2] * M[j[2]] * _same_block(k2, kmax)
-        + lw[3] * M[j[3]] * _same_block(k3, kmax)
-        + lw[4] * M[j[4]] * _same_block(k4, kmax)
-        + lw[5] * M[j[5]] * _same_block(k5, kmax)
-        + lw[6] * M[j[6]] * _same_block(k6, kmax)
-        + lw[7] * M[j[7]] * _same_block(k7, kmax)
+    u = (
+        lw[0] * M[j[0]] * _same_block(k0, kmax),
+        lw[1] * M[j[1]] * _same_block(k1, kmax),
+        lw[2] * M[j[2]] * _same_block(k2, kmax),
+        lw[3] * M[j[3]] * _same_block(k3, kmax),
+        lw[4] * M[j[4]] * _same_block(k4, kmax),
+        lw[5] * M[j[5]] * _same_block(k5, kmax),
+        lw[6] * M[j[6]] * _same_block(k6, kmax),
+        lw[7] * M[j[7]] * _same_block(k7, kmax),
     )
+    return u, kmax, j, ok
+
+
+@nb.njit(cache=True, inline="always")
+def _output_lin(i, kd, s, kmax, consts, beta):
+    """(m, k) of a cell of kind ``kd`` whose lateral input is ``s`` in block ``kmax``."""
     if kd == GOAL or kmax == ZERO_K:
         # the target's input, or no lit neighbour: rare, so through the log domain
         e = NEG if kmax == ZERO_K else math.log(s) + kmax * _LIN_LOG
-        m_new, k_new = _to_lin(_output(_with_target(e, kd, consts), i, kd, None, consts))
-    elif kmax >= -1 and s >= (1.0 if kmax == 0 else _LIN_UP):
-        m_new, k_new = 1.0, 0  # the excitation reaches 1: g saturates (eq. (4))
-    else:
-        # s < 8 * w * 2**512, so beta * s stays below 2**512; beta * s >= beta * w_diag
-        m_new = beta * s
-        k_new = kmax
-        if m_new < 1.0:
-            m_new *= _LIN_UP
-            k_new -= 1
+        return _to_lin(_output(_with_target(e, kd, consts), i, kd, None, consts))
+    if kmax >= -1 and s >= (1.0 if kmax == 0 else _LIN_UP):
+        return 1.0, 0  # the excitation reaches 1: g saturates (eq. (4))
+    # s < 8 * w * 2**512, so beta * s stays below 2**512; beta * s >= beta * w_diag
+    m_new = beta * s
+    if m_new < 1.0:
+        return m_new * _LIN_UP, kmax - 1
+    return m_new, kmax
+
+
+@nb.njit(cache=True, inline="always")
+def _value_lin(i, M, K, kind, W, H, lw, cc, consts, beta):
+    """Cell i's value given its neighbours, as (m, k), with its connections (_links8)."""
+    u, kmax, j, ok = _inputs_lin(i, M, K, kind, W, H, lw, cc)
+    s = u[0] + u[1] + u[2] + u[3] + u[4] + u[5] + u[6] + u[7]
+    m_new, k_new = _output_lin(i, kind[i], s, kmax, consts, beta)
     return m_new, k_new, j, ok
 
 
@@ -519,57 +531,23 @@ def _value_lin_ahead(i, M, K, kind, W, H, lw, cc, consts, beta):
     instead of 4-5).
     """
     kd = kind[i]
-    j, ok = _links8(i, kind, W, H, cc)
-    k0 = K[j[0]] if ok[0] else ZERO_K
-    k1 = K[j[1]] if ok[1] else ZERO_K
-    k2 = K[j[2]] if ok[2] else ZERO_K
-    k3 = K[j[3]] if ok[3] else ZERO_K
-    k4 = K[j[4]] if ok[4] else ZERO_K
-    k5 = K[j[5]] if ok[5] else ZERO_K
-    k6 = K[j[6]] if ok[6] else ZERO_K
-    k7 = K[j[7]] if ok[7] else ZERO_K
-    kmax = max(max(max(k0, k1), max(k2, k3)), max(max(k4, k5), max(k6, k7)))
-    c0 = M[j[0]] * _same_block(k0, kmax)
-    c1 = M[j[1]] * _same_block(k1, kmax)
-    c2 = M[j[2]] * _same_block(k2, kmax)
-    c3 = M[j[3]] * _same_block(k3, kmax)
-    c4 = M[j[4]] * _same_block(k4, kmax)
-    c5 = M[j[5]] * _same_block(k5, kmax)
-    c6 = M[j[6]] * _same_block(k6, kmax)
-    c7 = M[j[7]] * _same_block(k7, kmax)
-    if kd == GOAL or kmax == ZERO_K:
-        s = lw[0] * c0 + lw[1] * c1 + lw[2] * c2 + lw[3] * c3
-        s += lw[4] * c4 + lw[5] * c5 + lw[6] * c6 + lw[7] * c7
-        e = NEG if kmax == ZERO_K else math.log(s) + kmax * _LIN_LOG
-        m_new, k_new = _to_lin(_output(_with_target(e, kd, consts), i, kd, None, consts))
-        return m_new, k_new, j, ok
-    xo = M[i] * _LIN_F[min(max(K[i] - kmax, -2), 2) + 2]  # x_old in block kmax
-    above = (
-        lw[0] * c0 * (c0 >= xo) + lw[1] * c1 * (c1 >= xo) + lw[2] * c2 * (c2 >= xo)
-        + lw[3] * c3 * (c3 >= xo) + lw[4] * c4 * (c4 >= xo) + lw[5] * c5 * (c5 >= xo)
-        + lw[6] * c6 * (c6 >= xo) + lw[7] * c7 * (c7 >= xo)
-    )  # fmt: skip
-    below = (
-        lw[0] * c0 * (c0 < xo) + lw[1] * c1 * (c1 < xo) + lw[2] * c2 * (c2 < xo)
-        + lw[3] * c3 * (c3 < xo) + lw[4] * c4 * (c4 < xo) + lw[5] * c5 * (c5 < xo)
-        + lw[6] * c6 * (c6 < xo) + lw[7] * c7 * (c7 < xo)
-    )  # fmt: skip
-    s = above + below
-    q = beta * below / xo if xo > 0.0 else 1.0
-    if q < 0.5:
-        ahead = above / (1.0 - q)
-        # Only a rising cell is predicted: beta * ahead >= x_old exactly when ahead >= s.
-        # A falling one (support cut off upstream) can have all its neighbours below it
-        # for a while, and predicting those would take it to 0 and back every pass.
-        if ahead >= s:
-            s = ahead
-    if kmax >= -1 and s >= (1.0 if kmax == 0 else _LIN_UP):
-        return 1.0, 0, j, ok  # the excitation reaches 1: g saturates (eq. (4))
-    m_new = beta * s
-    k_new = kmax
-    if m_new < 1.0:
-        m_new *= _LIN_UP
-        k_new -= 1
+    u, kmax, j, ok = _inputs_lin(i, M, K, kind, W, H, lw, cc)
+    s = u[0] + u[1] + u[2] + u[3] + u[4] + u[5] + u[6] + u[7]
+    if kd != GOAL and kmax != ZERO_K:
+        xo = M[i] * _LIN_F[min(max(K[i] - kmax, -2), 2) + 2]  # x_old in block kmax
+        below = 0.0
+        for q in range(8):
+            below += u[q] * (u[q] < lw[q] * xo)
+        share = beta * below / xo if xo > 0.0 else 1.0  # of x_old fed back from below
+        if share < 0.5:
+            ahead = (s - below) / (1.0 - share)
+            # Only a rising cell is predicted: beta * ahead >= x_old exactly when
+            # ahead >= s. A falling one (support cut off upstream) can have all its
+            # neighbours below it for a while, and predicting those would take it to 0
+            # and back every pass.
+            if ahead >= s:
+                s = ahead
+    m_new, k_new = _output_lin(i, kd, s, kmax, consts, beta)
     return m_new, k_new, j, ok
 
 
