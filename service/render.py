@@ -11,13 +11,7 @@ import numpy as np
 import numpy.typing as npt
 from pydantic import TypeAdapter
 
-__all__ = [
-    "activity_json",
-    "activity_json_chunk",
-    "heatmap_png",
-    "json_rows_per_chunk",
-    "npy_bytes",
-]
+__all__ = ["activity_json_chunk", "heatmap_png", "json_rows_per_chunk", "npy_bytes"]
 
 # A perceptual ramp (dark blue -> teal -> yellow), interpolated over the finite log-activity.
 _RAMP = np.array(
@@ -52,15 +46,6 @@ _GOAL = (0, 200, 70)
 _ROW: TypeAdapter[list[float | None]] = TypeAdapter(list[float | None])
 
 
-def activity_json(log_activity: npt.NDArray[np.float64], iteration: int) -> bytes:
-    """The ``Activity`` body, byte for byte as pydantic dumps the model."""
-    h = log_activity.shape[0]
-    step = json_rows_per_chunk(log_activity.shape[1])
-    return b"".join(
-        activity_json_chunk(log_activity, iteration, y, min(h, y + step)) for y in range(0, h, step)
-    )
-
-
 def json_rows_per_chunk(width: int) -> int:
     """Rows per streamed piece of the JSON body: about 1 MB (~20 bytes per value)."""
     return max(1, (1 << 20) // (20 * max(1, width)))
@@ -69,8 +54,9 @@ def json_rows_per_chunk(width: int) -> int:
 def activity_json_chunk(
     log_activity: npt.NDArray[np.float64], iteration: int, y0: int, y1: int
 ) -> bytes:
-    """Rows ``y0:y1`` of :func:`activity_json`'s body, with the header before row 0 and the
-    closing after the last row: the pieces for ``0:k, k:2k, ...`` join to the whole body.
+    """Rows ``y0:y1`` of the ``Activity`` JSON body, with the header before row 0 and the
+    closing after the last row: the pieces for ``0:k, k:2k, ...`` join to the whole body,
+    byte for byte as pydantic dumps the model.
 
     Built a row at a time, so a worker thread never holds the GIL for more than one row
     (the event loop keeps serving).

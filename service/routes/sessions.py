@@ -166,8 +166,8 @@ async def get_activity(
     snap = await planner.activity(tenant, session_id)
     if format == "json":
         # Streamed in ~1 MB pieces (chunked, no Content-Length): a 2000² landscape is ~50 MB
-        # of JSON, and joining it into one body held the GIL long enough to delay other
-        # requests by 0.2-0.6 s.
+        # of JSON, and joining it into one body under the GIL was the likely cause of other
+        # requests waiting 0.2-0.6 s.
         return StreamingResponse(_json_pieces(snap), media_type=_MEDIA[format])
     # Encoding a big landscape takes up to seconds: in a worker thread, off the event loop.
     body = await anyio.to_thread.run_sync(_encode, snap, format)

@@ -5,8 +5,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from service.render import activity_json, activity_json_chunk, json_rows_per_chunk
+from service.render import activity_json_chunk, json_rows_per_chunk
 from service.schemas import Activity
+
+
+def _body(a: np.ndarray, iteration: int, step: int) -> bytes:
+    h = a.shape[0]
+    return b"".join(
+        activity_json_chunk(a, iteration, y, min(h, y + step)) for y in range(0, h, step)
+    )
 
 
 def _landscape(shape: tuple[int, int]) -> np.ndarray:
@@ -24,14 +31,14 @@ def test_activity_json_is_the_model_dump(shape: tuple[int, int]) -> None:
     a = _landscape(shape)
     rows = [[float(v) if np.isfinite(v) else None for v in row] for row in a]
     model = Activity(encoding="log", width=shape[1], height=shape[0], iteration=9, data=rows)
-    assert activity_json(a, 9) == model.model_dump_json().encode()
+    # in the pieces the service streams
+    assert _body(a, 9, json_rows_per_chunk(shape[1])) == model.model_dump_json().encode()
 
 
 @pytest.mark.parametrize("step", [1, 2, 3, 7, 40])
-def test_streamed_pieces_join_to_the_body(step: int) -> None:
+def test_any_split_into_pieces_joins_to_the_same_body(step: int) -> None:
     a = _landscape((40, 7))
-    pieces = [activity_json_chunk(a, 9, y, min(40, y + step)) for y in range(0, 40, step)]
-    assert b"".join(pieces) == activity_json(a, 9)
+    assert _body(a, 9, step) == _body(a, 9, 40)
 
 
 def test_pieces_are_about_a_megabyte() -> None:
