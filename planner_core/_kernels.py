@@ -702,12 +702,11 @@ def _refine_lin(
     flags, order, norder, M, K,
 ):  # fmt: skip
     """Phase 2 of :func:`solve` in the linear form (discrete model, 8 neighbours, no soft
-    margin), after :func:`_phase1_lin`. Returns ``(passes, updates, norder)``."""
+    margin), after :func:`_phase1_lin`, which has converted every cell of the order and
+    its neighbours. Returns ``(passes, updates, norder)``."""
     cc = consts[8] > 0.0
     beta = math.exp(consts[1])
     inv_tol = 1.0 / tol
-    for t in range(norder):
-        _enter_lin(L, M, K, flags, W, H, cdx, cdy, order[t])
     passes = 1
     pending = True
     while pending and updates < max_updates and passes < max_passes:

@@ -153,7 +153,7 @@ def test_activity_encodings(client: TestClient, api: PlannerClient) -> None:
     assert zlib.decompress(data[41:-12])  # IDAT is the single data chunk
 
 
-def test_big_json_activity_streams_in_pieces(client: TestClient) -> None:
+def test_json_activity_streams_without_content_length(client: TestClient) -> None:
     n = 300  # 174 rows per ~1 MB piece: two pieces
     sid = client.post(
         "/v1/sessions", json={"map": {"rows": ["." * n] * n}, "start": [0, 0], "goal": [n - 1, 0]}
