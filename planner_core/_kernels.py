@@ -456,40 +456,52 @@ def _same_block(k, kmax):
 
 
 @nb.njit(cache=True, inline="always")
-def _mark_lin(flags, M, K, j, ok, a, ka):
-    """Mark neighbour j if it is connected and the change summarised by ``a`` (in block
-    ``ka``) can move it by more than the tolerance, or it is unreached or saturated."""
-    kj = K[j]
+def _moves_lin(a, ka, mj, kj):
+    """Can the change summarised by ``a`` (in block ``ka``, see :func:`_change_lin`) move a
+    neighbour (mj, kj) by more than the tolerance, or is it unreached or saturated?"""
     f = _LIN_F[min(max(ka - kj, -2), 2) + 2]
-    mv = ok & ((kj == 0) | (a * f > M[j]))
+    return (kj == 0) | (a * f > mj)
+
+
+@nb.njit(cache=True, inline="always")
+def _mark_lin(flags, M, K, j, ok, a, ka):
+    """Mark neighbour j if it is connected and :func:`_moves_lin`."""
+    mv = ok & _moves_lin(a, ka, M[j], K[j])
     flags[j] |= ACTIVE * np.uint8(mv)
     return mv
 
 
 @nb.njit(cache=True, inline="always")
-def _inputs_lin(i, M, K, kind, W, H, lw, cc):
-    """Cell i's lateral inputs w_ij x_j in the block ``kmax`` of the largest neighbour (0
-    where there is no connection), with its connections (_links8): ``(u, kmax, j, ok)``."""
-    j, ok = _links8(i, kind, W, H, cc)
-    k0 = K[j[0]] if ok[0] else ZERO_K
-    k1 = K[j[1]] if ok[1] else ZERO_K
-    k2 = K[j[2]] if ok[2] else ZERO_K
-    k3 = K[j[3]] if ok[3] else ZERO_K
-    k4 = K[j[4]] if ok[4] else ZERO_K
-    k5 = K[j[5]] if ok[5] else ZERO_K
-    k6 = K[j[6]] if ok[6] else ZERO_K
-    k7 = K[j[7]] if ok[7] else ZERO_K
-    kmax = max(max(max(k0, k1), max(k2, k3)), max(max(k4, k5), max(k6, k7)))
+def _block_sum(m, k, lw):
+    """Lateral inputs w_q x_q of 8 neighbours given as (m, k) tuples, in the block ``kmax``
+    of the largest (0 where k is ZERO_K): ``(u, kmax)``."""
+    kmax = max(max(max(k[0], k[1]), max(k[2], k[3])), max(max(k[4], k[5]), max(k[6], k[7])))
     u = (
-        lw[0] * M[j[0]] * _same_block(k0, kmax),
-        lw[1] * M[j[1]] * _same_block(k1, kmax),
-        lw[2] * M[j[2]] * _same_block(k2, kmax),
-        lw[3] * M[j[3]] * _same_block(k3, kmax),
-        lw[4] * M[j[4]] * _same_block(k4, kmax),
-        lw[5] * M[j[5]] * _same_block(k5, kmax),
-        lw[6] * M[j[6]] * _same_block(k6, kmax),
-        lw[7] * M[j[7]] * _same_block(k7, kmax),
+        lw[0] * m[0] * _same_block(k[0], kmax),
+        lw[1] * m[1] * _same_block(k[1], kmax),
+        lw[2] * m[2] * _same_block(k[2], kmax),
+        lw[3] * m[3] * _same_block(k[3], kmax),
+        lw[4] * m[4] * _same_block(k[4], kmax),
+        lw[5] * m[5] * _same_block(k[5], kmax),
+        lw[6] * m[6] * _same_block(k[6], kmax),
+        lw[7] * m[7] * _same_block(k[7], kmax),
     )
+    return u, kmax
+
+
+@nb.njit(cache=True, inline="always")
+def _inputs_lin(i, M, K, kind, W, H, lw, cc):
+    """Cell i's lateral inputs (:func:`_block_sum`) with its connections (_links8):
+    ``(u, kmax, j, ok)``."""
+    j, ok = _links8(i, kind, W, H, cc)
+    m = (M[j[0]], M[j[1]], M[j[2]], M[j[3]], M[j[4]], M[j[5]], M[j[6]], M[j[7]])
+    k = (
+        K[j[0]] if ok[0] else ZERO_K, K[j[1]] if ok[1] else ZERO_K,
+        K[j[2]] if ok[2] else ZERO_K, K[j[3]] if ok[3] else ZERO_K,
+        K[j[4]] if ok[4] else ZERO_K, K[j[5]] if ok[5] else ZERO_K,
+        K[j[6]] if ok[6] else ZERO_K, K[j[7]] if ok[7] else ZERO_K,
+    )  # fmt: skip
+    u, kmax = _block_sum(m, k, lw)
     return u, kmax, j, ok
 
 
@@ -519,8 +531,9 @@ def _value_lin(i, M, K, kind, W, H, lw, cc, consts, beta):
 
 
 @nb.njit(cache=True, inline="always")
-def _value_lin_ahead(i, M, K, kind, W, H, lw, cc, consts, beta):
-    """:func:`_value_lin` in a refinement pass.
+def _ahead(u, s, kmax, m_old, k_old, lw, beta):
+    """The lateral input ``s`` of a cell in a refinement pass, with its lower neighbours
+    predicted (``u``, ``kmax`` from :func:`_block_sum`; the cell held ``(m_old, k_old)``).
 
     The pass runs in order of decreasing activity, so the neighbours below this cell come
     later and still hold last pass's values; they follow this cell and mostly inherit its
@@ -530,25 +543,22 @@ def _value_lin_ahead(i, M, K, kind, W, H, lw, cc, consts, beta):
     a plain Gauss-Seidel pass leaves (measured on the 1024² converge: 3 full passes
     instead of 4-5).
     """
-    kd = kind[i]
-    u, kmax, j, ok = _inputs_lin(i, M, K, kind, W, H, lw, cc)
-    s = u[0] + u[1] + u[2] + u[3] + u[4] + u[5] + u[6] + u[7]
-    if kd != GOAL and kmax != ZERO_K:
-        xo = M[i] * _LIN_F[min(max(K[i] - kmax, -2), 2) + 2]  # x_old in block kmax
-        below = 0.0
-        for q in range(8):
-            below += u[q] * (u[q] < lw[q] * xo)
-        share = beta * below / xo if xo > 0.0 else 1.0  # of x_old fed back from below
-        if share < 0.5:
-            ahead = (s - below) / (1.0 - share)
-            # Only a rising cell is predicted: beta * ahead >= x_old exactly when
-            # ahead >= s. A falling one (support cut off upstream) can have all its
-            # neighbours below it for a while, and predicting those would take it to 0
-            # and back every pass.
-            if ahead >= s:
-                s = ahead
-    m_new, k_new = _output_lin(i, kd, s, kmax, consts, beta)
-    return m_new, k_new, j, ok
+    if kmax == ZERO_K:
+        return s
+    xo = m_old * _LIN_F[min(max(k_old - kmax, -2), 2) + 2]  # x_old in block kmax
+    below = 0.0
+    for q in range(8):
+        below += u[q] * (u[q] < lw[q] * xo)
+    share = beta * below / xo if xo > 0.0 else 1.0  # of x_old fed back from below
+    if share < 0.5:
+        ahead = (s - below) / (1.0 - share)
+        # Only a rising cell is predicted: beta * ahead >= x_old exactly when
+        # ahead >= s. A falling one (support cut off upstream) can have all its
+        # neighbours below it for a while, and predicting those would take it to 0
+        # and back every pass.
+        if ahead >= s:
+            return ahead
+    return s
 
 
 # Resolution of the stored state: the log-activity L is a float64, so converting a cell
@@ -598,35 +608,94 @@ def _change_lin(m_old, k_old, m_new, k_new, beta, tol, inv_tol):
     return True, beta * abs(l_new - l_old) * m_old * inv_tol, k_old
 
 
+# -- phase 2 in pass order ---------------------------------------------------------------
+#
+# A refinement pass visits cells in order of decreasing activity, which scatters its reads
+# of M, K, kind and flags over the whole map: measured ~123 ns per update on the 1024²
+# converge, against ~16 ns for the same reads laid out in pass order. So phase 2 copies the
+# cells it reads into arrays indexed by *position*: the order's cells first, in pass order,
+# then the neighbours they read. Row p of ``nb`` holds the positions of cell p's connected
+# neighbours, and 0 (a sentinel position with x = 0) where there is no connection. Cells
+# next to each other lie within one wavefront of each other in the order, so the values a
+# pass reads stay in cache. Positions use the workspace's ``pos`` (the heap is empty in
+# phase 2) for cell -> position and ``hid`` for the pass sequence.
+
+P_ACTIVE = np.uint8(1)  # ACTIVE, by position
+P_MOVED = np.uint8(2)  # MOVED, by position
+P_ORDER = np.uint8(4)  # in the pass sequence
+P_GOAL = np.uint8(8)
+P_OBSTACLE = np.uint8(16)
+
+
 @nb.njit(cache=True, inline="always")
-def _relax_lin(i, M, K, kind, flags, W, H, lw, cc, consts, beta, tol, inv_tol):
-    """Recompute cell i from its neighbours and mark those its change can move.
+def _place(c, npos, rank, cellof, pm, pk, pf, M, K, kind, flags):
+    """Cell c's position, giving it the next free one (``npos``) if it has none:
+    ``(p, npos)``. The cell must be in the linear form already."""
+    p = rank[c]
+    if p >= 0:
+        return p, npos
+    rank[c] = npos
+    cellof[npos] = c
+    pm[npos] = M[c]
+    pk[npos] = K[c]
+    kd = kind[c]
+    pf[npos] = (
+        (P_ACTIVE if flags[c] & ACTIVE else 0)
+        | (P_GOAL if kd == GOAL else 0)
+        | (P_OBSTACLE if kd == OBSTACLE else 0)
+    )
+    return npos, npos + 1
+
+
+@nb.njit(cache=True, inline="always")
+def _link(p, npos, rank, cellof, pm, pk, pf, nb, M, K, kind, flags, W, H, cc):
+    """Fill row p of ``nb`` with the positions of its cell's connected neighbours, placing
+    those that have none. Returns ``npos``."""
+    j, ok = _links8(cellof[p], kind, W, H, cc)
+    for q in range(8):
+        r = 0
+        if ok[q]:
+            r, npos = _place(j[q], npos, rank, cellof, pm, pk, pf, M, K, kind, flags)
+        nb[p, q] = r
+    return npos
+
+
+@nb.njit(cache=True, inline="always")
+def _relax_pos(p, pm, pk, pf, nb, cellof, lw, consts, beta, tol, inv_tol):
+    """Recompute position p from its neighbours and mark those its change can move.
 
     Returns 0 (within ``tol``), 1 (changed) or 2 (changed, and marked a cell that is not
-    yet in the pass order).
+    yet in the pass sequence).
     """
-    if kind[i] == OBSTACLE:
+    f = pf[p]
+    if f & P_OBSTACLE:
         return 0
-    m_new, k_new, j, ok = _value_lin_ahead(i, M, K, kind, W, H, lw, cc, consts, beta)
-    moved, a, ka = _change_lin(M[i], K[i], m_new, k_new, beta, tol, inv_tol)
+    r = (nb[p, 0], nb[p, 1], nb[p, 2], nb[p, 3], nb[p, 4], nb[p, 5], nb[p, 6], nb[p, 7])
+    m = (pm[r[0]], pm[r[1]], pm[r[2]], pm[r[3]], pm[r[4]], pm[r[5]], pm[r[6]], pm[r[7]])
+    k = (pk[r[0]], pk[r[1]], pk[r[2]], pk[r[3]], pk[r[4]], pk[r[5]], pk[r[6]], pk[r[7]])
+    u, kmax = _block_sum(m, k, lw)
+    s = u[0] + u[1] + u[2] + u[3] + u[4] + u[5] + u[6] + u[7]
+    kd = GOAL if f & P_GOAL else 0
+    m_old = pm[p]
+    k_old = pk[p]
+    if kd != GOAL:
+        s = _ahead(u, s, kmax, m_old, k_old, lw, beta)
+    m_new, k_new = _output_lin(cellof[p], kd, s, kmax, consts, beta)
+    moved, a, ka = _change_lin(m_old, k_old, m_new, k_new, beta, tol, inv_tol)
     if not moved:
         return 0
-    M[i] = m_new
-    K[i] = k_new
-    flags[i] |= MOVED
-    mv = _mark_lin(flags, M, K, j[0], ok[0], a * lw[0], ka)
-    mv |= _mark_lin(flags, M, K, j[1], ok[1], a * lw[1], ka)
-    mv |= _mark_lin(flags, M, K, j[2], ok[2], a * lw[2], ka)
-    mv |= _mark_lin(flags, M, K, j[3], ok[3], a * lw[3], ka)
-    mv |= _mark_lin(flags, M, K, j[4], ok[4], a * lw[4], ka)
-    mv |= _mark_lin(flags, M, K, j[5], ok[5], a * lw[5], ka)
-    mv |= _mark_lin(flags, M, K, j[6], ok[6], a * lw[6], ka)
-    mv |= _mark_lin(flags, M, K, j[7], ok[7], a * lw[7], ka)
-    if mv:
-        for q in range(8):
-            if ok[q] and flags[j[q]] & (ACTIVE | INORDER) == ACTIVE:
-                return 2
-    return 1
+    pm[p] = m_new
+    pk[p] = k_new
+    pf[p] = f | P_MOVED
+    out = 1
+    for q in range(8):
+        rq = r[q]
+        if rq != 0 and _moves_lin(a * lw[q], ka, m[q], k[q]):
+            g = pf[rq]
+            pf[rq] = g | P_ACTIVE
+            if g & P_ORDER == 0:
+                out = 2
+    return out
 
 
 @nb.njit(cache=True, inline="always")
@@ -699,41 +768,64 @@ def _phase1_lin(
 @nb.njit(cache=True, nogil=True, _nrt=False)  # type: ignore[call-overload]
 def _refine_lin(
     L, kind, W, H, cdx, cdy, lw, consts, tol, max_updates, max_passes, updates,
-    flags, order, norder, M, K,
+    flags, order, norder, M, K, rank, seq, cellof, pm, pk, pf, nb,
 ):  # fmt: skip
     """Phase 2 of :func:`solve` in the linear form (discrete model, 8 neighbours, no soft
     margin), after :func:`_phase1_lin`, which has converted every cell of the order and
-    its neighbours. Returns ``(passes, updates, norder)``."""
+    its neighbours. Runs on positions (see above) and writes values and ACTIVE flags back
+    to the cells at the end. Returns ``(passes, updates, norder)``."""
     cc = consts[8] > 0.0
     beta = math.exp(consts[1])
     inv_tol = 1.0 / tol
+    pm[0] = 0.0  # the sentinel: no connection
+    pk[0] = ZERO_K
+    pf[0] = 0
+    npos = 1
+    for t in range(norder):
+        seq[t], npos = _place(order[t], npos, rank, cellof, pm, pk, pf, M, K, kind, flags)
+        pf[seq[t]] |= P_ORDER
+    for t in range(norder):
+        npos = _link(seq[t], npos, rank, cellof, pm, pk, pf, nb, M, K, kind, flags, W, H, cc)
     passes = 1
     pending = True
     while pending and updates < max_updates and passes < max_passes:
         pending = False
         t = 0
         while t < norder and updates < max_updates:
-            i = order[t]
+            p = seq[t]
             t += 1
-            if flags[i] & ACTIVE == 0:
+            if pf[p] & P_ACTIVE == 0:
                 continue
-            flags[i] &= ~ACTIVE
-            r = _relax_lin(i, M, K, kind, flags, W, H, lw, cc, consts, beta, tol, inv_tol)
+            pf[p] &= ~P_ACTIVE
+            r = _relax_pos(p, pm, pk, pf, nb, cellof, lw, consts, beta, tol, inv_tol)
             updates += 1
             if r == 0:
                 continue
             pending = True
-            if r == 2:
-                x = i % W
-                y = i // W
-                for kk in range(8):
-                    j = _offset(x, y, kk, W, H, cdx, cdy)
-                    if j >= 0 and flags[j] & (ACTIVE | INORDER) == ACTIVE:
-                        flags[j] |= INORDER
-                        order[norder] = j
+            if r == 2:  # neighbours that must join the pass, at its end
+                for q in range(8):
+                    rq = nb[p, q]
+                    if rq != 0 and pf[rq] & (P_ACTIVE | P_ORDER) == P_ACTIVE:
+                        pf[rq] |= P_ORDER
+                        c = cellof[rq]
+                        flags[c] |= INORDER
+                        order[norder] = c
+                        seq[norder] = rq
                         norder += 1
-                        _enter_lin(L, M, K, flags, W, H, cdx, cdy, j)
+                        _enter_lin(L, M, K, flags, W, H, cdx, cdy, c)
+                        npos = _link(
+                            rq, npos, rank, cellof, pm, pk, pf, nb, M, K, kind, flags, W, H, cc
+                        )
         passes += 1
+    for p in range(1, npos):
+        c = cellof[p]
+        f = pf[p]
+        if f & P_MOVED:
+            M[c] = pm[p]
+            K[c] = pk[p]
+            flags[c] |= MOVED
+        flags[c] = (flags[c] & ~ACTIVE) | (ACTIVE if f & P_ACTIVE else 0)
+        rank[c] = -1
     return passes, updates, norder
 
 
@@ -836,7 +928,7 @@ def _phase1_log(
 def solve(
     L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts,
     seeds, refine, tol, drop_tol, max_updates, max_passes,
-    flags, pos, hkey, hid, order, fifo, lin, table,
+    flags, pos, hkey, hid, order, fifo, lin, cellof, pm, pk, pf, nb, table,
 ):  # fmt: skip
     """Bring the landscape to its fixed point after the inputs of ``seeds`` changed.
 
@@ -849,9 +941,10 @@ def solve(
     ``seeds``) and ``fifo[:n_refine]`` the placed cells still changing, in pass order (pass
     them as ``refine``); copy both before the next call. The workspace arrays (``flags``
     zero, ``pos`` -1) are left as they were found; ``lin`` (float64) and ``fifo`` hold the
-    linear form's m and k during the run. ``table``: None for the plain
-    8-neighbour table, else ``cdx`` (see _equilibrium). ``pen``: soft mode's attenuation
-    per cell (log units), or None without it (compiled out the same way).
+    linear form's m and k during the run, and ``cellof``, ``pm``, ``pk``, ``pf`` and ``nb``
+    (N + 1 rows each) its phase 2 by position (see :func:`_refine_lin`). ``table``: None
+    for the plain 8-neighbour table, else ``cdx`` (see _equilibrium). ``pen``: soft mode's
+    attenuation per cell (log units), or None without it (compiled out the same way).
     """
     N = W * H
     K = cdx.shape[0]
@@ -925,7 +1018,7 @@ def solve(
         if n == 0:
             passes, updates, norder = _refine_lin(
                 L, kind, W, H, cdx, cdy, lw, consts, tol, max_updates, max_passes, updates,
-                flags, order, norder, lin, fifo,
+                flags, order, norder, lin, fifo, pos, hid, cellof, pm, pk, pf, nb,
             )  # fmt: skip
         # Back to the log domain. Every converted cell is one of the order's cells or a
         # neighbour of one.

@@ -81,6 +81,14 @@ class _Workspace:
         self.order = np.empty(n, np.int32)
         self.fifo = np.empty(n, np.int32)
         self.lin = np.empty(n, np.float64)  # the linear form's m (fifo holds its k)
+        # Phase 2 of the linear form by position (row 0: a sentinel), 45 B/cell. Left
+        # uninitialised: the OS maps their pages as a solve first touches them, so a warm
+        # start that places a few thousand cells mostly costs those.
+        self.cellof = np.empty(n + 1, np.int32)
+        self.pm = np.empty(n + 1, np.float64)
+        self.pk = np.empty(n + 1, np.int32)
+        self.pf = np.empty(n + 1, np.uint8)
+        self.nb = np.empty((n + 1, 8), np.int32)
 
 
 class Network:
@@ -361,7 +369,8 @@ class Network:
                 self._L.reshape(-1), self._kind.reshape(-1), self._pen_arg(), w, h,
                 c.dx, c.dy, c.log_w, c.mid_ptr, c.mid_dx, c.mid_dy, self._consts,
                 seeds, refine, self._params.tolerance, _DROP_TOL, chunk, cap - passes,
-                ws.flags, ws.pos, ws.hkey, ws.hid, ws.order, ws.fifo, ws.lin, self._table,
+                ws.flags, ws.pos, ws.hkey, ws.hid, ws.order, ws.fifo, ws.lin,
+                ws.cellof, ws.pm, ws.pk, ws.pf, ws.nb, self._table,
             )  # fmt: skip
             seeds = ws.hid[:n_frontier].astype(np.int64)
             refine = ws.fifo[:n_refine].astype(np.int64)

@@ -27,7 +27,8 @@ def _solve(net, L, seeds, pen, ws, *, max_updates=1 << 62, refine=None):
     return _kernels.solve(
         L, net._kind.reshape(-1), pen, w, h, c.dx, c.dy, c.log_w, c.mid_ptr, c.mid_dx,
         c.mid_dy, net._consts, seeds, refine, net.params.tolerance, _DROP_TOL,
-        max_updates, 1 << 30, ws.flags, ws.pos, ws.hkey, ws.hid, ws.order, ws.fifo, ws.lin, None,
+        max_updates, 1 << 30, ws.flags, ws.pos, ws.hkey, ws.hid, ws.order, ws.fifo, ws.lin,
+        ws.cellof, ws.pm, ws.pk, ws.pf, ws.nb, None,
     )  # fmt: skip
 
 
@@ -172,12 +173,6 @@ def test_replan_far_from_the_goal_converges_in_a_few_passes():
     assert np.allclose(a[f], b[f], rtol=1e-14, atol=0)
 
 
-@numba.njit
-def _ahead(i, M, K, kind, W, H, lw, consts, beta):
-    m, k, _, _ = _kernels._value_lin_ahead(i, M, K, kind, W, H, lw, False, consts, beta)
-    return m, k
-
-
 def test_prediction_leaves_a_falling_cell_to_plain_gauss_seidel():
     # A cell whose support was cut upstream can sit above all its neighbours for a pass.
     # Predicting them as following it would give 0 (no neighbour above), then the plain
@@ -185,10 +180,8 @@ def test_prediction_leaves_a_falling_cell_to_plain_gauss_seidel():
     net = Network(GridMap.from_rows(["...", "...", "..."]), (0, 0))
     lw = tuple(math.exp(v) for v in net._conn.log_w)
     beta = math.exp(net._consts[1])
-    kind = np.zeros(9, np.uint8)
-    M = np.full(9, 2.0**100)  # x = 2**(100 - 512) around the centre
-    K = np.full(9, -1, np.int32)
-    M[4] = 2.0**200  # the centre, far above its neighbours
-    m, k = _ahead(4, M, K, kind, 3, 3, lw, net._consts, beta)
-    plain = beta * sum(lw) * 2.0**100
-    assert k == -1 and m == pytest.approx(plain, rel=1e-12)
+    # x = 2**(100 - 512) around the centre, which is far above them at 2**(200 - 512)
+    u, kmax = _kernels._block_sum((2.0**100,) * 8, (-1,) * 8, lw)
+    s = sum(u)
+    assert kmax == -1 and s == pytest.approx(sum(lw) * 2.0**100, rel=1e-15)
+    assert _kernels._ahead(u, s, kmax, 2.0**200, -1, lw, beta) == s
