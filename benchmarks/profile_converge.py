@@ -27,7 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _maps import random_map  # noqa: E402
 
 from planner_core import GridMap, Network, Params, _kernels  # noqa: E402
-from planner_core.network import _DROP_TOL, _Workspace  # noqa: E402
+from planner_core.network import _DROP_TOL, _Positions, _Workspace  # noqa: E402
 
 
 def make_runner(net: Network):  # type: ignore[no-untyped-def]
@@ -39,6 +39,7 @@ def make_runner(net: Network):  # type: ignore[no-untyped-def]
     seeds = np.unique(np.concatenate(net._pending))
     no_refine = np.empty(0, np.int64)
     ws = _Workspace(h * w)
+    ps = _Positions(h * w)
 
     def run(max_passes: int) -> tuple[float, int, int, int]:
         L = L0.copy()
@@ -47,7 +48,7 @@ def make_runner(net: Network):  # type: ignore[no-untyped-def]
             L, kind, pen, w, h, c.dx, c.dy, c.log_w, c.mid_ptr, c.mid_dx, c.mid_dy,
             net._consts, seeds, no_refine, net.params.tolerance, _DROP_TOL, 1 << 62,
             max_passes, ws.flags, ws.pos, ws.hkey, ws.hid, ws.order, ws.fifo, ws.lin,
-            ws.cellof, ws.pm, ws.pk, ws.pf, ws.nb, net._table,
+            ps.cellof, ps.pm, ps.pk, ps.pf, ps.nb, net._table,
         )  # fmt: skip
         return time.perf_counter() - t0, int(p), int(u), int(n_refine)
 

@@ -549,9 +549,9 @@ def _ahead(u, s, kmax, m_old, k_old, lw, beta):
     below = 0.0
     for q in range(8):
         below += u[q] * (u[q] < lw[q] * xo)
-    share = beta * below / xo if xo > 0.0 else 1.0  # of x_old fed back from below
-    if share < 0.5:
-        ahead = (s - below) / (1.0 - share)
+    rest = xo - beta * below  # x_old less what the neighbours below feed back
+    if rest > 0.5 * xo:  # they feed back less than half of it
+        ahead = (s - below) * xo / rest
         # Only a rising cell is predicted: beta * ahead >= x_old exactly when
         # ahead >= s. A falling one (support cut off upstream) can have all its
         # neighbours below it for a while, and predicting those would take it to 0

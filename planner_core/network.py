@@ -81,14 +81,22 @@ class _Workspace:
         self.order = np.empty(n, np.int32)
         self.fifo = np.empty(n, np.int32)
         self.lin = np.empty(n, np.float64)  # the linear form's m (fifo holds its k)
-        # Phase 2 of the linear form by position (row 0: a sentinel), 45 B/cell. Left
-        # uninitialised: the OS maps their pages as a solve first touches them, so a warm
-        # start that places a few thousand cells mostly costs those.
+
+
+class _Positions:
+    """Scratch of the linear form's phase 2, by position (row 0: a sentinel), 49 B/cell.
+
+    Allocated for one converge call and dropped after it, unlike :class:`_Workspace`: a
+    session store keeps many networks alive. Left uninitialised, so the OS maps the pages
+    as the solve first touches them and a small warm start costs little of it.
+    """
+
+    def __init__(self, n: int) -> None:
         self.cellof = np.empty(n + 1, np.int32)
         self.pm = np.empty(n + 1, np.float64)
         self.pk = np.empty(n + 1, np.int32)
         self.pf = np.empty(n + 1, np.uint8)
-        self.nb = np.empty((n + 1, 8), np.int32)
+        self.nb = np.empty((n + 1, 8), np.uint32)
 
 
 class Network:
@@ -355,6 +363,7 @@ class Network:
         c = self._conn
         h, w = self._grid.shape
         rate = _START_RATE
+        ps = _Positions(self._grid.n_cells)  # untouched pages cost nothing
         while seeds.size or refine.size:
             # A restart loses the pass order, so with a budget each call is sized to fill
             # what is left of it at the update rate measured so far.
@@ -370,7 +379,7 @@ class Network:
                 c.dx, c.dy, c.log_w, c.mid_ptr, c.mid_dx, c.mid_dy, self._consts,
                 seeds, refine, self._params.tolerance, _DROP_TOL, chunk, cap - passes,
                 ws.flags, ws.pos, ws.hkey, ws.hid, ws.order, ws.fifo, ws.lin,
-                ws.cellof, ws.pm, ws.pk, ws.pf, ws.nb, self._table,
+                ps.cellof, ps.pm, ps.pk, ps.pf, ps.nb, self._table,
             )  # fmt: skip
             seeds = ws.hid[:n_frontier].astype(np.int64)
             refine = ws.fifo[:n_refine].astype(np.int64)

@@ -17,18 +17,19 @@ from hypothesis import strategies as st
 from oracle import random_map
 
 from planner_core import GridMap, Network, Params, _kernels
-from planner_core.network import _DROP_TOL, _Workspace
+from planner_core.network import _DROP_TOL, _Positions, _Workspace
 
 
 def _solve(net, L, seeds, pen, ws, *, max_updates=1 << 62, refine=None):
     h, w = net.grid.shape
     c = net._conn
     refine = np.empty(0, np.int64) if refine is None else refine
+    ps = _Positions(net.grid.n_cells)
     return _kernels.solve(
         L, net._kind.reshape(-1), pen, w, h, c.dx, c.dy, c.log_w, c.mid_ptr, c.mid_dx,
         c.mid_dy, net._consts, seeds, refine, net.params.tolerance, _DROP_TOL,
         max_updates, 1 << 30, ws.flags, ws.pos, ws.hkey, ws.hid, ws.order, ws.fifo, ws.lin,
-        ws.cellof, ws.pm, ws.pk, ws.pf, ws.nb, None,
+        ps.cellof, ps.pm, ps.pk, ps.pf, ps.nb, None,
     )  # fmt: skip
 
 
