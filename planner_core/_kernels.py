@@ -12,8 +12,8 @@ at a time, and only where something can still change:
   heap), which is exact except for feedback from lower-activity neighbours. Phase 2 repeats
   Gauss-Seidel passes over the cells whose neighbours still change, until every change is
   within ``tol``: in the log domain (:func:`_phase1_log`, :func:`_refine_log`), or for the
-  plain discrete model in a linear form that needs no exp (:func:`_phase1_lin`,
-  :func:`_refine_lin`). The fixed point of eq. (1) is unique (the update is a
+  plain discrete model in a linear form that needs no exp, held in pass order
+  (:func:`_solve_lin`). The fixed point of eq. (1) is unique (the update is a
   contraction), so this is the same fixed point the reference iteration reaches.
 
 Connections are a table of offsets (see :class:`planner_core.landscape.Connections`).
@@ -418,7 +418,8 @@ def _moves(gain, lj, pj, k, clw):
 # factor 1/(beta w) ~ 4e4 of each other, so their k differ by at most 1, and a term two or
 # more blocks below the largest is below 2**-500 of it. Measured on the 1024² converge:
 # refinement 0.80-1.02 s in the log domain, 0.52-0.53 s here (same updates); the ordered
-# pass 356 ms in the log domain, 318 ms here. The workspace's ``lin`` holds m, ``fifo`` k.
+# pass 356 ms in the log domain, 318 ms here (both before the cells were held by position,
+# below).
 
 _LIN_LOG = 512.0 * math.log(2.0)
 _LIN_UP = 2.0**512
@@ -426,8 +427,6 @@ _LIN_DOWN = 2.0**-512
 ZERO_K = -(2**30)  # k of x = 0 (m = 0)
 # 2**(512 d) for d = clip(k_i - k_j, -2, 2): the factor from block k_j to block k_i
 _LIN_F = np.array([0.0, _LIN_DOWN, 1.0, _LIN_UP, np.inf])
-LINEAR = np.uint8(16)  # held in the linear form in this phase 2
-MOVED = np.uint8(32)  # changed in this phase 2: its log-activity is written back
 
 
 @nb.njit(cache=True, inline="always")
@@ -464,14 +463,6 @@ def _moves_lin(a, ka, mj, kj):
 
 
 @nb.njit(cache=True, inline="always")
-def _mark_lin(flags, M, K, j, ok, a, ka):
-    """Mark neighbour j if it is connected and :func:`_moves_lin`."""
-    mv = ok & _moves_lin(a, ka, M[j], K[j])
-    flags[j] |= ACTIVE * np.uint8(mv)
-    return mv
-
-
-@nb.njit(cache=True, inline="always")
 def _block_sum(m, k, lw):
     """Lateral inputs w_q x_q of 8 neighbours given as (m, k) tuples, in the block ``kmax``
     of the largest (0 where k is ZERO_K): ``(u, kmax)``."""
@@ -490,22 +481,6 @@ def _block_sum(m, k, lw):
 
 
 @nb.njit(cache=True, inline="always")
-def _inputs_lin(i, M, K, kind, W, H, lw, cc):
-    """Cell i's lateral inputs (:func:`_block_sum`) with its connections (_links8):
-    ``(u, kmax, j, ok)``."""
-    j, ok = _links8(i, kind, W, H, cc)
-    m = (M[j[0]], M[j[1]], M[j[2]], M[j[3]], M[j[4]], M[j[5]], M[j[6]], M[j[7]])
-    k = (
-        K[j[0]] if ok[0] else ZERO_K, K[j[1]] if ok[1] else ZERO_K,
-        K[j[2]] if ok[2] else ZERO_K, K[j[3]] if ok[3] else ZERO_K,
-        K[j[4]] if ok[4] else ZERO_K, K[j[5]] if ok[5] else ZERO_K,
-        K[j[6]] if ok[6] else ZERO_K, K[j[7]] if ok[7] else ZERO_K,
-    )  # fmt: skip
-    u, kmax = _block_sum(m, k, lw)
-    return u, kmax, j, ok
-
-
-@nb.njit(cache=True, inline="always")
 def _output_lin(i, kd, s, kmax, consts, beta):
     """(m, k) of a cell of kind ``kd`` whose lateral input is ``s`` in block ``kmax``."""
     if kd == GOAL or kmax == ZERO_K:
@@ -519,15 +494,6 @@ def _output_lin(i, kd, s, kmax, consts, beta):
     if m_new < 1.0:
         return m_new * _LIN_UP, kmax - 1
     return m_new, kmax
-
-
-@nb.njit(cache=True, inline="always")
-def _value_lin(i, M, K, kind, W, H, lw, cc, consts, beta):
-    """Cell i's value given its neighbours, as (m, k), with its connections (_links8)."""
-    u, kmax, j, ok = _inputs_lin(i, M, K, kind, W, H, lw, cc)
-    s = u[0] + u[1] + u[2] + u[3] + u[4] + u[5] + u[6] + u[7]
-    m_new, k_new = _output_lin(i, kind[i], s, kmax, consts, beta)
-    return m_new, k_new, j, ok
 
 
 @nb.njit(cache=True, inline="always")
@@ -608,72 +574,82 @@ def _change_lin(m_old, k_old, m_new, k_new, beta, tol, inv_tol):
     return True, beta * abs(l_new - l_old) * m_old * inv_tol, k_old
 
 
-# -- phase 2 in pass order ---------------------------------------------------------------
+# -- the linear form by position -----------------------------------------------------------
 #
-# A refinement pass visits cells in order of decreasing activity, which scatters its reads
-# of M, K, kind and flags over the whole map: measured ~123 ns per update on the 1024²
-# converge, against ~16 ns for the same reads laid out in pass order. So phase 2 copies the
-# cells it reads into arrays indexed by *position*: the order's cells first, in pass order,
-# then the neighbours they read. Row p of ``nb`` holds the positions of cell p's connected
-# neighbours, and 0 (a sentinel position with x = 0) where there is no connection. Cells
-# next to each other lie within one wavefront of each other in the order, so the values a
-# pass reads stay in cache. Positions use the workspace's ``pos`` (the heap is empty in
-# phase 2) for cell -> position and ``hid`` for the pass sequence.
+# Both passes visit cells in order of decreasing activity, which scatters reads of cell-indexed
+# arrays over the whole map: measured ~123 ns per refinement update on the 1024² converge,
+# against ~16 ns for the same reads laid out in pass order. So the linear form gives each cell
+# it converts a *position*, in the order cells are first read (one ring ahead of the ordered
+# pass), and keeps everything per position: m and k (``pm``, ``pk``), flags (``pf``), and in
+# row p of ``nb`` the positions of the cell's connected neighbours (``N``, a sentinel with
+# x = 0, where there is no connection). Cells next to each other lie within one wavefront of
+# each other in that order, so what a pass reads stays in cache; the heap holds positions too.
+# ``rank`` maps cell -> position (-1: none) and ``cellof`` back.
 
-P_ACTIVE = np.uint8(1)  # ACTIVE, by position
-P_MOVED = np.uint8(2)  # MOVED, by position
-P_ORDER = np.uint8(4)  # in the pass sequence
+P_ACTIVE = np.uint8(1)  # to recompute in the next refinement pass
+P_MOVED = np.uint8(2)  # changed: its log-activity is written back
+P_ORDER = np.uint8(4)  # listed in the pass order
 P_GOAL = np.uint8(8)
 P_OBSTACLE = np.uint8(16)
+P_DONE = np.uint8(32)  # popped with support in the ordered pass
+P_LINKED = np.uint8(64)  # its row of nb is filled
 
 
 @nb.njit(cache=True, inline="always")
-def _place(c, npos, rank, cellof, pm, pk, pf, M, K, kind, flags):
-    """Cell c's position, giving it the next free one (``npos``) if it has none:
-    ``(p, npos)``. The cell must be in the linear form already."""
+def _place(c, npos, rank, cellof, pm, pk, pf, L, kind):
+    """Cell c's position, converting it into the next free one (``npos``) if it has none:
+    ``(p, npos)``."""
     p = rank[c]
     if p >= 0:
         return p, npos
     rank[c] = npos
     cellof[npos] = c
-    pm[npos] = M[c]
-    pk[npos] = K[c]
+    pm[npos], pk[npos] = _to_lin(L[c])
     kd = kind[c]
-    pf[npos] = (
-        (P_ACTIVE if flags[c] & ACTIVE else 0)
-        | (P_GOAL if kd == GOAL else 0)
-        | (P_OBSTACLE if kd == OBSTACLE else 0)
-    )
+    pf[npos] = (P_GOAL if kd == GOAL else 0) | (P_OBSTACLE if kd == OBSTACLE else 0)
     return npos, npos + 1
 
 
 @nb.njit(cache=True, inline="always")
-def _link(p, npos, rank, cellof, pm, pk, pf, nb, M, K, kind, flags, W, H, cc):
-    """Fill row p of ``nb`` with the positions of its cell's connected neighbours, placing
-    those that have none. Returns ``npos``."""
+def _link(p, npos, rank, cellof, pm, pk, pf, nb, L, kind, W, H, cc):
+    """Fill row p of ``nb`` (once), placing the neighbours that have no position yet.
+    Returns ``npos``."""
+    if pf[p] & P_LINKED:
+        return npos
+    pf[p] |= P_LINKED
     j, ok = _links8(cellof[p], kind, W, H, cc)
+    sentinel = cellof.shape[0] - 1
     for q in range(8):
-        r = 0
+        r = sentinel
         if ok[q]:
-            r, npos = _place(j[q], npos, rank, cellof, pm, pk, pf, M, K, kind, flags)
+            r, npos = _place(j[q], npos, rank, cellof, pm, pk, pf, L, kind)
         nb[p, q] = r
     return npos
 
 
 @nb.njit(cache=True, inline="always")
-def _relax_pos(p, pm, pk, pf, nb, cellof, lw, consts, beta, tol, inv_tol):
-    """Recompute position p from its neighbours and mark those its change can move.
-
-    Returns 0 (within ``tol``), 1 (changed) or 2 (changed, and marked a cell that is not
-    yet in the pass sequence).
-    """
-    f = pf[p]
-    if f & P_OBSTACLE:
-        return 0
+def _inputs_pos(p, pm, pk, nb, lw):
+    """Position p's neighbours and lateral inputs (:func:`_block_sum`):
+    ``(r, m, k, u, kmax)``."""
     r = (nb[p, 0], nb[p, 1], nb[p, 2], nb[p, 3], nb[p, 4], nb[p, 5], nb[p, 6], nb[p, 7])
     m = (pm[r[0]], pm[r[1]], pm[r[2]], pm[r[3]], pm[r[4]], pm[r[5]], pm[r[6]], pm[r[7]])
     k = (pk[r[0]], pk[r[1]], pk[r[2]], pk[r[3]], pk[r[4]], pk[r[5]], pk[r[6]], pk[r[7]])
     u, kmax = _block_sum(m, k, lw)
+    return r, m, k, u, kmax
+
+
+@nb.njit(cache=True, inline="always")
+def _relax_pos(p, pm, pk, pf, nb, cellof, lw, consts, beta, tol, inv_tol):
+    """Recompute position p in a refinement pass and mark the neighbours its change can
+    move.
+
+    Returns 0 (within ``tol``), 1 (changed) or 2 (changed, and marked a cell that is not
+    yet in the pass order).
+    """
+    f = pf[p]
+    if f & P_OBSTACLE:
+        return 0
+    r, m, k, u, kmax = _inputs_pos(p, pm, pk, nb, lw)
     s = u[0] + u[1] + u[2] + u[3] + u[4] + u[5] + u[6] + u[7]
     kd = GOAL if f & P_GOAL else 0
     m_old = pm[p]
@@ -687,10 +663,11 @@ def _relax_pos(p, pm, pk, pf, nb, cellof, lw, consts, beta, tol, inv_tol):
     pm[p] = m_new
     pk[p] = k_new
     pf[p] = f | P_MOVED
+    sentinel = cellof.shape[0] - 1
     out = 1
     for q in range(8):
         rq = r[q]
-        if rq != 0 and _moves_lin(a * lw[q], ka, m[q], k[q]):
+        if rq != sentinel and _moves_lin(a * lw[q], ka, m[q], k[q]):
             g = pf[rq]
             pf[rq] = g | P_ACTIVE
             if g & P_ORDER == 0:
@@ -698,101 +675,72 @@ def _relax_pos(p, pm, pk, pf, nb, cellof, lw, consts, beta, tol, inv_tol):
     return out
 
 
-@nb.njit(cache=True, inline="always")
-def _enter_lin(L, M, K, flags, W, H, cdx, cdy, c):
-    """Convert cell c and its neighbours (the cells its update reads) to the linear form."""
-    x = c % W
-    y = c // W
-    for kk in range(-1, 8):
-        j = c if kk < 0 else _offset(x, y, kk, W, H, cdx, cdy)
-        if j >= 0 and flags[j] & LINEAR == 0:
-            flags[j] |= LINEAR
-            M[j], K[j] = _to_lin(L[j])
-
-
-@nb.njit(cache=True, inline="always")
-def _leave_lin(L, M, K, flags, W, H, cdx, cdy, c):
-    """Undo :func:`_enter_lin` for cell c and its neighbours, writing back changed values."""
-    x = c % W
-    y = c // W
-    for kk in range(-1, 8):
-        j = c if kk < 0 else _offset(x, y, kk, W, H, cdx, cdy)
-        if j >= 0 and flags[j] & LINEAR:
-            if flags[j] & MOVED:
-                L[j] = _to_log(M[j], K[j])
-            flags[j] &= ~(LINEAR | MOVED)
-
-
 @nb.njit(cache=True, nogil=True, _nrt=False)  # type: ignore[call-overload]
 def _phase1_lin(
-    L, kind, W, H, cdx, cdy, clw, lw, consts, tol, max_updates, updates, flags, order, norder,
-    hkey, hid, pos, n, M, K,
+    L, kind, W, H, clw, lw, consts, tol, max_updates, updates, order, norder,
+    hkey, hid, pos, n, npos, rank, cellof, pm, pk, pf, nb,
 ):  # fmt: skip
     """Phase 1 of :func:`solve` in the linear form (discrete model, 8 neighbours, no soft
-    margin). Returns ``(updates, norder, n)``, ``n`` the cells left in the heap."""
+    margin), on positions: the heap and ``order`` hold positions. Returns
+    ``(updates, norder, n, npos)``, ``n`` the positions left in the heap."""
     cc = consts[8] > 0.0
     beta = math.exp(consts[1])
     inv_tol = 1.0 / tol
+    sentinel = cellof.shape[0] - 1
     while n > 0 and updates < max_updates:
-        i, n = _pop(hkey, hid, pos, n)
-        # Listed even without support (unlike the log-domain pass), so that the clean-up
-        # over the order's cells and their neighbours finds every converted cell.
-        if flags[i] & INORDER == 0:
-            flags[i] |= INORDER
-            order[norder] = i
+        p, n = _pop(hkey, hid, pos, n)
+        f = pf[p]
+        if f & P_ORDER == 0:
+            f |= P_ORDER
+            order[norder] = p
             norder += 1
-        _enter_lin(L, M, K, flags, W, H, cdx, cdy, i)
-        m_new, k_new, j, ok = _value_lin(i, M, K, kind, W, H, lw, cc, consts, beta)
+        pf[p] = f
+        npos = _link(p, npos, rank, cellof, pm, pk, pf, nb, L, kind, W, H, cc)
+        r, m, k, u, kmax = _inputs_pos(p, pm, pk, nb, lw)
+        s = u[0] + u[1] + u[2] + u[3] + u[4] + u[5] + u[6] + u[7]
+        kd = GOAL if f & P_GOAL else 0
+        m_new, k_new = _output_lin(cellof[p], kd, s, kmax, consts, beta)
         updates += 1
         if m_new == 0.0:
             continue  # no support yet; a neighbour will push it again
-        flags[i] |= DONE
-        moved, a, ka = _change_lin(M[i], K[i], m_new, k_new, beta, tol, inv_tol)
+        pf[p] |= P_DONE
+        moved, a, ka = _change_lin(pm[p], pk[p], m_new, k_new, beta, tol, inv_tol)
         if not moved:
             continue
-        M[i] = m_new
-        K[i] = k_new
-        flags[i] |= MOVED
+        pm[p] = m_new
+        pk[p] = k_new
+        pf[p] |= P_MOVED
         v = _to_log(m_new, k_new)
         for q in range(8):
-            jq = j[q]
-            if not ok[q]:
+            rq = r[q]
+            if rq == sentinel:
                 continue
-            if flags[jq] & DONE:
-                _mark_lin(flags, M, K, jq, True, a * lw[q], ka)
+            if pf[rq] & P_DONE:
+                if _moves_lin(a * lw[q], ka, m[q], k[q]):
+                    pf[rq] |= P_ACTIVE
             else:
-                n = _push(hkey, hid, pos, n, v + clw[q], jq)
-    return updates, norder, n
+                n = _push(hkey, hid, pos, n, v + clw[q], rq)
+    return updates, norder, n, npos
 
 
 @nb.njit(cache=True, nogil=True, _nrt=False)  # type: ignore[call-overload]
 def _refine_lin(
-    L, kind, W, H, cdx, cdy, lw, consts, tol, max_updates, max_passes, updates,
-    flags, order, norder, M, K, rank, seq, cellof, pm, pk, pf, nb,
+    L, kind, W, H, lw, consts, tol, max_updates, max_passes, updates, order, norder, npos,
+    rank, cellof, pm, pk, pf, nb,
 ):  # fmt: skip
-    """Phase 2 of :func:`solve` in the linear form (discrete model, 8 neighbours, no soft
-    margin), after :func:`_phase1_lin`, which has converted every cell of the order and
-    its neighbours. Runs on positions (see above) and writes values and ACTIVE flags back
-    to the cells at the end. Returns ``(passes, updates, norder)``."""
+    """Phase 2 of :func:`solve` in the linear form, on positions, after
+    :func:`_phase1_lin`. Returns ``(passes, updates, norder, npos)``."""
     cc = consts[8] > 0.0
     beta = math.exp(consts[1])
     inv_tol = 1.0 / tol
-    pm[0] = 0.0  # the sentinel: no connection
-    pk[0] = ZERO_K
-    pf[0] = 0
-    npos = 1
-    for t in range(norder):
-        seq[t], npos = _place(order[t], npos, rank, cellof, pm, pk, pf, M, K, kind, flags)
-        pf[seq[t]] |= P_ORDER
-    for t in range(norder):
-        npos = _link(seq[t], npos, rank, cellof, pm, pk, pf, nb, M, K, kind, flags, W, H, cc)
+    sentinel = cellof.shape[0] - 1
     passes = 1
     pending = True
     while pending and updates < max_updates and passes < max_passes:
         pending = False
         t = 0
         while t < norder and updates < max_updates:
-            p = seq[t]
+            p = order[t]
             t += 1
             if pf[p] & P_ACTIVE == 0:
                 continue
@@ -805,28 +753,75 @@ def _refine_lin(
             if r == 2:  # neighbours that must join the pass, at its end
                 for q in range(8):
                     rq = nb[p, q]
-                    if rq != 0 and pf[rq] & (P_ACTIVE | P_ORDER) == P_ACTIVE:
+                    if rq != sentinel and pf[rq] & (P_ACTIVE | P_ORDER) == P_ACTIVE:
                         pf[rq] |= P_ORDER
-                        c = cellof[rq]
-                        flags[c] |= INORDER
-                        order[norder] = c
-                        seq[norder] = rq
+                        order[norder] = rq
                         norder += 1
-                        _enter_lin(L, M, K, flags, W, H, cdx, cdy, c)
-                        npos = _link(
-                            rq, npos, rank, cellof, pm, pk, pf, nb, M, K, kind, flags, W, H, cc
-                        )
+                        npos = _link(rq, npos, rank, cellof, pm, pk, pf, nb, L, kind, W, H, cc)
         passes += 1
-    for p in range(1, npos):
+    return passes, updates, norder, npos
+
+
+@nb.njit(cache=True, nogil=True, _nrt=False)  # type: ignore[call-overload]
+def _solve_lin(
+    L, kind, W, H, clw, consts, tol, max_updates, max_passes, updates, flags, order, norder,
+    hkey, hid, pos, n, fifo, rank, cellof, pm, pk, pf, nb,
+):  # fmt: skip
+    """Phases 1 and 2 of :func:`solve` in the linear form, from phase 0's heap (of cells)
+    and the refine list in ``order[:norder]``; hands back what is left as :func:`solve`
+    does and cleans up. Returns ``(passes, updates, n, m)``."""
+    lw = (
+        math.exp(clw[0]), math.exp(clw[1]), math.exp(clw[2]), math.exp(clw[3]),
+        math.exp(clw[4]), math.exp(clw[5]), math.exp(clw[6]), math.exp(clw[7]),
+    )  # fmt: skip
+    cc = consts[8] > 0.0
+    sentinel = cellof.shape[0] - 1
+    pm[sentinel] = 0.0
+    pk[sentinel] = ZERO_K
+    pf[sentinel] = 0
+    npos = 0
+    for t in range(norder):  # the refine list: placed, not pushed
+        c = order[t]
+        flags[c] = 0
+        p, npos = _place(c, npos, rank, cellof, pm, pk, pf, L, kind)
+        pf[p] |= P_DONE | P_ORDER | P_ACTIVE
+        order[t] = p
+    for t in range(norder):
+        npos = _link(order[t], npos, rank, cellof, pm, pk, pf, nb, L, kind, W, H, cc)
+    for t in range(n):  # the heap, from cells to positions
+        pos[hid[t]] = -1
+    for t in range(n):
+        p, npos = _place(hid[t], npos, rank, cellof, pm, pk, pf, L, kind)
+        hid[t] = p
+        pos[p] = t
+    updates, norder, n, npos = _phase1_lin(
+        L, kind, W, H, clw, lw, consts, tol, max_updates, updates, order, norder,
+        hkey, hid, pos, n, npos, rank, cellof, pm, pk, pf, nb,
+    )  # fmt: skip
+    passes = 1
+    if n == 0:
+        passes, updates, norder, npos = _refine_lin(
+            L, kind, W, H, lw, consts, tol, max_updates, max_passes, updates, order, norder,
+            npos, rank, cellof, pm, pk, pf, nb,
+        )  # fmt: skip
+    # Hand back what is left to do, back in cells, and clean the workspace. Placed cells
+    # that are not ACTIVE agree with their neighbours: only the ACTIVE ones need refining.
+    for t in range(n):
+        p = hid[t]
+        pos[p] = -1
+        hid[t] = cellof[p]
+    m = 0
+    for t in range(norder):
+        p = order[t]
+        if pf[p] & P_ACTIVE:
+            fifo[m] = cellof[p]
+            m += 1
+    for p in range(npos):
         c = cellof[p]
-        f = pf[p]
-        if f & P_MOVED:
-            M[c] = pm[p]
-            K[c] = pk[p]
-            flags[c] |= MOVED
-        flags[c] = (flags[c] & ~ACTIVE) | (ACTIVE if f & P_ACTIVE else 0)
+        if pf[p] & P_MOVED:
+            L[c] = _to_log(pm[p], pk[p])
         rank[c] = -1
-    return passes, updates, norder
+    return passes, updates, n, m
 
 
 @nb.njit(cache=True, nogil=True, _nrt=False)  # type: ignore[call-overload]
@@ -928,7 +923,7 @@ def _phase1_log(
 def solve(
     L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts,
     seeds, refine, tol, drop_tol, max_updates, max_passes,
-    flags, pos, hkey, hid, order, fifo, lin, cellof, pm, pk, pf, nb, table,
+    flags, pos, hkey, hid, order, fifo, rank, cellof, pm, pk, pf, nb, table,
 ):  # fmt: skip
     """Bring the landscape to its fixed point after the inputs of ``seeds`` changed.
 
@@ -940,11 +935,11 @@ def solve(
     ``hid[:n_frontier]`` holds the cells still waiting in the ordered pass (pass them as
     ``seeds``) and ``fifo[:n_refine]`` the placed cells still changing, in pass order (pass
     them as ``refine``); copy both before the next call. The workspace arrays (``flags``
-    zero, ``pos`` -1) are left as they were found; ``lin`` (float64) and ``fifo`` hold the
-    linear form's m and k during the run, and ``cellof``, ``pm``, ``pk``, ``pf`` and ``nb``
-    (N + 1 rows each) its phase 2 by position (see :func:`_refine_lin`). ``table``: None
-    for the plain 8-neighbour table, else ``cdx`` (see _equilibrium). ``pen``: soft mode's
-    attenuation per cell (log units), or None without it (compiled out the same way).
+    zero, ``pos`` and ``rank`` -1) are left as they were found; ``cellof``, ``pm``, ``pk``,
+    ``pf`` and ``nb`` (N + 1 rows each) hold the linear form by position during the run
+    (see :func:`_solve_lin`). ``table``: None for the plain 8-neighbour table, else
+    ``cdx`` (see _equilibrium). ``pen``: soft mode's attenuation per cell (log units), or
+    None without it (compiled out the same way).
     """
     N = W * H
     K = cdx.shape[0]
@@ -1003,37 +998,21 @@ def solve(
                     n = _push(hkey, hid, pos, n, L[i] + clw[kk], j)
     # Phase 1: one Gauss-Seidel pass in order of decreasing activity.
     # Phase 2: Gauss-Seidel passes in that order over the cells still changing.
-    passes = 1
     if consts[0] == 0.0 and table is None and pen is None:
-        lw = (
-            math.exp(clw[0]), math.exp(clw[1]), math.exp(clw[2]), math.exp(clw[3]),
-            math.exp(clw[4]), math.exp(clw[5]), math.exp(clw[6]), math.exp(clw[7]),
+        return _solve_lin(
+            L, kind, W, H, clw, consts, tol, max_updates, max_passes, updates, flags, order,
+            norder, hkey, hid, pos, n, fifo, rank, cellof, pm, pk, pf, nb,
         )  # fmt: skip
-        for t in range(norder):  # the refine list: its cells are marked, not pushed
-            _enter_lin(L, lin, fifo, flags, W, H, cdx, cdy, order[t])
-        updates, norder, n = _phase1_lin(
-            L, kind, W, H, cdx, cdy, clw, lw, consts, tol, max_updates, updates, flags,
-            order, norder, hkey, hid, pos, n, lin, fifo,
-        )  # fmt: skip
-        if n == 0:
-            passes, updates, norder = _refine_lin(
-                L, kind, W, H, cdx, cdy, lw, consts, tol, max_updates, max_passes, updates,
-                flags, order, norder, lin, fifo, pos, hid, cellof, pm, pk, pf, nb,
-            )  # fmt: skip
-        # Back to the log domain. Every converted cell is one of the order's cells or a
-        # neighbour of one.
-        for t in range(norder):
-            _leave_lin(L, lin, fifo, flags, W, H, cdx, cdy, order[t])
-    else:
-        n, updates, norder = _phase1_log(
+    passes = 1
+    n, updates, norder = _phase1_log(
+        L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts, tol, max_updates,
+        updates, flags, order, norder, hkey, hid, pos, n, table,
+    )  # fmt: skip
+    if n == 0:
+        passes, updates, norder = _refine_log(
             L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts, tol, max_updates,
-            updates, flags, order, norder, hkey, hid, pos, n, table,
+            max_passes, updates, flags, order, norder, table,
         )  # fmt: skip
-        if n == 0:
-            passes, updates, norder = _refine_log(
-                L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts, tol, max_updates,
-                max_passes, updates, flags, order, norder, table,
-            )  # fmt: skip
     # Hand back what is left to do, and clean the workspace. Placed cells that are not
     # ACTIVE agree with their neighbours: only the ACTIVE ones need refining later.
     for t in range(n):

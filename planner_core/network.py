@@ -80,11 +80,11 @@ class _Workspace:
         self.hid = np.empty(n, np.int32)
         self.order = np.empty(n, np.int32)
         self.fifo = np.empty(n, np.int32)
-        self.lin = np.empty(n, np.float64)  # the linear form's m (fifo holds its k)
+        self.rank = np.full(n, -1, np.int32)  # cell -> position in the linear form
 
 
 class _Positions:
-    """Scratch of the linear form's phase 2, by position (row 0: a sentinel), 49 B/cell.
+    """Scratch of the linear form, by position (the last row: a sentinel), 49 B/cell.
 
     Allocated for one converge call and dropped after it, unlike :class:`_Workspace`: a
     session store keeps many networks alive. Left uninitialised, so the OS maps the pages
@@ -378,7 +378,7 @@ class Network:
                 self._L.reshape(-1), self._kind.reshape(-1), self._pen_arg(), w, h,
                 c.dx, c.dy, c.log_w, c.mid_ptr, c.mid_dx, c.mid_dy, self._consts,
                 seeds, refine, self._params.tolerance, _DROP_TOL, chunk, cap - passes,
-                ws.flags, ws.pos, ws.hkey, ws.hid, ws.order, ws.fifo, ws.lin,
+                ws.flags, ws.pos, ws.hkey, ws.hid, ws.order, ws.fifo, ws.rank,
                 ps.cellof, ps.pm, ps.pk, ps.pf, ps.nb, self._table,
             )  # fmt: skip
             seeds = ws.hid[:n_frontier].astype(np.int64)
