@@ -116,8 +116,7 @@ def workspace_bytes(net: Network) -> int:
     ws = net._ws
     if ws is None:
         return 0
-    names = ("flags", "pos", "hkey", "hid", "order", "fifo", "lin")
-    return sum(int(getattr(ws, k).nbytes) for k in names)
+    return sum(int(a.nbytes) for a in vars(ws).values() if isinstance(a, np.ndarray))
 
 
 def converge_peaks(grid: GridMap, goal: Cell, start: Cell) -> tuple[float, float]:
