@@ -148,6 +148,7 @@ class Network:
             )
         self._obstacles = ObstacleSet(w, h)
         self._real = np.array(grid.blocked, dtype=bool)
+        self._has_static = bool(grid.blocked.any())
         self._L = np.full((h, w), -np.inf)
         self._visited = np.zeros((h, w), dtype=bool)
         self._heading: Cell | None = None
@@ -764,19 +765,21 @@ class Network:
         moving = [c for o in self._obstacles.values() for c in o.cells]
         static = self._grid.blocked
         h, w = static.shape
-        out = np.full(xs.shape[0], np.inf)
-        if static.any():
-            # A local search around each path cell; the whole-map transform only for cells
-            # with no obstacle nearby (open maps), computed once.
-            out = _kernels.nearest_blocked(static.reshape(-1), w, h, ys * w + xs, _CLEARANCE_SEARCH)
-            far = out < 0
-            if far.any():
+        # A local search around each path cell over the real obstacles, static and moving;
+        # only cells with none nearby (open maps) need the static map's distance transform
+        # (computed once) and a search over the moving cells.
+        out = _kernels.nearest_blocked(self._real.reshape(-1), w, h, ys * w + xs, _CLEARANCE_SEARCH)
+        far = out < 0
+        if far.any():
+            rest = np.full(int(far.sum()), np.inf)
+            if self._has_static:
                 if self._static_clearance is None:
                     self._static_clearance = ndimage.distance_transform_edt(~static)
-                out[far] = self._static_clearance[ys[far], xs[far]]
-        if moving:
-            dist, _ = cKDTree(np.array(moving)).query(np.column_stack([xs, ys]))
-            out = np.minimum(out, dist)
+                rest = self._static_clearance[ys[far], xs[far]]
+            if moving:
+                dist, _ = cKDTree(np.array(moving)).query(np.column_stack([xs[far], ys[far]]))
+                rest = np.minimum(rest, dist)
+            out[far] = rest
         if not np.isfinite(out).any():
             return None
         return np.asarray(out, dtype=np.float64)

@@ -46,3 +46,24 @@ def test_plan_path_clearance_near_and_beyond_the_local_search(far):
     edt = ndimage.distance_transform_edt(~blocked)[ys, xs]
     assert res.min_clearance == pytest.approx(edt.min())
     assert res.mean_clearance == pytest.approx(edt.mean())
+
+
+@pytest.mark.parametrize("static_far", [False, True], ids=["static-near", "static-far"])
+@pytest.mark.parametrize("moving_far", [False, True], ids=["moving-near", "moving-far"])
+def test_plan_path_clearance_counts_moving_obstacles(static_far, moving_far):
+    """Clearance is to the nearest real obstacle, static or moving, near or far."""
+    n = 80
+    blocked = np.zeros((n, n), dtype=bool)
+    blocked[40 if static_far else 8, 79 if static_far else 12] = True
+    net = Network(GridMap.from_array(blocked), (70, 5), (5, 5))
+    car = [(60, 60), (61, 60)] if moving_far else [(30, 3), (31, 3)]
+    net.upsert_obstacle("car", car)
+    res = net.plan_path()
+    real = blocked.copy()
+    for x, y in car:
+        real[y, x] = True
+    xs = np.array([c[0] for c in res.path])
+    ys = np.array([c[1] for c in res.path])
+    edt = ndimage.distance_transform_edt(~real)[ys, xs]
+    assert res.min_clearance == pytest.approx(edt.min())
+    assert res.mean_clearance == pytest.approx(edt.mean())
