@@ -677,6 +677,35 @@ def _relax_pos(p, pm, pk, pf, nb, cellof, lw, consts, beta, tol, inv_tol):
     return out
 
 
+@nb.njit(cache=True, inline="always")
+def _add_lin(r, g, mr, kr, bw, m_old, k_old, m_new, k_new, pm, pk):
+    """Add a neighbour's rise from (m_old, k_old) to (m_new, k_new), times ``bw`` (beta w),
+    to the value (mr, kr) of popped position r, as the linear update would. Returns
+    P_MOVED if it did, else 0 (a falling neighbour, the target, a saturated cell or one
+    blocks away: left to the refinement)."""
+    if g & P_GOAL or kr == 0 or mr == 0.0:
+        return np.uint8(0)
+    d_new = k_new - kr
+    d_old = k_old - kr
+    if d_new < -1 or d_new > 1 or (m_old != 0.0 and (d_old < -1 or d_old > 1)):
+        return np.uint8(0)
+    x_new = m_new * _LIN_F[d_new + 2]
+    x_old = m_old * _LIN_F[d_old + 2] if m_old != 0.0 else 0.0
+    if not x_new > x_old:
+        return np.uint8(0)
+    m = mr + bw * (x_new - x_old)
+    if m >= _LIN_UP:
+        if kr == -1:
+            pm[r] = 1.0  # g saturates (eq. (4))
+            pk[r] = 0
+            return P_MOVED
+        pm[r] = m * _LIN_DOWN
+        pk[r] = kr + 1
+        return P_MOVED
+    pm[r] = m
+    return P_MOVED
+
+
 @nb.njit(cache=True, nogil=True, _nrt=False)  # type: ignore[call-overload]
 def _phase1_lin(
     L, kind, W, H, clw, lw, consts, tol, max_updates, updates, order, norder,
@@ -684,7 +713,15 @@ def _phase1_lin(
 ):  # fmt: skip
     """Phase 1 of :func:`solve` in the linear form (discrete model, 8 neighbours, no soft
     margin), on positions: the heap and ``order`` hold positions. Returns
-    ``(updates, norder, n, npos)``, ``n`` the positions left in the heap."""
+    ``(updates, norder, n, npos)``, ``n`` the positions left in the heap.
+
+    A popped cell cannot see the neighbours popped after it, and that missing feedback
+    accumulates along paths (7e-2 in L after this pass on the 1024² converge). So each
+    rise is also added into the neighbours already popped (:func:`_add_lin`), exactly as
+    the linear update would add it: 6.5e-4 after the pass, one full refinement pass fewer
+    (3.41M -> 3.05M updates). Those neighbours' own neighbours are not told, so the caller
+    refines every placed cell afterwards.
+    """
     cc = consts[8] > 0.0
     beta = math.exp(consts[1])
     inv_tol = 1.0 / tol
@@ -706,8 +743,9 @@ def _phase1_lin(
         if m_new == 0.0:
             continue  # no support yet; a neighbour will push it again
         pf[p] |= P_DONE
-        moved, a, ka = _change_lin(pm[p], pk[p], m_new, k_new, beta, tol, inv_tol)
-        if not moved:
+        m_old = pm[p]
+        k_old = pk[p]
+        if not _change_lin(m_old, k_old, m_new, k_new, beta, tol, inv_tol)[0]:
             continue
         pm[p] = m_new
         pk[p] = k_new
@@ -717,9 +755,10 @@ def _phase1_lin(
             rq = r[q]
             if rq == sentinel:
                 continue
-            if pf[rq] & P_DONE:
-                if _moves_lin(a * lw[q], ka, m[q], k[q]):
-                    pf[rq] |= P_ACTIVE
+            g = pf[rq]
+            if g & P_DONE:
+                bw = beta * lw[q]
+                pf[rq] = g | _add_lin(rq, g, m[q], k[q], bw, m_old, k_old, m_new, k_new, pm, pk)
             else:
                 n = _push(hkey, hid, pos, n, v + clw[q], rq)
     return updates, norder, n, npos
@@ -800,6 +839,10 @@ def _solve_lin(
         L, kind, W, H, clw, lw, consts, tol, max_updates, updates, order, norder,
         hkey, hid, pos, n, npos, rank, cellof, pm, pk, pf, nb,
     )  # fmt: skip
+    # Phase 1 added rises into popped cells without telling their popped neighbours: every
+    # placed cell is refined (or handed back for refining).
+    for t in range(norder):
+        pf[order[t]] |= P_ACTIVE
     passes = 1
     if n == 0:
         passes, updates, norder, npos = _refine_lin(
