@@ -681,8 +681,8 @@ def _relax_pos(p, pm, pk, pf, nb, cellof, lw, consts, beta, tol, inv_tol):
 def _add_lin(r, g, mr, kr, bw, m_old, k_old, m_new, k_new, pm, pk):
     """Add a neighbour's rise from (m_old, k_old) to (m_new, k_new), times ``bw`` (beta w),
     to the value (mr, kr) of popped position r, as the linear update would. Returns
-    P_MOVED if it did, else 0 (a falling neighbour, the target, a saturated cell or one
-    blocks away: left to the refinement)."""
+    P_MOVED if it did, else 0: a falling neighbour, the target, a saturated or unlit cell,
+    or values more than one block apart are left to the refinement."""
     if g & P_GOAL or kr == 0 or mr == 0.0:
         return np.uint8(0)
     d_new = k_new - kr
