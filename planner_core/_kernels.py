@@ -545,7 +545,7 @@ def _change_lin(m_old, k_old, m_new, k_new, beta, tol, inv_tol):
     """Did the cell move by more than ``tol`` (or the state's resolution)? Returns
     ``(moved, a, ka)``: a neighbour j behind a connection of weight w moves by more than
     the tolerance when ``a * w > x_j`` with x_j brought into block ``ka`` (see
-    :func:`_mark_lin`).
+    :func:`_moves_lin`).
 
     This is the rule of :func:`_gain` and :func:`_moves` in this form: a neighbour j moves
     by at most ``beta w x_i |dL_i| / x_j``, with |dm| / min(m) >= |dL| standing in for |dL|.
