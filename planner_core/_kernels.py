@@ -506,8 +506,8 @@ def _ahead(u, s, kmax, m_old, k_old, lw, beta):
     relative change. Predicting them as x_j * x_new / x_old turns
     x_new = beta (s_above + s_below) into x_new = beta s_above / (1 - beta s_below / x_old),
     which the fixed point satisfies equally, and removes most of the feedback error that
-    a plain Gauss-Seidel pass leaves (measured on the 1024² converge: 3 full passes
-    instead of 4-5).
+    a plain Gauss-Seidel pass leaves (measured on the 1024² converge when it came in:
+    3 full passes instead of 4-5).
     """
     if kmax == ZERO_K:
         return s
@@ -829,7 +829,9 @@ def _solve_lin(
         order[t] = p
     for t in range(norder):
         npos = _link(order[t], npos, rank, cellof, pm, pk, pf, nb, L, kind, W, H, cc)
-    for t in range(n):  # the heap, from cells to positions
+    # The heap, from cells to positions. ``pos`` serves both index spaces, so every cell
+    # entry is cleared before any position entry is written.
+    for t in range(n):
         pos[hid[t]] = -1
     for t in range(n):
         p, npos = _place(hid[t], npos, rank, cellof, pm, pk, pf, L, kind)

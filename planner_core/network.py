@@ -148,7 +148,6 @@ class Network:
             )
         self._obstacles = ObstacleSet(w, h)
         self._real = np.array(grid.blocked, dtype=bool)
-        self._has_static = bool(grid.blocked.any())
         self._L = np.full((h, w), -np.inf)
         self._visited = np.zeros((h, w), dtype=bool)
         self._heading: Cell | None = None
@@ -772,7 +771,7 @@ class Network:
         far = out < 0
         if far.any():
             rest = np.full(int(far.sum()), np.inf)
-            if self._has_static:
+            if self._grid.n_blocked:  # a whole-map count, but only on open maps
                 if self._static_clearance is None:
                     self._static_clearance = ndimage.distance_transform_edt(~static)
                 rest = self._static_clearance[ys[far], xs[far]]
