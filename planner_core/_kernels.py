@@ -766,16 +766,16 @@ def _phase1_lin(
 
 @nb.njit(cache=True, nogil=True, _nrt=False)  # type: ignore[call-overload]
 def _refine_lin(
-    L, kind, W, H, lw, consts, tol, max_updates, max_passes, updates, order, norder, npos,
-    rank, cellof, pm, pk, pf, nb,
+    L, kind, W, H, lw, consts, tol, max_updates, passes, max_passes, updates, order, norder,
+    npos, rank, cellof, pm, pk, pf, nb,
 ):  # fmt: skip
     """Phase 2 of :func:`solve` in the linear form, on positions, after
-    :func:`_phase1_lin`. Returns ``(passes, updates, norder, npos)``."""
+    :func:`_phase1_lin` (``passes``: the passes already made). Returns
+    ``(passes, updates, norder, npos)``."""
     cc = consts[8] > 0.0
     beta = math.exp(consts[1])
     inv_tol = 1.0 / tol
     sentinel = cellof.shape[0] - 1
-    passes = 1
     pending = True
     while pending and updates < max_updates and passes < max_passes:
         pending = False
@@ -837,6 +837,9 @@ def _solve_lin(
         p, npos = _place(hid[t], npos, rank, cellof, pm, pk, pf, L, kind)
         hid[t] = p
         pos[p] = t
+    # An empty heap (a run resumed with only cells to refine) makes no ordered pass, so
+    # every pass of max_passes goes to refining: with max_passes=1 each call still gains.
+    passes = 1 if n > 0 else 0
     updates, norder, n, npos = _phase1_lin(
         L, kind, W, H, clw, lw, consts, tol, max_updates, updates, order, norder,
         hkey, hid, pos, n, npos, rank, cellof, pm, pk, pf, nb,
@@ -845,11 +848,10 @@ def _solve_lin(
     # placed cell is refined (or handed back for refining).
     for t in range(norder):
         pf[order[t]] |= P_ACTIVE
-    passes = 1
     if n == 0:
         passes, updates, norder, npos = _refine_lin(
-            L, kind, W, H, lw, consts, tol, max_updates, max_passes, updates, order, norder,
-            npos, rank, cellof, pm, pk, pf, nb,
+            L, kind, W, H, lw, consts, tol, max_updates, passes, max_passes, updates, order,
+            norder, npos, rank, cellof, pm, pk, pf, nb,
         )  # fmt: skip
     # Hand back what is left to do, back in cells, and clean the workspace. Placed cells
     # that are not ACTIVE agree with their neighbours: only the ACTIVE ones need refining.
@@ -873,14 +875,13 @@ def _solve_lin(
 
 @nb.njit(cache=True, nogil=True, _nrt=False)  # type: ignore[call-overload]
 def _refine_log(
-    L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts, tol, max_updates, max_passes,
-    updates, flags, order, norder, table,
+    L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts, tol, max_updates, passes,
+    max_passes, updates, flags, order, norder, table,
 ):  # fmt: skip
-    """Phase 2 of :func:`solve` in the log domain (any model and connection table).
-    Returns ``(passes, updates, norder)``."""
+    """Phase 2 of :func:`solve` in the log domain (any model and connection table), after
+    ``passes`` passes. Returns ``(passes, updates, norder)``."""
     K = cdx.shape[0]
     log_tol = math.log(tol)
-    passes = 1
     pending = True
     while pending and updates < max_updates and passes < max_passes:
         pending = False
@@ -1050,7 +1051,7 @@ def solve(
             L, kind, W, H, clw, consts, tol, max_updates, max_passes, updates, flags, order,
             norder, hkey, hid, pos, n, fifo, rank, cellof, pm, pk, pf, nb,
         )  # fmt: skip
-    passes = 1
+    passes = 1 if n > 0 else 0  # as in _solve_lin
     n, updates, norder = _phase1_log(
         L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts, tol, max_updates,
         updates, flags, order, norder, hkey, hid, pos, n, table,
@@ -1058,7 +1059,7 @@ def solve(
     if n == 0:
         passes, updates, norder = _refine_log(
             L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts, tol, max_updates,
-            max_passes, updates, flags, order, norder, table,
+            passes, max_passes, updates, flags, order, norder, table,
         )  # fmt: skip
     # Hand back what is left to do, and clean the workspace. Placed cells that are not
     # ACTIVE agree with their neighbours: only the ACTIVE ones need refining later.

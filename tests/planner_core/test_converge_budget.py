@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import planner_core.network as network_module
-from planner_core import GridMap, Network
+from planner_core import GridMap, Network, Params
 
 
 def _random_map(n, seed):
@@ -39,6 +39,26 @@ def test_a_pass_cap_is_honoured_without_chunking():
     capped = net.converge(max_iterations=2)
     assert capped.iterations == 2 and not capped.converged
     assert net.converge().converged
+
+
+@pytest.mark.parametrize("model", ["discrete", "shunting"])
+def test_a_one_pass_cap_still_makes_progress_on_every_call(model):
+    # Regression: a call resumed with only cells to refine counted the ordered pass it did
+    # not make, so with max_iterations=1 it refined nothing and handed everything back:
+    # every later call stalled and the landscape never converged.
+    grid = _random_map(60, seed=7)
+    params = Params(model=model)
+    net = Network(grid, goal=(59, 59), start=(0, 0), params=params)
+    calls = 0
+    while not net.converge(max_iterations=1).converged:
+        calls += 1
+        assert calls < 500, "no progress between one-pass calls"
+    reference = Network(grid, goal=(59, 59), start=(0, 0), params=params)
+    reference.converge()
+    a, b = reference.activity(), net.activity()
+    fin = np.isfinite(a)
+    assert np.array_equal(fin, np.isfinite(b))
+    assert np.abs(a[fin] - b[fin]).max() < 1e-8
 
 
 @pytest.mark.parametrize("budget", [0.0, 1e-4])
