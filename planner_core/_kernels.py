@@ -1015,7 +1015,11 @@ def solve(
                 fifo[tail] = j
                 tail = (tail + 1) % N
                 nq += 1
-    n = 0
+    # Each cell's latest value is kept by visit (cell in cellof, value in pm, its slot in
+    # rank) and the heap is seeded only once the invalidation has settled: a key taken
+    # before a neighbour was invalidated is too high, pops the cell too early and puts it
+    # ahead of its supports in the pass order (a moved goal took 32 passes instead of 5).
+    nv = 0
     while nq > 0:
         i = fifo[head]
         head = (head + 1) % N
@@ -1024,10 +1028,11 @@ def solve(
         v = _equilibrium(i, L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts, table)
         updates += 1
         old = L[i]
-        x = i % W
-        y = i // W
         if old > NEG and (v == NEG or v < old - drop_tol):
             L[i] = NEG
+            v = NEG
+            x = i % W
+            y = i // W
             for kk in range(K):
                 j = _offset(x, y, kk, W, H, cdx, cdy)
                 if j >= 0 and flags[j] & QUEUED == 0 and L[j] > NEG:
@@ -1035,15 +1040,26 @@ def solve(
                     fifo[tail] = j
                     tail = (tail + 1) % N
                     nq += 1
-            continue
-        if _significant(old, v, tol):
+        if rank[i] < 0:
+            rank[i] = nv
+            cellof[nv] = i
+            nv += 1
+        pm[rank[i]] = v
+    n = 0
+    for t in range(nv):
+        i = cellof[t]
+        rank[i] = -1
+        v = pm[t]
+        if _significant(L[i], v, tol):
             n = _push(hkey, hid, pos, n, v, i)
         if L[i] > NEG:
             # Offer this valid cell's support to invalidated neighbours.
+            x = i % W
+            y = i // W
             for kk in range(K):
                 j = _connected(x, y, kk, W, H, kind, cdx, cdy, mptr, mdx, mdy)
                 if j >= 0 and L[j] == NEG and kind[j] != OBSTACLE:
-                    n = _push(hkey, hid, pos, n, L[i] + clw[kk], j)
+                    n = _push(hkey, hid, pos, n, v + clw[kk], j)
     # Phase 1: one Gauss-Seidel pass in order of decreasing activity.
     # Phase 2: Gauss-Seidel passes in that order over the cells still changing.
     if consts[0] == 0.0 and table is None and pen is None:

@@ -292,6 +292,28 @@ def test_set_goal_warm_start_and_errors():
         net.set_goal(tuple(map(int, free[1][::-1])))
 
 
+def test_a_moved_goal_costs_about_a_converge_from_scratch():
+    # Regression: phase 0 pushed cells with keys taken before their supports were
+    # invalidated, so they popped too early and sat ahead of their supports in the pass
+    # order; moving the goal across a 120² map took 17 passes (2.6x the updates of a
+    # converge from scratch) instead of 5.
+    n = 120
+    rng = np.random.default_rng(2)
+    blocked = rng.random((n, n)) < 0.2
+    blocked[:2, :2] = blocked[-2:, -2:] = False
+    blocked[n // 2 - 1 : n // 2 + 2, n - 3 :] = False
+    grid = GridMap.from_array(blocked)
+    net = Network(grid, goal=(n - 2, n // 2), start=(0, 0))
+    net.converge()
+    net.set_goal((n - 1, n - 1))
+    warm = net.converge()
+    scratch = Network(grid, goal=(n - 1, n - 1), start=(0, 0)).converge()
+    assert warm.converged
+    assert warm.iterations <= scratch.iterations + 1
+    assert warm.updates <= 1.6 * scratch.updates
+    assert_same_landscape(net, fresh_like(net))
+
+
 def test_upsert_out_of_bounds_names_the_cell():
     net = Network(GridMap.from_rows(["...."]), (0, 0))
     with pytest.raises(OutOfBoundsError) as exc:
