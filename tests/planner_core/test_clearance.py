@@ -11,18 +11,19 @@ from scipy import ndimage
 from planner_core import GridMap, Network, _kernels
 
 
-@settings(max_examples=80, deadline=None)
+@settings(max_examples=150, deadline=None)
 @given(
     seed=st.integers(0, 10**6),
-    size=st.integers(1, 70),
+    width=st.integers(1, 70),
+    height=st.integers(1, 70),
     density=st.sampled_from([0.0, 0.002, 0.02, 0.2, 0.6]),
     rmax=st.sampled_from([1, 3, 24]),
 )
-def test_nearest_blocked_matches_the_distance_transform(seed, size, density, rmax):
+def test_nearest_blocked_matches_the_distance_transform(seed, width, height, density, rmax):
     rng = np.random.default_rng(seed)
-    blocked = rng.random((size, size)) < density
-    cells = rng.integers(0, size * size, 50).astype(np.int64)
-    got = _kernels.nearest_blocked(blocked.reshape(-1), size, size, cells, rmax)
+    blocked = rng.random((height, width)) < density
+    cells = rng.integers(0, width * height, 50).astype(np.int64)
+    got = _kernels.nearest_blocked(blocked.reshape(-1), width, height, cells, rmax)
     if blocked.any():
         want = ndimage.distance_transform_edt(~blocked).reshape(-1)[cells]
     else:
