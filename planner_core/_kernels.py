@@ -11,10 +11,11 @@ at a time, and only where something can still change:
   Gauss-Seidel pass in order of decreasing activity (a Dijkstra-like sweep with an indexed
   heap), which is exact except for feedback from lower-activity neighbours. Phase 2 repeats
   Gauss-Seidel passes over the cells whose neighbours still change, until every change is
-  within ``tol``: in the log domain (:func:`_phase1_log`, :func:`_refine_log`), or for the
-  plain discrete model in a linear form that needs no exp, held in pass order
-  (:func:`_solve_lin`). The fixed point of eq. (1) is unique (the update is a
-  contraction), so this is the same fixed point the reference iteration reaches.
+  within ``tol``. All three run in the log domain (:func:`_phase1_log`,
+  :func:`_refine_log`), or for the plain discrete model in a linear form that needs no
+  exp, held in pass order (:func:`_solve_lin`). The fixed point of eq. (1) is unique (the
+  update is a contraction), so this is the same fixed point the reference iteration
+  reaches.
 
 Connections are a table of offsets (see :class:`planner_core.landscape.Connections`).
 Both kernels take ``table`` (the plain 8-neighbour table) and ``pen`` (no soft margin) as
@@ -595,6 +596,7 @@ P_GOAL = np.uint8(8)
 P_OBSTACLE = np.uint8(16)
 P_DONE = np.uint8(32)  # popped with support in the ordered pass
 P_LINKED = np.uint8(64)  # its row of nb is filled
+P_QUEUED = np.uint8(128)  # in the phase-0 queue
 
 
 @nb.njit(cache=True, inline="always")
@@ -803,40 +805,125 @@ def _refine_lin(
     return passes, updates, norder, npos
 
 
+@nb.njit(cache=True, inline="always")
+def _dropped(m_old, k_old, m_new, k_new, keep):
+    """Did the value fall below ``keep`` times what it was (``keep`` = e**-drop_tol < 1)?"""
+    if m_new == 0.0 or k_new < k_old - 1:
+        return True
+    if k_new > k_old:
+        return False
+    if k_new < k_old:
+        m_new *= _LIN_DOWN
+    return m_new < keep * m_old
+
+
+@nb.njit(cache=True, inline="always")
+def _enqueue(p, pf, fifo, tail, nq, N):
+    """Queue position p for phase 0 unless it is queued already: ``(tail, nq)``."""
+    if pf[p] & P_QUEUED:
+        return tail, nq
+    pf[p] |= P_QUEUED
+    fifo[tail] = p
+    return (tail + 1) % N, nq + 1
+
+
 @nb.njit(cache=True, nogil=True, _nrt=False)  # type: ignore[call-overload]
 def _solve_lin(
-    L, kind, W, H, clw, consts, tol, max_updates, max_passes, updates, flags, order, norder,
-    hkey, hid, pos, n, fifo, rank, cellof, pm, pk, pf, nb,
+    L, kind, W, H, cdx, cdy, clw, consts, seeds, refine, tol, drop_tol, max_updates,
+    max_passes, pos, hkey, hid, order, fifo, rank, cellof, pm, pk, pf, nb, pv,
 ):  # fmt: skip
-    """Phases 1 and 2 of :func:`solve` in the linear form, from phase 0's heap (of cells)
-    and the refine list in ``order[:norder]``; hands back what is left as :func:`solve`
-    does and cleans up. Returns ``(passes, updates, n, m)``."""
+    """:func:`solve` in the linear form (discrete model, 8 neighbours, no soft margin), on
+    positions: phase 0 as in the log domain, then :func:`_phase1_lin` and
+    :func:`_refine_lin`; hands back what is left as :func:`solve` does and cleans up.
+
+    Phase 0 keeps each visited position's latest value as a heap key in ``pv`` (NaN: not
+    moved), so the heap is seeded only once the invalidation has settled (see solve).
+    Returns ``(passes, updates, n, m)``.
+    """
+    N = W * H
     lw = (
         math.exp(clw[0]), math.exp(clw[1]), math.exp(clw[2]), math.exp(clw[3]),
         math.exp(clw[4]), math.exp(clw[5]), math.exp(clw[6]), math.exp(clw[7]),
     )  # fmt: skip
     cc = consts[8] > 0.0
+    beta = math.exp(consts[1])
+    inv_tol = 1.0 / tol
+    keep = math.exp(-drop_tol)
     sentinel = cellof.shape[0] - 1
     pm[sentinel] = 0.0
     pk[sentinel] = ZERO_K
     pf[sentinel] = 0
     npos = 0
-    for t in range(norder):  # the refine list: placed, not pushed
-        c = order[t]
-        flags[c] = 0
-        p, npos = _place(c, npos, rank, cellof, pm, pk, pf, L, kind)
-        pf[p] |= P_DONE | P_ORDER | P_ACTIVE
-        order[t] = p
+    norder = 0
+    updates = 0
+    # The refine list first: placed in its pass order, not pushed, linked after phase 0.
+    for t in range(refine.shape[0]):
+        p, npos = _place(refine[t], npos, rank, cellof, pm, pk, pf, L, kind)
+        if pf[p] & P_ORDER == 0:
+            pf[p] |= P_DONE | P_ORDER | P_ACTIVE
+            order[norder] = p
+            norder += 1
+    # Phase 0: the seeds and their neighbours, then the cells that lost their support.
+    head = 0
+    tail = 0
+    nq = 0
+    for t in range(seeds.shape[0]):
+        c = seeds[t]
+        x = c % W
+        y = c // W
+        for kk in range(-1, 8):
+            j = c if kk < 0 else _offset(x, y, kk, W, H, cdx, cdy)
+            if j >= 0:
+                p, npos = _place(j, npos, rank, cellof, pm, pk, pf, L, kind)
+                tail, nq = _enqueue(p, pf, fifo, tail, nq, N)
+    while nq > 0:
+        p = fifo[head]
+        head = (head + 1) % N
+        nq -= 1
+        pf[p] &= ~P_QUEUED
+        npos = _link(p, npos, rank, cellof, pm, pk, pf, nb, L, kind, W, H, cc)
+        f = pf[p]
+        m_new = 0.0
+        k_new = ZERO_K
+        if f & P_OBSTACLE == 0:
+            r, m, k, u, kmax = _inputs_pos(p, pm, pk, nb, lw)
+            s = u[0] + u[1] + u[2] + u[3] + u[4] + u[5] + u[6] + u[7]
+            kd = GOAL if f & P_GOAL else 0
+            m_new, k_new = _output_lin(cellof[p], kd, s, kmax, consts, beta)
+        updates += 1
+        m_old = pm[p]
+        k_old = pk[p]
+        if m_old != 0.0 and _dropped(m_old, k_old, m_new, k_new, keep):
+            pm[p] = 0.0
+            pk[p] = ZERO_K
+            pf[p] = f | P_MOVED
+            pv[p] = np.nan
+            for q in range(8):
+                rq = nb[p, q]
+                if rq != sentinel and pm[rq] != 0.0:
+                    tail, nq = _enqueue(rq, pf, fifo, tail, nq, N)
+        elif _change_lin(m_old, k_old, m_new, k_new, beta, tol, inv_tol)[0]:
+            pv[p] = _to_log(m_new, k_new)
+        else:
+            pv[p] = np.nan
+    # Seed the heap: the moved positions at their new values, and each valid one offers
+    # its support to the neighbours left without any. Visited positions are the linked ones.
+    n = 0
+    for p in range(npos):
+        if pf[p] & P_LINKED == 0:
+            continue
+        key = pv[p]
+        moved = key == key
+        if moved:
+            n = _push(hkey, hid, pos, n, key, p)
+        if pm[p] != 0.0:
+            v = key if moved else _to_log(pm[p], pk[p])
+            for q in range(8):
+                rq = nb[p, q]
+                if rq != sentinel and pm[rq] == 0.0 and pf[rq] & P_OBSTACLE == 0:
+                    n = _push(hkey, hid, pos, n, v + clw[q], rq)
     for t in range(norder):
         npos = _link(order[t], npos, rank, cellof, pm, pk, pf, nb, L, kind, W, H, cc)
-    # The heap, from cells to positions. ``pos`` serves both index spaces, so every cell
-    # entry is cleared before any position entry is written.
-    for t in range(n):
-        pos[hid[t]] = -1
-    for t in range(n):
-        p, npos = _place(hid[t], npos, rank, cellof, pm, pk, pf, L, kind)
-        hid[t] = p
-        pos[p] = t
     # An empty heap (a run resumed with only cells to refine) makes no ordered pass, so
     # every pass of max_passes goes to refining: with max_passes=1 each call still gains.
     passes = 1 if n > 0 else 0
@@ -971,7 +1058,7 @@ def _phase1_log(
 def solve(
     L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts,
     seeds, refine, tol, drop_tol, max_updates, max_passes,
-    flags, pos, hkey, hid, order, fifo, rank, cellof, pm, pk, pf, nb, table,
+    flags, pos, hkey, hid, order, fifo, rank, cellof, pm, pk, pf, nb, pv, table,
 ):  # fmt: skip
     """Bring the landscape to its fixed point after the inputs of ``seeds`` changed.
 
@@ -984,11 +1071,18 @@ def solve(
     ``seeds``) and ``fifo[:n_refine]`` the placed cells still changing, in pass order (pass
     them as ``refine``); copy both before the next call. The workspace arrays (``flags``
     zero, ``pos`` and ``rank`` -1) are left as they were found; ``cellof``, ``pm``, ``pk``,
-    ``pf`` and ``nb`` (N + 1 rows each) hold the linear form by position during the run
-    (see :func:`_solve_lin`). ``table``: None for the plain 8-neighbour table, else
+    ``pf``, ``nb`` and ``pv`` (N + 1 rows each) hold the linear form by position during the
+    run (see :func:`_solve_lin`); the log domain's phase 0 borrows ``cellof`` and ``pm``.
+    ``table``: None for the plain 8-neighbour table, else
     ``cdx`` (see _equilibrium). ``pen``: soft mode's attenuation per cell (log units), or
     None without it (compiled out the same way).
     """
+    if consts[0] == 0.0 and table is None and pen is None:
+        return _solve_lin(
+            L, kind, W, H, cdx, cdy, clw, consts, seeds, refine, tol, drop_tol, max_updates,
+            max_passes, pos, hkey, hid, order, fifo, rank, cellof, pm, pk, pf, nb, pv,
+        )  # fmt: skip
+    # The log domain: any model, connection table and soft margin.
     N = W * H
     K = cdx.shape[0]
     updates = 0
@@ -1062,11 +1156,6 @@ def solve(
                     n = _push(hkey, hid, pos, n, v + clw[kk], j)
     # Phase 1: one Gauss-Seidel pass in order of decreasing activity.
     # Phase 2: Gauss-Seidel passes in that order over the cells still changing.
-    if consts[0] == 0.0 and table is None and pen is None:
-        return _solve_lin(
-            L, kind, W, H, clw, consts, tol, max_updates, max_passes, updates, flags, order,
-            norder, hkey, hid, pos, n, fifo, rank, cellof, pm, pk, pf, nb,
-        )  # fmt: skip
     passes = 1 if n > 0 else 0  # as in _solve_lin
     n, updates, norder = _phase1_log(
         L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts, tol, max_updates,

@@ -84,7 +84,7 @@ class _Workspace:
 
 
 class _Positions:
-    """Scratch of the linear form, by position (the last row: a sentinel), 49 B/cell.
+    """Scratch of the linear form, by position (the last row: a sentinel), 53 B/cell.
 
     Allocated for one converge call and dropped after it, unlike :class:`_Workspace`: a
     session store keeps many networks alive. Left uninitialised, so the OS maps the pages
@@ -97,6 +97,7 @@ class _Positions:
         self.pk = np.empty(n + 1, np.int32)
         self.pf = np.empty(n + 1, np.uint8)
         self.nb = np.empty((n + 1, 8), np.uint32)
+        self.pv = np.empty(n + 1, np.float32)
 
 
 class Network:
@@ -379,7 +380,7 @@ class Network:
                 c.dx, c.dy, c.log_w, c.mid_ptr, c.mid_dx, c.mid_dy, self._consts,
                 seeds, refine, self._params.tolerance, _DROP_TOL, chunk, cap - passes,
                 ws.flags, ws.pos, ws.hkey, ws.hid, ws.order, ws.fifo, ws.rank,
-                ps.cellof, ps.pm, ps.pk, ps.pf, ps.nb, self._table,
+                ps.cellof, ps.pm, ps.pk, ps.pf, ps.nb, ps.pv, self._table,
             )  # fmt: skip
             seeds = ws.hid[:n_frontier].astype(np.int64)
             refine = ws.fifo[:n_refine].astype(np.int64)

@@ -29,7 +29,7 @@ def _solve(net, L, seeds, pen, ws, *, max_updates=1 << 62, refine=None):
         L, net._kind.reshape(-1), pen, w, h, c.dx, c.dy, c.log_w, c.mid_ptr, c.mid_dx,
         c.mid_dy, net._consts, seeds, refine, net.params.tolerance, _DROP_TOL,
         max_updates, 1 << 30, ws.flags, ws.pos, ws.hkey, ws.hid, ws.order, ws.fifo, ws.rank,
-        ps.cellof, ps.pm, ps.pk, ps.pf, ps.nb, None,
+        ps.cellof, ps.pm, ps.pk, ps.pf, ps.nb, ps.pv, None,
     )  # fmt: skip
 
 
