@@ -924,6 +924,7 @@ def _solve_lin(
                     n = _push(hkey, hid, pos, n, v + clw[q], rq)
     for t in range(norder):
         npos = _link(order[t], npos, rank, cellof, pm, pk, pf, nb, L, kind, W, H, cc)
+    max_updates += updates  # see solve
     # An empty heap (a run resumed with only cells to refine) makes no ordered pass, so
     # every pass of max_passes goes to refining: with max_passes=1 each call still gains.
     passes = 1 if n > 0 else 0
@@ -1066,7 +1067,10 @@ def solve(
     refined: they rejoin the pass order directly instead of going through the heap.
 
     Returns ``(passes, updates, n_frontier, n_refine)``, both counts 0 when the fixed point
-    was reached. Otherwise ``max_updates`` cell updates or ``max_passes`` passes were spent:
+    was reached. Otherwise ``max_updates`` cell updates or ``max_passes`` passes were spent
+    after phase 0, which always runs to its end (counting it in would let the frontier of
+    an interrupted run, resumed as seeds with their neighbours, use up a small budget
+    before the ordered pass gained anything, call after call):
     ``hid[:n_frontier]`` holds the cells still waiting in the ordered pass (pass them as
     ``seeds``) and ``fifo[:n_refine]`` the placed cells still changing, in pass order (pass
     them as ``refine``); copy both before the next call. The workspace arrays (``flags``
@@ -1157,6 +1161,7 @@ def solve(
     # Phase 1: one Gauss-Seidel pass in order of decreasing activity.
     # Phase 2: Gauss-Seidel passes in that order over the cells still changing.
     passes = 1 if n > 0 else 0  # as in _solve_lin
+    max_updates += updates
     n, updates, norder = _phase1_log(
         L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts, tol, max_updates,
         updates, flags, order, norder, hkey, hid, pos, n, table,

@@ -33,6 +33,28 @@ def test_budgeted_converge_in_small_chunks_reaches_the_same_fixed_point(monkeypa
     assert np.abs(a[fin] - b[fin]).max() < 1e-8
 
 
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_chunks_smaller_than_the_resumed_frontier_still_make_progress(monkeypatch, seed):
+    # Regression: an interrupted run's frontier is resumed as seeds, and phase 0 visits
+    # each with its 8 neighbours. Those visits counted against the chunk, so once 9x the
+    # frontier exceeded it the ordered pass popped nothing and handed the same frontier
+    # back: a livelock (found by a stress run with 200-update chunks on 50² maps; the
+    # real minimum chunk, 20,000 updates, is a wavefront of ~2,200 cells).
+    grid = _random_map(50, seed=seed)
+    monkeypatch.setattr(network_module, "_MIN_CHUNK", 100)
+    net = Network(grid, goal=(49, 49), start=(0, 0))
+    calls = 1
+    while not net.converge(time_budget=0.0).converged:
+        calls += 1
+        assert calls < 5000, "no progress between chunks"
+    reference = Network(grid, goal=(49, 49), start=(0, 0))
+    reference.converge()
+    a, b = reference.activity(), net.activity()
+    fin = np.isfinite(a)
+    assert np.array_equal(fin, np.isfinite(b))
+    assert np.abs(a[fin] - b[fin]).max() < 1e-8
+
+
 def test_a_pass_cap_is_honoured_without_chunking():
     grid = _random_map(200, seed=5)
     net = Network(grid, goal=(199, 199), start=(0, 0))
