@@ -352,6 +352,10 @@ def _push(hkey, hid, pos, n, key, c):
     return n + 1
 
 
+_U1 = np.uint64(1)
+_U4 = np.uint64(4)
+
+
 @nb.njit(cache=True, inline="always")
 def _pop(hkey, hid, pos, n):
     c = hid[0]
@@ -360,23 +364,29 @@ def _pop(hkey, hid, pos, n):
     if n > 0:
         key = hkey[n]
         last = hid[n]
-        j = 0
+        # Unsigned indices: numba adds a negative-index wraparound to every signed one.
+        un = np.uint64(n)
+        j = np.uint64(0)
         while True:
-            lc = 4 * j + 1
-            if lc >= n:
+            lc = _U4 * j + _U1
+            if lc >= un:
                 break
             # the largest of up to four children
             b = lc
             bk = hkey[lc]
-            for q in range(lc + 1, min(lc + 4, n)):
+            end = min(lc + _U4, un)
+            q = lc + _U1
+            while q < end:
                 if hkey[q] > bk:
                     b = q
                     bk = hkey[q]
+                q += _U1
             if bk <= key:
                 break
-            hkey[j] = hkey[b]
-            hid[j] = hid[b]
-            pos[hid[j]] = j
+            hkey[j] = bk
+            h = hid[b]
+            hid[j] = h
+            pos[h] = j
             j = b
         hkey[j] = key
         hid[j] = last
