@@ -312,6 +312,21 @@ def bench_map(name: str, blocked: np.ndarray, start: Cell, goal: Cell, repeats: 
         net.converge(max_iterations=MAX_PASSES)
     r.update(re1=med(re1), re2=med(re2), re_status=f"{st1}/{st2}")
 
+    # moving the goal to the cell 2/3 of the way along the path, and back
+    g2 = pres.path[2 * len(pres.path) // 3] if len(pres.path) > 3 else goal
+    gt = [float("nan")]
+    for k in range(reps if res.converged and g2 != goal else 0):
+        if k == 0:
+            gt = []
+        net.set_goal(g2)
+        t0 = time.perf_counter()
+        net.converge(max_iterations=MAX_PASSES)
+        net.plan_path()
+        gt.append(time.perf_counter() - t0)
+        net.set_goal(goal)
+        net.converge(max_iterations=MAX_PASSES)
+    r["regoal"] = med(gt)
+
     # peers
     r["mcp"], mp = timed(lambda: run_mcp(blocked, goal, start), reps)
     t0 = time.perf_counter()
@@ -366,6 +381,9 @@ def table(results: list[dict]) -> str:
         row("replan path status", lambda r: r["re_status"]),
         row("converge-from-scratch / replan (move 1 / 2)",
             lambda r: f"{r['conv'] / r['re1']:.1f}x / {r['conv'] / r['re2']:.1f}x"
+            if r["converged"] else "-"),
+        row("replan after moving the goal along the path: ms (/ scratch)",
+            lambda r: f"{ms(r['regoal'])} ({r['regoal'] / r['conv']:.2f}x)"
             if r["converged"] else "-"),
         row("state bytes/cell (persistent arrays)", lambda r: f"{r['state_b']:.1f}"),
         row("workspace bytes/cell (net._ws)", lambda r: f"{r['ws_b']:.1f}"),
