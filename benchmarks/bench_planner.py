@@ -289,12 +289,20 @@ def bench_map(name: str, blocked: np.ndarray, start: Cell, goal: Cell, repeats: 
     r["rss_b"] = rss / n
     r["tm_b"] = tm / n
 
-    # replanning after moving one obstacle on the path
+    # Replanning: after placing one obstacle on the path (move 1), moving it next door
+    # (move 2), and moving the goal 2/3 of the way along the path. Each repeat also
+    # converges a fresh network, so that the ratios compare runs made under the same load.
     a, b = replan_cells(net, pres.path) if len(pres.path) > 3 else ((0, 0), (0, 0))
-    re1, re2, st1, st2 = [float("nan")], [float("nan")], "not run", "not converged"
-    for _ in range(reps if res.converged else 0):
-        if st1 == "not run":
-            re1, re2 = [], []
+    g2 = pres.path[2 * len(pres.path) // 3] if len(pres.path) > 3 else goal
+    nan = float("nan")
+    fresh_t, re1, re2, gt = [nan], [nan], [nan], [nan]
+    st1, st2 = "not run", "not converged"
+    for k in range(reps if res.converged else 0):
+        if k == 0:
+            fresh_t, re1, re2, gt = [], [], [], []
+        fresh = Network(grid, goal, start)
+        fresh_t.append(fresh.converge(max_iterations=MAX_PASSES).seconds)
+        del fresh
         net.upsert_obstacle("o", [a])
         t0 = time.perf_counter()
         net.converge(max_iterations=MAX_PASSES)
@@ -310,22 +318,18 @@ def bench_map(name: str, blocked: np.ndarray, start: Cell, goal: Cell, repeats: 
         st1, st2 = str(p1.status), str(p2.status)
         net.remove_obstacle("o")
         net.converge(max_iterations=MAX_PASSES)
-    r.update(re1=med(re1), re2=med(re2), re_status=f"{st1}/{st2}")
-
-    # moving the goal to the cell 2/3 of the way along the path, and back
-    g2 = pres.path[2 * len(pres.path) // 3] if len(pres.path) > 3 else goal
-    gt = [float("nan")]
-    for k in range(reps if res.converged and g2 != goal else 0):
-        if k == 0:
-            gt = []
-        net.set_goal(g2)
-        t0 = time.perf_counter()
-        net.converge(max_iterations=MAX_PASSES)
-        net.plan_path()
-        gt.append(time.perf_counter() - t0)
-        net.set_goal(goal)
-        net.converge(max_iterations=MAX_PASSES)
-    r["regoal"] = med(gt)
+        if g2 != goal:
+            net.set_goal(g2)
+            t0 = time.perf_counter()
+            net.converge(max_iterations=MAX_PASSES)
+            net.plan_path()
+            gt.append(time.perf_counter() - t0)
+            net.set_goal(goal)
+            net.converge(max_iterations=MAX_PASSES)
+    r.update(
+        fresh=med(fresh_t), re1=med(re1), re2=med(re2), regoal=med(gt) if gt else nan,
+        re_status=f"{st1}/{st2}",
+    )  # fmt: skip
 
     # peers
     r["mcp"], mp = timed(lambda: run_mcp(blocked, goal, start), reps)
@@ -379,11 +383,11 @@ def table(results: list[dict]) -> str:
         row("cold: construct+converge+path ms", lambda r: ms(r["cold"])),
         row("replan, obstacle on path: ms (move 1 / move 2)", pair("re1", "re2")),
         row("replan path status", lambda r: r["re_status"]),
-        row("converge-from-scratch / replan (move 1 / 2)",
-            lambda r: f"{r['conv'] / r['re1']:.1f}x / {r['conv'] / r['re2']:.1f}x"
+        row("converge-from-scratch / replan (move 1 / 2), interleaved",
+            lambda r: f"{r['fresh'] / r['re1']:.1f}x / {r['fresh'] / r['re2']:.1f}x"
             if r["converged"] else "-"),
-        row("replan after moving the goal along the path: ms (/ scratch)",
-            lambda r: f"{ms(r['regoal'])} ({r['regoal'] / r['conv']:.2f}x)"
+        row("replan after moving the goal along the path: ms (/ scratch, interleaved)",
+            lambda r: f"{ms(r['regoal'])} ({r['regoal'] / r['fresh']:.2f}x)"
             if r["converged"] else "-"),
         row("state bytes/cell (persistent arrays)", lambda r: f"{r['state_b']:.1f}"),
         row("workspace bytes/cell (net._ws)", lambda r: f"{r['ws_b']:.1f}"),
