@@ -10,6 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from oracle import random_map, step_allowed
 
+import planner_core.network as network_module
 from planner_core import (
     GridMap,
     Network,
@@ -128,7 +129,7 @@ OPS = st.lists(
         st.tuples(st.just("tick"), st.floats(0.1, 3.0)),
         st.tuples(st.just("goal"), st.integers(0, 10_000)),
         st.tuples(st.just("advance"), st.integers(1, 3)),
-        st.tuples(st.just("converge"), st.booleans()),
+        st.tuples(st.just("converge"), st.sampled_from(["skip", "whole", "one pass", "chunk"])),
     ),
     min_size=1,
     max_size=12,
@@ -165,8 +166,12 @@ def apply_ops(net: Network, ops, now: float = 0.0) -> float:
         elif kind == "advance":
             if net.position is not None:
                 net.advance(op[1], now=now)
-        elif kind == "converge" and op[1]:
+        elif kind == "converge" and op[1] == "whole":
             net.converge(now=now)
+        elif kind == "converge" and op[1] == "one pass":
+            net.converge(max_iterations=1, now=now)
+        elif kind == "converge" and op[1] == "chunk":
+            net.converge(time_budget=0.0, now=now)  # one minimum-size chunk
     return now
 
 
@@ -177,7 +182,10 @@ def test_warm_start_equals_fresh_network(seed, pi, ops):
     blocked, start, goal = random_map(rng, int(rng.integers(5, 16)), int(rng.integers(5, 16)), 0.2)
     net = Network(GridMap.from_array(blocked), goal, start, PARAMS[pi])
     net.converge()
-    apply_ops(net, ops)
+    # Chunks small enough to interrupt a converge on these maps, with changes in between.
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(network_module, "_MIN_CHUNK", 30)
+        apply_ops(net, ops)
     res = net.converge()
     assert res.converged and net.converged
     assert_same_landscape(net, fresh_like(net))
