@@ -14,23 +14,28 @@ def _random_map(n, seed):
     return GridMap.from_array(blocked)
 
 
+def _assert_same_as_a_fresh_converge(net):
+    """``net`` holds the fixed point a fresh network of the same map and goal reaches."""
+    reference = Network(net.grid, goal=net.goal, start=net.position, params=net.params)
+    reference.converge()
+    a, b = reference.activity(), net.activity()
+    fin = np.isfinite(a)
+    assert np.array_equal(fin, np.isfinite(b))
+    assert np.abs(a[fin] - b[fin]).max() < 1e-8
+
+
 def test_budgeted_converge_in_small_chunks_reaches_the_same_fixed_point(monkeypatch):
     # Regression: a chunk that ended inside the first ordered pass handed back every cell
     # reached so far; each following chunk redid them and never got further. A spent
     # budget (0 s) makes every call one minimum-size chunk.
     grid = _random_map(120, seed=3)
-    free = Network(grid, goal=(119, 119), start=(0, 0))
-    free.converge()
     monkeypatch.setattr(network_module, "_MIN_CHUNK", 1000)
     chunked = Network(grid, goal=(119, 119), start=(0, 0))
     calls = 1
     while not chunked.converge(time_budget=0.0).converged:
         calls += 1
         assert calls < 2000, "no progress between chunks"
-    a, b = free.activity(), chunked.activity()
-    assert np.array_equal(np.isfinite(a), np.isfinite(b))
-    fin = np.isfinite(a)
-    assert np.abs(a[fin] - b[fin]).max() < 1e-8
+    _assert_same_as_a_fresh_converge(chunked)
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -47,12 +52,7 @@ def test_chunks_smaller_than_the_resumed_frontier_still_make_progress(monkeypatc
     while not net.converge(time_budget=0.0).converged:
         calls += 1
         assert calls < 5000, "no progress between chunks"
-    reference = Network(grid, goal=(49, 49), start=(0, 0))
-    reference.converge()
-    a, b = reference.activity(), net.activity()
-    fin = np.isfinite(a)
-    assert np.array_equal(fin, np.isfinite(b))
-    assert np.abs(a[fin] - b[fin]).max() < 1e-8
+    _assert_same_as_a_fresh_converge(net)
 
 
 def test_a_pass_cap_is_honoured_without_chunking():
@@ -75,12 +75,7 @@ def test_a_one_pass_cap_still_makes_progress_on_every_call(model):
     while not net.converge(max_iterations=1).converged:
         calls += 1
         assert calls < 500, "no progress between one-pass calls"
-    reference = Network(grid, goal=(59, 59), start=(0, 0), params=params)
-    reference.converge()
-    a, b = reference.activity(), net.activity()
-    fin = np.isfinite(a)
-    assert np.array_equal(fin, np.isfinite(b))
-    assert np.abs(a[fin] - b[fin]).max() < 1e-8
+    _assert_same_as_a_fresh_converge(net)
 
 
 @pytest.mark.parametrize("budget", [0.0, 1e-4])
@@ -92,12 +87,7 @@ def test_spent_budget_returns_unconverged_and_resumes(budget):
     assert first.iterations >= 1
     rest = net.converge()
     assert rest.converged and net.converged
-    reference = Network(grid, goal=(199, 199), start=(0, 0))
-    reference.converge()
-    a, b = reference.activity(), net.activity()
-    fin = np.isfinite(a)
-    assert np.array_equal(fin, np.isfinite(b))
-    assert np.abs(a[fin] - b[fin]).max() < 1e-8
+    _assert_same_as_a_fresh_converge(net)
 
 
 def test_a_spent_budget_stops_inside_the_ordered_pass():
@@ -111,9 +101,4 @@ def test_a_spent_budget_stops_inside_the_ordered_pass():
     assert first.updates <= network_module._MIN_CHUNK + 100
     while not net.converge(time_budget=0.0).converged:
         pass
-    reference = Network(grid, goal=(399, 399), start=(0, 0))
-    reference.converge()
-    a, b = reference.activity(), net.activity()
-    fin = np.isfinite(a)
-    assert np.array_equal(fin, np.isfinite(b))
-    assert np.abs(a[fin] - b[fin]).max() < 1e-8
+    _assert_same_as_a_fresh_converge(net)
