@@ -24,30 +24,23 @@ def _assert_same_as_a_fresh_converge(net):
     assert np.abs(a[fin] - b[fin]).max() < 1e-8
 
 
-def test_budgeted_converge_in_small_chunks_reaches_the_same_fixed_point(monkeypatch):
-    # Regression: a chunk that ended inside the first ordered pass handed back every cell
-    # reached so far; each following chunk redid them and never got further. A spent
-    # budget (0 s) makes every call one minimum-size chunk.
-    grid = _random_map(120, seed=3)
-    monkeypatch.setattr(network_module, "_MIN_CHUNK", 1000)
-    chunked = Network(grid, goal=(119, 119), start=(0, 0))
-    calls = 1
-    while not chunked.converge(time_budget=0.0).converged:
-        calls += 1
-        assert calls < 2000, "no progress between chunks"
-    _assert_same_as_a_fresh_converge(chunked)
-
-
-@pytest.mark.parametrize("seed", [0, 1, 2])
-def test_chunks_smaller_than_the_resumed_frontier_still_make_progress(monkeypatch, seed):
-    # Regression: an interrupted run's frontier is resumed as seeds, and phase 0 visits
-    # each with its 8 neighbours. Those visits counted against the chunk, so once 9x the
-    # frontier exceeded it the ordered pass popped nothing and handed the same frontier
-    # back: a livelock (found by a stress run with 200-update chunks on 50² maps; the
-    # real minimum chunk, 20,000 updates, is a wavefront of ~2,200 cells).
-    grid = _random_map(50, seed=seed)
-    monkeypatch.setattr(network_module, "_MIN_CHUNK", 100)
-    net = Network(grid, goal=(49, 49), start=(0, 0))
+@pytest.mark.parametrize(
+    ("size", "seed", "chunk"), [(120, 3, 1000), (50, 0, 100), (50, 1, 100), (50, 2, 100)]
+)
+def test_budgeted_converge_in_small_chunks_reaches_the_same_fixed_point(
+    monkeypatch, size, seed, chunk
+):
+    # A spent budget (0 s) makes every call one minimum-size chunk. Regressions:
+    # * a chunk that ended inside the first ordered pass handed back every cell reached
+    #   so far; each following chunk redid them and never got further (120²);
+    # * an interrupted run's frontier is resumed as seeds, and phase 0 visits each with its
+    #   8 neighbours. Those visits counted against the chunk, so once 9x the frontier
+    #   exceeded it the ordered pass popped nothing and handed the same frontier back: a
+    #   livelock (50², found by a stress run with 200-update chunks; the real minimum
+    #   chunk, 20,000 updates, is a wavefront of ~2,200 cells).
+    grid = _random_map(size, seed=seed)
+    monkeypatch.setattr(network_module, "_MIN_CHUNK", chunk)
+    net = Network(grid, goal=(size - 1, size - 1), start=(0, 0))
     calls = 1
     while not net.converge(time_budget=0.0).converged:
         calls += 1
