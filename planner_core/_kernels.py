@@ -1211,7 +1211,9 @@ def rollout(L, kind, W, H, start, goal, cc, turn_tol, limit, flags):
     stopped before the goal because no better neighbour was left or it would revisit one.
     ``flags`` is scratch (its SEEN bit is clear on entry and on exit).
     """
-    path = np.empty(min(limit, W * H), np.int64)
+    # Grown by doubling: a buffer of the whole map (8 B/cell) cost a page-mapping system
+    # call on every call on large maps.
+    path = np.empty(min(limit, 4 * (W + H)), np.int64)
     path[0] = start
     npath = 1
     flags[start] |= SEEN
@@ -1259,11 +1261,37 @@ def rollout(L, kind, W, H, start, goal, cc, turn_tol, limit, flags):
         hy = best // W - y
         c = best
         flags[c] |= SEEN
+        if npath == path.shape[0]:
+            grown = np.empty(min(limit, 2 * npath), np.int64)
+            grown[:npath] = path
+            path = grown
         path[npath] = c
         npath += 1
     for t in range(npath):
         flags[path[t]] &= ~SEEN
     return path[:npath].copy(), stuck
+
+
+@nb.njit(cache=True, nogil=True)
+def path_shape(cells):
+    """Straight steps, diagonal steps and turns of a path of cells, shape (n, 2)."""
+    straight = 0
+    diagonal = 0
+    turns = 0
+    px = 0
+    py = 0
+    for t in range(1, cells.shape[0]):
+        dx = cells[t, 0] - cells[t - 1, 0]
+        dy = cells[t, 1] - cells[t - 1, 1]
+        if dx != 0 and dy != 0:
+            diagonal += 1
+        else:
+            straight += 1
+        if t >= 2 and (dx != px or dy != py):
+            turns += 1
+        px = dx
+        py = dy
+    return straight, diagonal, turns
 
 
 # -- clearance -----------------------------------------------------------------------------

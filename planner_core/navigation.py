@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from . import _kernels
 from .landscape import OBSTACLE
 
 __all__ = ["PathResult", "Status", "StepResult", "choose_move", "path_metrics"]
@@ -161,11 +162,11 @@ def path_metrics(
     is the distance of each path cell to the nearest real obstacle, shape (n,), or None
     when there are no obstacles.
     """
-    cells = np.asarray(path, dtype=np.int64).reshape(-1, 2)
-    steps = np.diff(cells, axis=0)
-    diagonal = np.count_nonzero(steps[:, 0] & steps[:, 1])
-    length = float(len(steps) - diagonal) + math.sqrt(2.0) * diagonal
-    turns = int(np.count_nonzero(np.any(steps[1:] != steps[:-1], axis=1)))
+    cells = np.ascontiguousarray(np.asarray(path, dtype=np.int64).reshape(-1, 2))
+    # One compiled loop: the numpy version took ~40 us on a 400-cell path, in ~10 calls.
+    straight, diagonal, turns = _kernels.path_shape(cells)
+    length = float(straight) + math.sqrt(2.0) * diagonal
+    turns = int(turns)
     if clearance is None or cells.shape[0] == 0:
         return length, turns, None, None
     return length, turns, float(clearance.min()), float(clearance.mean())

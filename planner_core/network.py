@@ -364,8 +364,10 @@ class Network:
         c = self._conn
         h, w = self._grid.shape
         rate = _START_RATE
-        ps = _Positions(self._grid.n_cells)  # untouched pages cost nothing
+        ps = None  # allocated with the first call: mapping its pages costs even unused
         while seeds.size or refine.size:
+            if ps is None:
+                ps = _Positions(self._grid.n_cells)
             # A restart loses the pass order, so with a budget each call is sized to fill
             # what is left of it at the update rate measured so far.
             if time_budget is None:

@@ -1,14 +1,18 @@
-"""The compiled roll-out of plan_path follows navigation.choose_move exactly."""
+"""The compiled roll-out of plan_path follows navigation.choose_move exactly, and the
+path metrics count what they should."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from oracle import random_map
 
 from planner_core import GridMap, Network, Params
-from planner_core.navigation import choose_move
+from planner_core.navigation import MOVES, choose_move, path_metrics
 
 
 def _python_rollout(net: Network, start: tuple[int, int]) -> list[tuple[int, int]]:
@@ -50,3 +54,19 @@ def test_plan_path_equals_the_python_rollout(seed, corner_cutting, turn_toleranc
         assert result.path == [start]
     else:
         assert result.path == expected
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.lists(st.sampled_from(MOVES), max_size=60), st.integers(0, 50), st.integers(0, 50))
+def test_path_metrics_count_length_and_turns(moves, x0, y0):
+    path = [(x0, y0)]
+    for dx, dy in moves:
+        path.append((path[-1][0] + dx, path[-1][1] + dy))
+    diagonal = sum(1 for dx, dy in moves if dx and dy)
+    turns = sum(1 for a, b in zip(moves, moves[1:], strict=False) if a != b)
+    clearance = np.arange(len(path), dtype=np.float64) + 1.0
+    length, got_turns, min_c, mean_c = path_metrics(path, clearance)
+    assert length == pytest.approx(len(moves) - diagonal + math.sqrt(2.0) * diagonal)
+    assert got_turns == turns
+    assert min_c == 1.0 and mean_c == pytest.approx(clearance.mean())
+    assert path_metrics(np.array(path), None)[:2] == (length, got_turns)
