@@ -1087,9 +1087,9 @@ def solve(
     zero, ``pos`` and ``rank`` -1) are left as they were found; ``cellof``, ``pm``, ``pk``,
     ``pf``, ``nb`` and ``pv`` (N + 1 rows each) hold the linear form by position during the
     run (see :func:`_solve_lin`); the log domain's phase 0 borrows ``cellof`` and ``pm``.
-    ``table``: None for the plain 8-neighbour table, else
-    ``cdx`` (see _equilibrium). ``pen``: soft mode's attenuation per cell (log units), or
-    None without it (compiled out the same way).
+    ``table``: None for the plain 8-neighbour table, else ``cdx`` (see _equilibrium).
+    ``pen``: soft mode's attenuation per cell (log units), or None without it (compiled
+    out the same way).
     """
     if consts[0] == 0.0 and table is None and pen is None:
         return _solve_lin(
@@ -1126,7 +1126,7 @@ def solve(
     # Each cell's latest value is kept by visit (cell in cellof, value in pm, its slot in
     # rank) and the heap is seeded only once the invalidation has settled: a key taken
     # before a neighbour was invalidated is too high, pops the cell too early and puts it
-    # ahead of its supports in the pass order (a moved goal took 32 passes instead of 5).
+    # ahead of its supports in the pass order (a moved goal took 32 passes instead of 4).
     nv = 0
     while nq > 0:
         i = fifo[head]
