@@ -122,6 +122,20 @@ def test_moving_goal(api: PlannerClient) -> None:
     assert api.step(s["id"], moves=30)["position"] == [0, 4]
 
 
+def test_a_one_pass_cap_converges_over_requests(api: PlannerClient) -> None:
+    # Regression: with max_iterations=1 every converge after the first refined nothing
+    # (planner_core counted an ordered pass it did not make), so the session never
+    # converged however often it was asked.
+    rows = ["." * 24] * 24
+    capped = api.create_session(map={"rows": rows}, start=[0, 0], goal=[23, 23],
+                                params={"max_iterations": 1})  # fmt: skip
+    free = api.create_session(map={"rows": rows}, start=[0, 0], goal=[23, 23])
+    paths = [api.path(capped["id"]) for _ in range(12)]
+    assert not paths[0]["converged"]
+    assert paths[-1]["converged"] and paths[-1]["status"] in ("moving", "arrived")
+    assert paths[-1]["path"] == api.path(free["id"])["path"]
+
+
 def test_real_time_mode(api: PlannerClient) -> None:
     s = api.create_session(map={"rows": ["." * 20]}, start=[0, 0], goal=[19, 0],
                            params={"iterations_per_step": 1})
