@@ -828,12 +828,13 @@ def _dropped(m_old, k_old, m_new, k_new, keep):
 
 
 @nb.njit(cache=True, inline="always")
-def _enqueue(p, pf, fifo, tail, nq, N):
-    """Queue position p for phase 0 unless it is queued already: ``(tail, nq)``."""
-    if pf[p] & P_QUEUED:
+def _enqueue(i, flags, bit, fifo, tail, nq, N):
+    """Queue cell or position ``i`` in phase 0's ring ``fifo`` unless its ``bit`` of
+    ``flags`` says it is queued already: ``(tail, nq)``."""
+    if flags[i] & bit:
         return tail, nq
-    pf[p] |= P_QUEUED
-    fifo[tail] = p
+    flags[i] |= bit
+    fifo[tail] = i
     return (tail + 1) % N, nq + 1
 
 
@@ -885,7 +886,7 @@ def _solve_lin(
             j = c if kk < 0 else _offset(x, y, kk, W, H, cdx, cdy)
             if j >= 0:
                 p, npos = _place(j, npos, rank, cellof, pm, pk, pf, L, kind)
-                tail, nq = _enqueue(p, pf, fifo, tail, nq, N)
+                tail, nq = _enqueue(p, pf, P_QUEUED, fifo, tail, nq, N)
     while nq > 0:
         p = fifo[head]
         head = (head + 1) % N
@@ -911,7 +912,7 @@ def _solve_lin(
             for q in range(8):
                 rq = nb[p, q]
                 if rq != sentinel and pm[rq] != 0.0:
-                    tail, nq = _enqueue(rq, pf, fifo, tail, nq, N)
+                    tail, nq = _enqueue(rq, pf, P_QUEUED, fifo, tail, nq, N)
         elif _change_lin(m_old, k_old, m_new, k_new, beta, tol, inv_tol)[0]:
             pv[p] = _to_log(m_new, k_new)
         else:
@@ -1118,11 +1119,8 @@ def solve(
         y = c // W
         for kk in range(-1, K):
             j = c if kk < 0 else _offset(x, y, kk, W, H, cdx, cdy)
-            if j >= 0 and flags[j] & QUEUED == 0:
-                flags[j] |= QUEUED
-                fifo[tail] = j
-                tail = (tail + 1) % N
-                nq += 1
+            if j >= 0:
+                tail, nq = _enqueue(j, flags, QUEUED, fifo, tail, nq, N)
     # Each cell's latest value is kept by visit (cell in cellof, value in pm, its slot in
     # rank) and the heap is seeded only once the invalidation has settled: a key taken
     # before a neighbour was invalidated is too high, pops the cell too early and puts it
@@ -1143,11 +1141,8 @@ def solve(
             y = i // W
             for kk in range(K):
                 j = _offset(x, y, kk, W, H, cdx, cdy)
-                if j >= 0 and flags[j] & QUEUED == 0 and L[j] > NEG:
-                    flags[j] |= QUEUED
-                    fifo[tail] = j
-                    tail = (tail + 1) % N
-                    nq += 1
+                if j >= 0 and L[j] > NEG:
+                    tail, nq = _enqueue(j, flags, QUEUED, fifo, tail, nq, N)
         if rank[i] < 0:
             rank[i] = nv
             cellof[nv] = i
