@@ -764,7 +764,6 @@ class Network:
         self, xs: NDArray[np.int64], ys: NDArray[np.int64]
     ) -> NDArray[np.float64] | None:
         """Distance from each cell (xs, ys) to the nearest real obstacle (None: none)."""
-        moving = [c for o in self._obstacles.values() for c in o.cells]
         static = self._grid.blocked
         h, w = static.shape
         # A local search around each path cell over the real obstacles, static and moving;
@@ -778,6 +777,7 @@ class Network:
                 if self._static_clearance is None:
                     self._static_clearance = ndimage.distance_transform_edt(~static)
                 rest = self._static_clearance[ys[far], xs[far]]
+            moving = [c for o in self._obstacles.values() for c in o.cells]
             if moving:
                 dist, _ = cKDTree(np.array(moving)).query(np.column_stack([xs[far], ys[far]]))
                 rest = np.minimum(rest, dist)
