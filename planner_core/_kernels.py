@@ -1268,16 +1268,16 @@ def rollout(L, kind, W, H, start, goal, cc, turn_tol, limit, flags):
 
 
 @nb.njit(cache=True, nogil=True)
-def path_shape(cells):
-    """Straight steps, diagonal steps and turns of a path of cells, shape (n, 2)."""
+def path_shape(xs, ys):
+    """Straight steps, diagonal steps and turns of a path of cells (xs[t], ys[t])."""
     straight = 0
     diagonal = 0
     turns = 0
     px = 0
     py = 0
-    for t in range(1, cells.shape[0]):
-        dx = cells[t, 0] - cells[t - 1, 0]
-        dy = cells[t, 1] - cells[t - 1, 1]
+    for t in range(1, xs.shape[0]):
+        dx = xs[t] - xs[t - 1]
+        dy = ys[t] - ys[t - 1]
         if dx != 0 and dy != 0:
             diagonal += 1
         else:
@@ -1330,3 +1330,22 @@ def nearest_blocked(blocked, W, H, cells, rmax):
             r += 1
         out[t] = math.sqrt(best2) if best2 <= r * r else -1.0
     return out
+
+
+# -- the whole path query ------------------------------------------------------------------
+
+
+@nb.njit(cache=True, nogil=True)
+def plan(L, kind, real, W, H, start, goal, cc, turn_tol, limit, flags, rmax):
+    """:func:`rollout`, :func:`path_shape` and :func:`nearest_blocked` (over ``real``,
+    Chebyshev radius ``rmax``) in one call: on a replan the dispatch of each compiled call
+    and its numpy glue cost as much as the work (measured ~50 us of ~150 us, cold caches).
+
+    Returns ``(xs, ys, stuck, straight, diagonal, turns, clearance)``.
+    """
+    cells, stuck = rollout(L, kind, W, H, start, goal, cc, turn_tol, limit, flags)
+    xs = cells % W
+    ys = cells // W
+    straight, diagonal, turns = path_shape(xs, ys)
+    clearance = nearest_blocked(real, W, H, cells, rmax)
+    return xs, ys, stuck, straight, diagonal, turns, clearance

@@ -164,7 +164,7 @@ def path_metrics(
     """
     cells = np.ascontiguousarray(np.asarray(path, dtype=np.int64).reshape(-1, 2))
     # One compiled loop: the numpy version took ~40 us on a 400-cell path, in ~10 calls.
-    straight, diagonal, turns = _kernels.path_shape(cells)
+    straight, diagonal, turns = _kernels.path_shape(cells[:, 0], cells[:, 1])
     length = float(straight) + math.sqrt(2.0) * diagonal
     turns = int(turns)
     if clearance is None or cells.shape[0] == 0:

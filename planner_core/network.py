@@ -17,6 +17,7 @@ Example
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
@@ -39,7 +40,7 @@ from .errors import (
 )
 from .grid import GridMap
 from .landscape import FREE, GOAL, OBSTACLE, Connections, model_constants, obstacle_values
-from .navigation import PathResult, Status, StepResult, choose_move, path_metrics
+from .navigation import PathResult, Status, StepResult, choose_move
 from .obstacles import DynamicObstacle, ObstacleSet
 from .params import Params
 
@@ -501,12 +502,11 @@ class Network:
         limit = self._grid.n_cells if max_length is None else max_length
         h, w = self._grid.shape
         p = self._params
-        cells, stuck = _kernels.rollout(
-            self._L.reshape(-1), self._kind.reshape(-1), w, h, start[1] * w + start[0],
-            self._goal[1] * w + self._goal[0], p.corner_cutting, p.turn_tolerance,
-            max(1, limit), self._workspace().flags,
+        xs, ys, stuck, straight, diagonal, turns, near = _kernels.plan(
+            self._L.reshape(-1), self._kind.reshape(-1), self._real.reshape(-1), w, h,
+            start[1] * w + start[0], self._goal[1] * w + self._goal[0], p.corner_cutting,
+            p.turn_tolerance, max(1, limit), self._workspace().flags, _CLEARANCE_SEARCH,
         )  # fmt: skip
-        ys, xs = np.divmod(cells, w)
         path = list(zip(xs.tolist(), ys.tolist(), strict=True))
         cell = path[-1]
         reason = None
@@ -516,7 +516,8 @@ class Network:
             self.converged and self._L[start[1], start[0]] == -np.inf and (stuck or len(path) == 1)
         ):
             status = Status.UNREACHABLE
-            path, xs, ys = [start], xs[:1], ys[:1]
+            path, xs, ys, near = [start], xs[:1], ys[:1], near[:1]
+            straight = diagonal = turns = 0
             reason = self._unreachable_reason(start)
         elif not self.converged:
             status = Status.WAITING
@@ -524,11 +525,14 @@ class Network:
         else:
             status = Status.DEADLOCK
             reason = "the roll-out stopped before the goal"
-        xy = np.column_stack([xs, ys])
-        length, turns, min_c, mean_c = path_metrics(xy, self._clearance(xs, ys))
+        length = float(straight) + math.sqrt(2.0) * float(diagonal)
+        clearance = self._clearance(xs, ys, near)
+        min_c = mean_c = None
+        if clearance is not None:
+            min_c, mean_c = float(clearance.min()), float(clearance.mean())
         res = self._grid.resolution
         return PathResult(
-            status, path, length, None if res is None else length * res, turns,
+            status, path, length, None if res is None else length * res, int(turns),
             min_c, mean_c, conv.iterations, reason,
         )  # fmt: skip
 
@@ -761,30 +765,30 @@ class Network:
         return None if self._pen is None else self._pen.reshape(-1)
 
     def _clearance(
-        self, xs: NDArray[np.int64], ys: NDArray[np.int64]
+        self, xs: NDArray[np.int64], ys: NDArray[np.int64], near: NDArray[np.float64]
     ) -> NDArray[np.float64] | None:
-        """Distance from each cell (xs, ys) to the nearest real obstacle (None: none)."""
-        static = self._grid.blocked
-        h, w = static.shape
-        # A local search around each path cell over the real obstacles, static and moving;
-        # only cells with none nearby (open maps) need the static map's distance transform
-        # (computed once) and a search over the moving cells.
-        out = _kernels.nearest_blocked(self._real.reshape(-1), w, h, ys * w + xs, _CLEARANCE_SEARCH)
-        far = out < 0
+        """Distance from each cell (xs, ys) to the nearest real obstacle (None: none).
+
+        ``near`` is the kernel's local search around each cell over the real obstacles,
+        static and moving (-1: none within ``_CLEARANCE_SEARCH``). Only cells with none
+        nearby (open maps) need the static map's distance transform (computed once) and a
+        search over the moving cells.
+        """
+        far = near < 0
         if far.any():
             rest = np.full(int(far.sum()), np.inf)
             if self._grid.n_blocked:  # a whole-map count, but only on open maps
                 if self._static_clearance is None:
-                    self._static_clearance = ndimage.distance_transform_edt(~static)
+                    self._static_clearance = ndimage.distance_transform_edt(~self._grid.blocked)
                 rest = self._static_clearance[ys[far], xs[far]]
             moving = [c for o in self._obstacles.values() for c in o.cells]
             if moving:
                 dist, _ = cKDTree(np.array(moving)).query(np.column_stack([xs[far], ys[far]]))
                 rest = np.minimum(rest, dist)
-            out[far] = rest
-        if not np.isfinite(out).any():
-            return None
-        return np.asarray(out, dtype=np.float64)
+            near[far] = rest
+            if not np.isfinite(near).any():
+                return None
+        return near
 
     def _unreachable_reason(self, start: Cell) -> str:
         if self._depth is None or self._params.safety_mode != "hard":

@@ -10,6 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from oracle import random_map
+from scipy import ndimage
 
 from planner_core import GridMap, Network, Params
 from planner_core.navigation import MOVES, choose_move, path_metrics
@@ -54,6 +55,16 @@ def test_plan_path_equals_the_python_rollout(seed, corner_cutting, turn_toleranc
         assert result.path == [start]
     else:
         assert result.path == expected
+    # The metrics the kernel counts along the way: those of path_metrics, with clearance
+    # from a distance transform of the obstacles (none on an empty map).
+    clearance = None
+    if blocked.any():
+        edt = ndimage.distance_transform_edt(~blocked)
+        clearance = edt[[y for _, y in result.path], [x for x, _ in result.path]]
+    length, turns, min_c, mean_c = path_metrics(result.path, clearance)
+    assert (result.length, result.turns) == (length, turns)
+    assert result.min_clearance == min_c
+    assert result.mean_clearance == pytest.approx(mean_c, rel=1e-12)
 
 
 @settings(max_examples=100, deadline=None)
