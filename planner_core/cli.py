@@ -1,4 +1,4 @@
-"""Command line: ``python -m planner_core plan MAP ...`` and ``python -m planner_core figures``.
+"""Command line: ``python -m planner_core plan MAP ...``, ``figures`` and ``warmup``.
 
 ``plan`` loads a map (``.txt`` rows, ``.json``, or a ROS map_server ``.yaml``), converges
 the activity landscape and rolls the path out from the start to the goal. It exits 0
@@ -13,6 +13,7 @@ Examples
     python -m planner_core plan room.txt --start 2,3 --goal 37,37 --safety-margin 1
     python -m planner_core plan map.yaml --start 0,0 --goal 9,9 --model shunting --json
     python -m planner_core figures --out figures/
+    python -m planner_core warmup   # compile the kernels into numba's cache (~90 s once)
 """
 
 from __future__ import annotations
@@ -106,6 +107,13 @@ def build_parser() -> argparse.ArgumentParser:
         description="Write the PNGs of Figs. 5-8 and figures.md into DIR; print the table.",
     )
     figures.add_argument("--out", default="figures", metavar="DIR", help="output directory")
+
+    sub.add_parser(
+        "warmup",
+        help="compile every kernel into numba's cache",
+        description="Compile (or load from numba's cache) every kernel specialisation, so "
+        "that the first plan in a new process does not wait for the compiler.",
+    )
     return parser
 
 
@@ -115,6 +123,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if args.command == "plan":
             return _plan(args, sys.stdout)
+        if args.command == "warmup":
+            return _warmup(sys.stdout)
         return _figures(args, sys.stdout)
     except _InputError as exc:
         return _fail(str(exc))
@@ -243,4 +253,12 @@ def _figures(args: argparse.Namespace, out: IO[str]) -> int:
     out.write(table_markdown(rows) + "\n")
     for r in rows:
         out.write(f"wrote {r.png}\n")
+    return EXIT_OK
+
+
+def _warmup(out: IO[str]) -> int:
+    from .warmup import VARIANTS, warm_up
+
+    seconds = warm_up()
+    print(f"{len(VARIANTS)} kernel variants ready in {seconds:.1f} s", file=out)
     return EXIT_OK
