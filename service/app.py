@@ -5,11 +5,14 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import threading
 from collections.abc import AsyncIterator
 from typing import Any
 
 from fastapi import FastAPI
 from fastapi.openapi.utils import get_openapi
+
+from planner_core.warmup import warm_up
 
 from . import __version__, errors
 from .auth import DEFAULT_TENANT, Authenticator
@@ -56,6 +59,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         planner = Planner(store, settings, metrics)
         app.state.planner = planner
         sweeper = asyncio.create_task(_sweep(planner, settings.sweep_interval_s))
+        if settings.warm_up:
+            # A daemon thread: shutting down never waits for a compile in progress.
+            threading.Thread(target=_warm_up, name="planner-warm-up", daemon=True).start()
         try:
             yield
         finally:
@@ -91,6 +97,15 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     app.openapi = openapi  # type: ignore[method-assign]
     return app
+
+
+def _warm_up() -> None:
+    """Compile the kernels (or load them from numba's cache) before a request needs them:
+    without a cache the first plan would wait ~40 s for the compiler."""
+    try:
+        log.info("planner kernels ready in %.1f s", warm_up())
+    except Exception:  # the kernels then compile on first use instead
+        log.exception("warming up the planner's kernels failed")
 
 
 async def _sweep(planner: Planner, interval: float) -> None:

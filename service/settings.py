@@ -38,6 +38,7 @@ class Settings(BaseSettings):
     rate_limit_per_s: Annotated[float, Field(ge=0)] = 0.0  # per key; 0: no limit
     rate_limit_burst: Annotated[int, Field(ge=1)] = 20
     log_format: Literal["json", "text"] = "json"
+    warm_up: bool = True  # compile / load the planner's kernels at start-up, not on a request
 
     @field_validator("store_url")
     @classmethod

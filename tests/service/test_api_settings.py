@@ -184,6 +184,19 @@ def test_json_logs_carry_the_request_id(start: Callable[..., Proc]) -> None:
     ]
 
 
+def test_the_kernels_are_warmed_up_at_start_up(start: Callable[..., Proc]) -> None:
+    port = free_port()
+    p = start(PLANNER_PORT=str(port))
+    p.wait_healthy(f"http://127.0.0.1:{port}")
+    # From numba's cache (earlier tests filled it) this takes ~1 s; cold, about 90 s.
+    deadline = time.monotonic() + 300
+    while "planner kernels ready" not in p.stderr():
+        assert time.monotonic() < deadline, p.stderr()
+        time.sleep(0.1)
+    (rec,) = [json.loads(ln) for ln in p.stderr().splitlines() if "kernels ready" in ln]
+    assert rec["logger"] == "service" and rec["level"] == "info"
+
+
 def test_text_logs_when_asked(start: Callable[..., Proc]) -> None:
     port = free_port()
     p = start(PLANNER_PORT=str(port), PLANNER_LOG_FORMAT="text")
