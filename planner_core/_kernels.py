@@ -26,6 +26,7 @@ is not taken, which measured ~1.5x faster per cell (see :func:`_equilibrium`).
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numba as nb
 import numpy as np
@@ -1061,17 +1062,17 @@ def _phase1_log(
 # -- the fixed-point solver ---------------------------------------------------------------
 
 
-# _nrt=False (an option numba's own library code uses, absent from its public docs and
-# stubs): without numba's runtime there is no reference counting of the arrays handed to
-# every inlined helper; with it, a profile of the 1024² converge spent 26% of its time in
-# the atomic NRT_incref/NRT_decref. The price: solve may not allocate, so it reports into
-# the workspace (frontier in hid, the refine list in fifo) instead of returning arrays.
-@nb.njit(cache=True, nogil=True, _nrt=False)  # type: ignore[call-overload]
+# The solver's kernels are compiled with _nrt=False (an option numba's own library code
+# uses, absent from its public docs and stubs): without numba's runtime there is no
+# reference counting of the arrays handed to every inlined helper; with it, a profile of
+# the 1024² converge spent 26% of its time in the atomic NRT_incref/NRT_decref. The price:
+# they may not allocate, so they report into the workspace (frontier in hid, the refine
+# list in fifo) instead of returning arrays.
 def solve(
     L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts,
     seeds, refine, tol, drop_tol, max_updates, max_passes,
     flags, pos, hkey, hid, order, fifo, rank, cellof, pm, pk, pf, nb, pv, table,
-):  # fmt: skip
+) -> Any:  # fmt: skip
     """Bring the landscape to its fixed point after the inputs of ``seeds`` changed.
 
     ``refine`` lists cells a previous, interrupted run had already placed but not yet
@@ -1092,12 +1093,26 @@ def solve(
     ``pen``: soft mode's attenuation per cell (log units), or None without it (compiled
     out the same way).
     """
+    # Chosen here rather than in a compiled branch, so that a network compiles only the
+    # form it runs: the two together took 33 s to compile, the linear form alone 18 s.
     if consts[0] == 0.0 and table is None and pen is None:
         return _solve_lin(
             L, kind, W, H, cdx, cdy, clw, consts, seeds, refine, tol, drop_tol, max_updates,
             max_passes, pos, hkey, hid, order, fifo, rank, cellof, pm, pk, pf, nb, pv,
         )  # fmt: skip
-    # The log domain: any model, connection table and soft margin.
+    return _solve_log(
+        L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts, seeds, refine, tol,
+        drop_tol, max_updates, max_passes, flags, pos, hkey, hid, order, fifo, rank, cellof,
+        pm, table,
+    )  # fmt: skip
+
+
+@nb.njit(cache=True, nogil=True, _nrt=False)  # type: ignore[call-overload]
+def _solve_log(
+    L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts, seeds, refine, tol, drop_tol,
+    max_updates, max_passes, flags, pos, hkey, hid, order, fifo, rank, cellof, pm, table,
+):  # fmt: skip
+    """:func:`solve` in the log domain: any model, connection table and soft margin."""
     N = W * H
     K = cdx.shape[0]
     updates = 0

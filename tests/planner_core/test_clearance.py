@@ -68,3 +68,16 @@ def test_plan_path_clearance_counts_moving_obstacles(static_far, moving_far):
     edt = ndimage.distance_transform_edt(~real)[ys, xs]
     assert res.min_clearance == pytest.approx(edt.min())
     assert res.mean_clearance == pytest.approx(edt.mean())
+
+
+def test_plan_path_clearance_without_obstacles_is_none_and_unreachable_is_the_start():
+    net = Network(GridMap.from_array(np.zeros((40, 40), dtype=bool)), (35, 30), (2, 2))
+    res = net.plan_path()
+    assert res.status == "arrived" and res.min_clearance is None and res.mean_clearance is None
+    net.upsert_obstacle("wall", [(x, 20) for x in range(40)])  # beyond the local search
+    res = net.plan_path()
+    assert res.status == "unreachable" and res.path == [(2, 2)]
+    assert res.length == 0.0 and res.turns == 0
+    assert res.min_clearance == res.mean_clearance == 18.0
+    net.remove_obstacle("wall")
+    assert net.plan_path().min_clearance is None

@@ -64,7 +64,10 @@ def test_plan_path_equals_the_python_rollout(seed, corner_cutting, turn_toleranc
     length, turns, min_c, mean_c = path_metrics(result.path, clearance)
     assert (result.length, result.turns) == (length, turns)
     assert result.min_clearance == min_c
-    assert result.mean_clearance == pytest.approx(mean_c, rel=1e-12)
+    if mean_c is None:
+        assert result.mean_clearance is None
+    else:
+        assert result.mean_clearance == pytest.approx(mean_c, rel=1e-12)
 
 
 @settings(max_examples=100, deadline=None)
