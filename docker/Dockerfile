@@ -27,8 +27,8 @@ COPY --from=build /opt/venv /opt/venv
 RUN install -d -o 10001 -g 10001 /opt/numba-cache
 WORKDIR /tmp
 USER 10001:10001
-# Compile the planner's kernels into the image (~90 s): a new container would otherwise
-# compile them on its first plan, ~40 s. On a host whose CPU differs from the build's,
+# Compile the planner's kernels into the image (~2 min): a new container would otherwise
+# compile them on its first plans, 15-30 s each. On a host whose CPU differs from the build's,
 # numba misses this cache and recompiles (in the background at start-up, see
 # PLANNER_WARM_UP) into the same directory, which is why the user owns it.
 RUN python -m planner_core warmup

@@ -13,7 +13,7 @@ Examples
     python -m planner_core plan room.txt --start 2,3 --goal 37,37 --safety-margin 1
     python -m planner_core plan map.yaml --start 0,0 --goal 9,9 --model shunting --json
     python -m planner_core figures --out figures/
-    python -m planner_core warmup   # compile the kernels into numba's cache (~90 s once)
+    python -m planner_core warmup   # compile the kernels into numba's cache (~2 min, once)
 """
 
 from __future__ import annotations

@@ -3,10 +3,10 @@
 numba compiles a kernel for each combination of argument types on its first call and
 keeps the machine code in its cache (``NUMBA_CACHE_DIR``, else next to the sources or in
 the user's cache directory). Without a cache the first plan on a new machine, container or
-cache directory takes ~40 s, and a soft margin or a wider connection radius ~15 s more
-each. :func:`warm_up` pays that once, up front: ``python -m planner_core warmup`` at image
-build time fills the cache, and a service calls it at start-up, where it then only loads
-the cached code (well under a second).
+cache directory takes ~17 s, and the shunting model, a soft margin or a wider connection
+radius 15-30 s more each. :func:`warm_up` pays that once, up front:
+``python -m planner_core warmup`` at image build time fills the cache, and a service calls
+it at start-up, where it then only loads the cached code (well under a second).
 
 Example
 -------
@@ -25,11 +25,13 @@ from .params import Params
 
 __all__ = ["VARIANTS", "warm_up"]
 
-# One set of parameters per compiled specialisation: the kernels take the soft margin's
-# attenuation and the connection table as None where unused, and numba compiles a version
-# for each (see planner_core._kernels). The models differ only in constants.
+# One set of parameters per compiled specialisation: the plain discrete model runs the
+# linear form, everything else the log domain, whose kernels take the soft margin's
+# attenuation and the connection table as None where unused; numba compiles a version for
+# each (see planner_core._kernels). Otherwise the models differ only in constants.
 VARIANTS = (
     Params(),  # the linear form: discrete model, 8 neighbours, no soft margin
+    Params(model="shunting"),  # the log domain, 8 neighbours, no soft margin
     Params(safety_margin=1, safety_mode="soft"),  # with the attenuation
     Params(radius=2.3),  # with a connection table
     Params(radius=2.3, safety_margin=1, safety_mode="soft"),  # with both
@@ -54,7 +56,7 @@ def warm_up() -> float:
     Returns
     -------
     float
-        Seconds taken: ~1 s from a filled cache, about a minute and a half without.
+        Seconds taken: ~0.2 s from a filled cache, about two minutes without.
     """
     t0 = time.perf_counter()
     grid = GridMap.from_rows(list(_ROWS))

@@ -188,7 +188,7 @@ def test_the_kernels_are_warmed_up_at_start_up(start: Callable[..., Proc]) -> No
     port = free_port()
     p = start(PLANNER_PORT=str(port))
     p.wait_healthy(f"http://127.0.0.1:{port}")
-    # From numba's cache (earlier tests filled it) this takes ~1 s; cold, about 90 s.
+    # From numba's cache (earlier tests filled it) this takes ~1 s; cold, about 2 minutes.
     deadline = time.monotonic() + 300
     while "planner kernels ready" not in p.stderr():
         assert time.monotonic() < deadline, p.stderr()
