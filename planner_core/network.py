@@ -57,6 +57,8 @@ _CLEARANCE_SEARCH = 24
 # per second), starting from a conservative guess; a call never does less than this.
 _START_RATE = 500_000.0
 _MIN_CHUNK = 20_000
+# Shared by every empty list of cells (none is ever written to: it has no elements).
+_NO_CELLS = np.empty(0, np.int64)
 
 
 @dataclass(frozen=True)
@@ -385,8 +387,8 @@ class Network:
                 ws.flags, ws.pos, ws.hkey, ws.hid, ws.order, ws.fifo, ws.rank,
                 ps.cellof, ps.pm, ps.pk, ps.pf, ps.nb, ps.pv, self._table,
             )  # fmt: skip
-            seeds = ws.hid[:n_frontier].astype(np.int64)
-            refine = ws.fifo[:n_refine].astype(np.int64)
+            seeds = ws.hid[:n_frontier].astype(np.int64) if n_frontier else _NO_CELLS
+            refine = ws.fifo[:n_refine].astype(np.int64) if n_refine else _NO_CELLS
             rate = max(rate, u / max(time.perf_counter() - t1, 1e-6))
             passes += int(p)
             updates += int(u)
@@ -813,7 +815,9 @@ def _unique(parts: list[NDArray[np.int64]]) -> NDArray[np.int64]:
     the GIL for seconds on millions of cells (stalling the service's other requests).
     """
     if not parts:
-        return np.empty(0, np.int64)
+        return _NO_CELLS
+    if len(parts) == 1 and parts[0].size < 2:
+        return parts[0]  # one moved cell, the common replan: no numpy call (~3 us each)
     cells = np.sort(np.concatenate(parts))
     if cells.size < 2:
         return cells
@@ -825,7 +829,7 @@ def _unique(parts: list[NDArray[np.int64]]) -> NDArray[np.int64]:
 
 def _ordered(parts: list[NDArray[np.int64]]) -> NDArray[np.int64]:
     """The cells of several index arrays, in order (repeats kept)."""
-    return np.concatenate(parts) if parts else np.empty(0, np.int64)
+    return np.concatenate(parts) if parts else _NO_CELLS
 
 
 def _check_count(value: object, field: str, minimum: int) -> None:
