@@ -54,8 +54,9 @@ _SCRIPT = textwrap.dedent(
 
 def test_nothing_compiles_after_warm_up():
     out = subprocess.run(
-        [sys.executable, "-c", _SCRIPT], capture_output=True, text=True, check=True, timeout=900
+        [sys.executable, "-c", _SCRIPT], capture_output=True, text=True, timeout=900
     )
+    assert out.returncode == 0, out.stderr
     new = json.loads(out.stdout.strip().splitlines()[-1])
     assert new == {}, f"compiled after warm_up: {new}"
 
