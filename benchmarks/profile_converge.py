@@ -48,7 +48,7 @@ def make_runner(net: Network):  # type: ignore[no-untyped-def]
             L, kind, pen, w, h, c.dx, c.dy, c.log_w, c.mid_ptr, c.mid_dx, c.mid_dy,
             net._consts, seeds, no_refine, net.params.tolerance, _DROP_TOL, 1 << 62,
             max_passes, ws.flags, ws.pos, ws.hkey, ws.hid, ws.order, ws.fifo, ws.rank,
-            ps.cellof, ps.pm, ps.pk, ps.pf, ps.nb, ps.pv, net._table,
+            ps.cellof, ps.pm, ps.pk, ps.pf, ps.nb, ps.pv, ps.spare, net._table,
         )  # fmt: skip
         return time.perf_counter() - t0, int(p), int(u), int(n_refine)
 

@@ -816,6 +816,66 @@ def _refine_lin(
     return passes, updates, norder, npos
 
 
+# Renumber the positions in pass order when at least this many are in it and most steps
+# of the pass jump more than _NEAR positions (see _solve_lin). Measured: on a goal moved
+# across the 1024² map the refinement took 161 ns per update in phase 0's numbering
+# against 67 in a converge from scratch, where no step jumps that far; 61% of the steps
+# did on a moved goal on 512², 26% on a 511² maze, whose numbering already follows its
+# corridors.
+_RELAYOUT_MIN = 20_000
+_NEAR = 4096
+
+
+@nb.njit(cache=True, inline="always")
+def _far_steps(order, norder):
+    """How many consecutive entries of the pass order lie more than _NEAR positions apart."""
+    far = 0
+    for t in range(1, norder):
+        if abs(np.int64(order[t]) - np.int64(order[t - 1])) > _NEAR:
+            far += 1
+    return far
+
+
+@nb.njit(cache=True, nogil=True, _nrt=False)  # type: ignore[call-overload]
+def _relayout(norder, npos, order, rank, cellof, pm, pk, pf, nb, perm, spare):
+    """Renumber positions so that ``order[t] == t``: the ones in the pass order first, in
+    that order, then the other placed ones. Gathers every per-position row (``cellof``,
+    ``pm``, ``pk``, ``pf``, ``nb``) into ``spare`` (arrays of the same shapes), which the
+    caller then uses instead, with the filled ``nb`` rows and ``rank`` mapped to the new
+    numbers; values and the pass order stay as they were. ``perm``: scratch of one int32
+    per position.
+
+    A gather rather than swaps in place: the loads are independent, where a chain of swaps
+    waits for each cache miss in turn (80 ms on the 1024² goal move).
+    """
+    cellof2, pm2, pk2, pf2, nb2 = spare
+    sentinel = cellof.shape[0] - 1
+    k = norder
+    for p in range(npos):
+        if pf[p] & P_ORDER == 0:
+            order[k] = p  # after the pass order (order has a slot for every cell)
+            k += 1
+    for t in range(npos):
+        perm[order[t]] = t
+    for t in range(npos):
+        p = order[t]
+        cellof2[t] = cellof[p]
+        pm2[t] = pm[p]
+        pk2[t] = pk[p]
+        f = pf[p]
+        pf2[t] = f
+        for q in range(8):
+            r = nb[p, q]
+            nb2[t, q] = perm[r] if f & P_LINKED and r != sentinel else r
+    pm2[sentinel] = 0.0
+    pk2[sentinel] = ZERO_K
+    pf2[sentinel] = 0
+    for t in range(npos):
+        rank[cellof2[t]] = t
+    for t in range(norder):
+        order[t] = t
+
+
 @nb.njit(cache=True, inline="always")
 def _dropped(m_old, k_old, m_new, k_new, keep):
     """Did the value fall below ``keep`` times what it was (``keep`` = e**-drop_tol < 1)?"""
@@ -842,7 +902,7 @@ def _enqueue(i, flags, bit, fifo, tail, nq, N):
 @nb.njit(cache=True, nogil=True, _nrt=False)  # type: ignore[call-overload]
 def _solve_lin(
     L, kind, W, H, cdx, cdy, clw, consts, seeds, refine, tol, drop_tol, max_updates,
-    max_passes, pos, hkey, hid, order, fifo, rank, cellof, pm, pk, pf, nb, pv,
+    max_passes, pos, hkey, hid, order, fifo, rank, cellof, pm, pk, pf, nb, pv, spare,
 ):  # fmt: skip
     """:func:`solve` in the linear form (discrete model, 8 neighbours, no soft margin), on
     positions: phase 0 as in the log domain, then :func:`_phase1_lin` and
@@ -948,6 +1008,13 @@ def _solve_lin(
     # placed cell is refined (or handed back for refining).
     for t in range(norder):
         pf[order[t]] |= P_ACTIVE
+    # Positions are numbered as cells are first read, which the ordered pass does one ring
+    # ahead of itself, so the passes read them in memory order. Cells that phase 0 placed
+    # are numbered in the order the invalidation spread instead (from an old goal, say),
+    # and a pass over them can read all over memory: then renumber them in pass order.
+    if n == 0 and norder >= _RELAYOUT_MIN and 2 * _far_steps(order, norder) >= norder:
+        _relayout(norder, npos, order, rank, cellof, pm, pk, pf, nb, hid, spare)
+        cellof, pm, pk, pf, nb = spare
     if n == 0:
         passes, updates, norder, npos = _refine_lin(
             L, kind, W, H, lw, consts, tol, max_updates, passes, max_passes, updates, order,
@@ -1071,7 +1138,7 @@ def _phase1_log(
 def solve(
     L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts,
     seeds, refine, tol, drop_tol, max_updates, max_passes,
-    flags, pos, hkey, hid, order, fifo, rank, cellof, pm, pk, pf, nb, pv, table,
+    flags, pos, hkey, hid, order, fifo, rank, cellof, pm, pk, pf, nb, pv, spare, table,
 ) -> Any:  # fmt: skip
     """Bring the landscape to its fixed point after the inputs of ``seeds`` changed.
 
@@ -1089,6 +1156,8 @@ def solve(
     zero, ``pos`` and ``rank`` -1) are left as they were found; ``cellof``, ``pm``, ``pk``,
     ``pf``, ``nb`` and ``pv`` (N + 1 rows each) hold the linear form by position during the
     run (see :func:`_solve_lin`); the log domain's phase 0 borrows ``cellof`` and ``pm``.
+    ``spare``: a second ``(cellof, pm, pk, pf, nb)`` for renumbering them (:func:`_relayout`),
+    touched only then.
     ``table``: None for the plain 8-neighbour table, else ``cdx`` (see _equilibrium).
     ``pen``: soft mode's attenuation per cell (log units), or None without it (compiled
     out the same way).
@@ -1098,7 +1167,7 @@ def solve(
     if consts[0] == 0.0 and table is None and pen is None:
         return _solve_lin(
             L, kind, W, H, cdx, cdy, clw, consts, seeds, refine, tol, drop_tol, max_updates,
-            max_passes, pos, hkey, hid, order, fifo, rank, cellof, pm, pk, pf, nb, pv,
+            max_passes, pos, hkey, hid, order, fifo, rank, cellof, pm, pk, pf, nb, pv, spare,
         )  # fmt: skip
     return _solve_log(
         L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts, seeds, refine, tol,

@@ -101,6 +101,12 @@ class _Positions:
         self.pf = np.empty(n + 1, np.uint8)
         self.nb = np.empty((n + 1, 8), np.uint32)
         self.pv = np.empty(n + 1, np.float32)
+        # Rows to renumber the positions through (_kernels._relayout); their pages are
+        # mapped only if that happens (a moved goal on a large map: 53 B/cell more).
+        self.spare = (
+            np.empty(n + 1, np.int32), np.empty(n + 1, np.float64), np.empty(n + 1, np.int32),
+            np.empty(n + 1, np.uint8), np.empty((n + 1, 8), np.uint32),
+        )  # fmt: skip
 
 
 class Network:
@@ -385,7 +391,7 @@ class Network:
                 c.dx, c.dy, c.log_w, c.mid_ptr, c.mid_dx, c.mid_dy, self._consts,
                 seeds, refine, self._params.tolerance, _DROP_TOL, chunk, cap - passes,
                 ws.flags, ws.pos, ws.hkey, ws.hid, ws.order, ws.fifo, ws.rank,
-                ps.cellof, ps.pm, ps.pk, ps.pf, ps.nb, ps.pv, self._table,
+                ps.cellof, ps.pm, ps.pk, ps.pf, ps.nb, ps.pv, ps.spare, self._table,
             )  # fmt: skip
             seeds = ws.hid[:n_frontier].astype(np.int64) if n_frontier else _NO_CELLS
             refine = ws.fifo[:n_refine].astype(np.int64) if n_refine else _NO_CELLS

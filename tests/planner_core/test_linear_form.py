@@ -29,7 +29,7 @@ def _solve(net, L, seeds, pen, ws, *, max_updates=1 << 62, refine=None):
         L, net._kind.reshape(-1), pen, w, h, c.dx, c.dy, c.log_w, c.mid_ptr, c.mid_dx,
         c.mid_dy, net._consts, seeds, refine, net.params.tolerance, _DROP_TOL,
         max_updates, 1 << 30, ws.flags, ws.pos, ws.hkey, ws.hid, ws.order, ws.fifo, ws.rank,
-        ps.cellof, ps.pm, ps.pk, ps.pf, ps.nb, ps.pv, None,
+        ps.cellof, ps.pm, ps.pk, ps.pf, ps.nb, ps.pv, ps.spare, None,
     )  # fmt: skip
 
 
@@ -92,6 +92,66 @@ def test_linear_refinement_after_a_moved_obstacle(seed, cc):
     seeds = np.unique(np.concatenate(net._pending))
     lin, log = _both_ways(net, net._L.reshape(-1), seeds)
     _assert_same_landscape(lin, log, net.params.tolerance)
+
+
+def test_a_moved_goal_renumbers_positions_and_keeps_the_landscape():
+    """Phase 0 numbers the cells of a landscape that leant on the old goal in the order the
+    invalidation spread, so the positions are renumbered in pass order before refining
+    (on this map 61% of the pass's steps jump more than _NEAR positions); the result is
+    still the log domain's, and a fresh network's."""
+    blocked, start, goal = random_map(np.random.default_rng(3), 256, 256)
+    net = Network(GridMap.from_array(blocked), goal, start)
+    net.converge()
+    path = net.plan_path().path
+    net.set_goal(path[len(path) // 2])
+    seeds = np.unique(np.concatenate(net._pending))
+    lin, log = _both_ways(net, net._L.reshape(-1), seeds)
+    _assert_same_landscape(lin, log, net.params.tolerance)
+    net.converge()
+    fresh = Network(GridMap.from_array(blocked), net.goal, start)
+    fresh.converge()
+    _assert_same_landscape(net._L.reshape(-1), fresh._L.reshape(-1), net.params.tolerance)
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(1, 60), st.floats(0.0, 1.0))
+def test_relayout_gathers_every_row_in_pass_order(seed, npos, ordered):
+    rng = np.random.default_rng(seed)
+    n_cells = npos + int(rng.integers(0, 10))
+    sentinel = n_cells  # the position arrays have N + 1 rows, the last one the sentinel
+    norder = int(round(ordered * npos))
+    order = np.zeros(n_cells, np.int32)
+    order[:norder] = rng.permutation(npos)[:norder]
+    cells = rng.permutation(n_cells)[:npos].astype(np.int32)
+    cellof = np.zeros(n_cells + 1, np.int32)
+    cellof[:npos] = cells
+    pm = rng.random(n_cells + 1)
+    pk = rng.integers(-5, 1, n_cells + 1).astype(np.int32)
+    pf = rng.integers(0, 256, n_cells + 1).astype(np.uint8) & ~_kernels.P_ORDER
+    pf[order[:norder]] |= _kernels.P_ORDER
+    nb = rng.integers(0, npos, (n_cells + 1, 8)).astype(np.uint32)
+    nb[rng.random((n_cells + 1, 8)) < 0.3] = sentinel
+    rank = np.full(n_cells, -1, np.int32)
+    rank[cells] = np.arange(npos)
+    spare = tuple(np.zeros_like(a) for a in (cellof, pm, pk, pf, nb))
+    old_order = order.copy()
+    _kernels._relayout(norder, npos, order, rank, cellof, pm, pk, pf, nb,
+                       np.empty(n_cells, np.int32), spare)  # fmt: skip
+    cellof2, pm2, pk2, pf2, nb2 = spare
+    # New row t is old row src[t]: the pass order first, then the other placed positions.
+    in_order = set(old_order[:norder].tolist())
+    src = old_order[:norder].tolist() + [p for p in range(npos) if p not in in_order]
+    new_of = {old: new for new, old in enumerate(src)}
+    assert np.array_equal(order[:norder], np.arange(norder))
+    for t, old in enumerate(src):
+        assert (cellof2[t], pm2[t], pk2[t], pf2[t]) == (cellof[old], pm[old], pk[old], pf[old])
+        assert rank[cellof2[t]] == t
+        row = nb[old].tolist()
+        if pf[old] & _kernels.P_LINKED:  # filled rows name the new positions
+            row = [sentinel if r == sentinel else new_of[r] for r in row]
+        assert nb2[t].tolist() == row
+    # the sentinel: no activity, no flags
+    assert (pm2[sentinel], pk2[sentinel], pf2[sentinel]) == (0.0, _kernels.ZERO_K, 0)
 
 
 @pytest.mark.parametrize("in_ordered_pass", [False, True])
