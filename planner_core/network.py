@@ -87,7 +87,8 @@ class _Workspace:
 
 
 class _Positions:
-    """Scratch of the linear form, by position (the last row: a sentinel), 53 B/cell.
+    """Scratch of the linear form, by position (the last row: a sentinel), 53 B/cell, and
+    49 B/cell more reserved for renumbering the positions (``spare``).
 
     Allocated for one converge call and dropped after it, unlike :class:`_Workspace`: a
     session store keeps many networks alive. Left uninitialised, so the OS maps the pages
@@ -102,7 +103,7 @@ class _Positions:
         self.nb = np.empty((n + 1, 8), np.uint32)
         self.pv = np.empty(n + 1, np.float32)
         # Rows to renumber the positions through (_kernels._relayout); their pages are
-        # mapped only if that happens (a moved goal on a large map: 53 B/cell more).
+        # mapped only if that happens (a moved goal on a large map: 49 B/cell more).
         self.spare = (
             np.empty(n + 1, np.int32), np.empty(n + 1, np.float64), np.empty(n + 1, np.int32),
             np.empty(n + 1, np.uint8), np.empty((n + 1, 8), np.uint32),
