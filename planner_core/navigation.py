@@ -162,11 +162,18 @@ def path_metrics(
     is the distance of each path cell to the nearest real obstacle, shape (n,), or None
     when there are no obstacles.
     """
-    cells = np.ascontiguousarray(np.asarray(path, dtype=np.int64).reshape(-1, 2))
+    cells = np.asarray(path, dtype=np.int64).reshape(-1, 2)
     # One compiled loop: the numpy version took ~40 us on a 400-cell path, in ~10 calls.
     straight, diagonal, turns = _kernels.path_shape(cells[:, 0], cells[:, 1])
-    length = float(straight) + math.sqrt(2.0) * diagonal
-    turns = int(turns)
-    if clearance is None or cells.shape[0] == 0:
-        return length, turns, None, None
-    return length, turns, float(clearance.min()), float(clearance.mean())
+    return step_metrics(straight, diagonal, turns, clearance)
+
+
+def step_metrics(
+    straight: int, diagonal: int, turns: int, clearance: NDArray[np.float64] | None
+) -> tuple[float, int, float | None, float | None]:
+    """:func:`path_metrics` from the path's counts of straight and diagonal steps and turns
+    (as :func:`planner_core._kernels.path_shape` counts them) and its clearance."""
+    length = float(straight) + math.sqrt(2.0) * float(diagonal)
+    if clearance is None or clearance.size == 0:
+        return length, int(turns), None, None
+    return length, int(turns), float(clearance.min()), float(clearance.mean())

@@ -17,7 +17,6 @@ Example
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
@@ -40,7 +39,7 @@ from .errors import (
 )
 from .grid import GridMap
 from .landscape import FREE, GOAL, OBSTACLE, Connections, model_constants, obstacle_values
-from .navigation import PathResult, Status, StepResult, choose_move
+from .navigation import PathResult, Status, StepResult, choose_move, step_metrics
 from .obstacles import DynamicObstacle, ObstacleSet
 from .params import Params
 
@@ -534,14 +533,12 @@ class Network:
         else:
             status = Status.DEADLOCK
             reason = "the roll-out stopped before the goal"
-        length = float(straight) + math.sqrt(2.0) * float(diagonal)
-        clearance = self._clearance(xs, ys, near)
-        min_c = mean_c = None
-        if clearance is not None:
-            min_c, mean_c = float(clearance.min()), float(clearance.mean())
+        length, turns, min_c, mean_c = step_metrics(
+            straight, diagonal, turns, self._clearance(xs, ys, near)
+        )
         res = self._grid.resolution
         return PathResult(
-            status, path, length, None if res is None else length * res, int(turns),
+            status, path, length, None if res is None else length * res, turns,
             min_c, mean_c, conv.iterations, reason,
         )  # fmt: skip
 
