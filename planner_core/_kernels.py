@@ -1283,8 +1283,10 @@ SEEN = np.uint8(64)
 
 
 @nb.njit(cache=True, nogil=True)
-def rollout(L, kind, W, H, start, goal, cc, turn_tol, limit, flags):
+def rollout(L, kind, W, H, start, goal, cc, diag_pen, turn_tol, limit, flags):
     """Follow eq. (5) from ``start`` as navigation.choose_move does (no visited flags).
+
+    Among the better neighbours a diagonal one scores ``L - diag_pen`` (the move rule).
 
     Returns ``(cells, stuck)``: the cell indices of the path, start first, and whether it
     stopped before the goal because no better neighbour was left or it would revisit one.
@@ -1305,7 +1307,7 @@ def rollout(L, kind, W, H, start, goal, cc, turn_tol, limit, flags):
         y = c // W
         here = L[c] if kind[c] != OBSTACLE else NEG
         best = -1
-        best_v = here
+        best_v = NEG
         for k in range(8):
             nx = x + _MX[k]
             ny = y + _MY[k]
@@ -1316,9 +1318,12 @@ def rollout(L, kind, W, H, start, goal, cc, turn_tol, limit, flags):
                 continue
             if k >= 4 and not cc and (kind[y * W + nx] == OBSTACLE or kind[ny * W + x] == OBSTACLE):
                 continue
-            if L[j] > best_v:
+            if not L[j] > here:
+                continue
+            v = L[j] - diag_pen if k >= 4 else L[j]
+            if v > best_v:
                 best = j
-                best_v = L[j]
+                best_v = v
         if best < 0:
             stuck = True
             break
@@ -1328,7 +1333,8 @@ def rollout(L, kind, W, H, start, goal, cc, turn_tol, limit, flags):
             ay = y + hy
             if 0 <= ax < W and 0 <= ay < H:
                 a = ay * W + ax
-                ok = kind[a] != OBSTACLE and L[a] > here and L[a] >= best_v - turn_tol
+                va = L[a] - diag_pen if hx != 0 and hy != 0 else L[a]
+                ok = kind[a] != OBSTACLE and L[a] > here and va >= best_v - turn_tol
                 if ok and hx != 0 and hy != 0 and not cc:
                     ok = kind[y * W + ax] != OBSTACLE and kind[ay * W + x] != OBSTACLE
                 if ok:
@@ -1420,14 +1426,14 @@ def nearest_blocked(blocked, W, H, cells, rmax):
 
 
 @nb.njit(cache=True, nogil=True)
-def plan(L, kind, real, W, H, start, goal, cc, turn_tol, limit, flags, rmax):
+def plan(L, kind, real, W, H, start, goal, cc, diag_pen, turn_tol, limit, flags, rmax):
     """:func:`rollout`, :func:`path_shape` and :func:`nearest_blocked` (over ``real``,
     Chebyshev radius ``rmax``) in one call: on a replan the dispatch of each compiled call
     and its numpy glue cost as much as the work (measured ~50 us of ~150 us, cold caches).
 
     Returns ``(xs, ys, stuck, straight, diagonal, turns, clearance)``.
     """
-    cells, stuck = rollout(L, kind, W, H, start, goal, cc, turn_tol, limit, flags)
+    cells, stuck = rollout(L, kind, W, H, start, goal, cc, diag_pen, turn_tol, limit, flags)
     xs = cells % W
     ys = cells // W
     straight, diagonal, turns = path_shape(xs, ys)

@@ -99,6 +99,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--corner-cutting", action="store_true",
         help="allow diagonal steps past a blocked orthogonal cell",
     )  # fmt: skip
+    plan.add_argument(
+        "--move-rule", choices=("activity", "weighted"), default="activity",
+        help="next cell: highest activity (eq. (5), default) or highest w_ij x_j",
+    )  # fmt: skip
     plan.add_argument("--json", action="store_true", help="print the result as JSON")
 
     figures = sub.add_parser(
@@ -180,6 +184,7 @@ def _plan(args: argparse.Namespace, out: IO[str]) -> int:
         safety_margin=args.safety_margin,
         safety_mode=args.safety_mode,
         corner_cutting=args.corner_cutting,
+        move_rule=args.move_rule,
     )
     net = Network(grid, args.goal, args.start, params)
     result = net.plan_path()

@@ -1,7 +1,9 @@
 """Navigation over the activity landscape: eq. (5) and the Autonomous Navigation algorithm.
 
 The next command location ``L_n`` is the allowed 8-neighbour with the highest activity
-(eq. (5)). Following Fig. 4, the vehicle only moves to an unvisited neighbour whose
+(eq. (5)); with ``Params(move_rule="weighted")`` it is the one with the highest ``w_ij x_j``,
+which only differs in ranking a diagonal neighbour by the weight its connection loses.
+Following Fig. 4, the vehicle only moves to an unvisited neighbour whose
 activity exceeds its own; when only visited neighbours are better it reports a deadlock
 (a loop the landscape would drive it round) and clears its visited flags.
 
@@ -105,6 +107,7 @@ def choose_move(
     *,
     corner_cutting: bool,
     turn_tolerance: float,
+    diagonal_penalty: float = 0.0,
 ) -> tuple[Cell | None, bool]:
     """Pick ``L_n`` by eq. (5) among unvisited, allowed neighbours better than ``cell``.
 
@@ -120,6 +123,9 @@ def choose_move(
         Last move, for the least-turning tie-break.
     visited : ndarray of bool, shape (h, w), or None
         Visited flags of Fig. 4 (None: ignore).
+    diagonal_penalty : float
+        Log-units subtracted from a diagonal neighbour's activity when ranking the better
+        neighbours (:attr:`Params.diagonal_penalty`; 0 is eq. (5) as written).
 
     Returns
     -------
@@ -130,16 +136,18 @@ def choose_move(
     """
     here = L[cell[1], cell[0]] if kind[cell[1], cell[0]] != OBSTACLE else -math.inf
     best: Cell | None = None
-    best_v = here
+    best_v = -math.inf
     blocked_by_visit = False
     candidates: list[tuple[float, Cell]] = []
     for n in allowed_moves(kind, cell, corner_cutting=corner_cutting):
-        v = float(L[n[1], n[0]])
-        if not v > here:
+        if not L[n[1], n[0]] > here:
             continue
         if visited is not None and visited[n[1], n[0]]:
             blocked_by_visit = True
             continue
+        v = float(L[n[1], n[0]])
+        if n[0] != cell[0] and n[1] != cell[1]:
+            v -= diagonal_penalty
         candidates.append((v, n))
         if v > best_v:
             best, best_v = n, v

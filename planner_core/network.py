@@ -457,6 +457,7 @@ class Network:
         move, deadlock = choose_move(
             self._L, self._kind, pos, self._heading, self._visited,
             corner_cutting=p.corner_cutting, turn_tolerance=p.turn_tolerance,
+            diagonal_penalty=p.diagonal_penalty,
         )  # fmt: skip
         if move is not None:
             self._visited[pos[1], pos[0]] = True
@@ -513,7 +514,8 @@ class Network:
         xs, ys, stuck, straight, diagonal, turns, near = _kernels.plan(
             self._L.reshape(-1), self._kind.reshape(-1), self._real.reshape(-1), w, h,
             start[1] * w + start[0], self._goal[1] * w + self._goal[0], p.corner_cutting,
-            p.turn_tolerance, max(1, limit), self._workspace().flags, _CLEARANCE_SEARCH,
+            p.diagonal_penalty, p.turn_tolerance, max(1, limit), self._workspace().flags,
+            _CLEARANCE_SEARCH,
         )  # fmt: skip
         path = list(zip(xs.tolist(), ys.tolist(), strict=True))
         cell = path[-1]

@@ -19,6 +19,7 @@ __all__ = ["Params"]
 
 Model = Literal["discrete", "shunting"]
 SafetyMode = Literal["hard", "soft"]
+MoveRule = Literal["activity", "weighted"]
 
 # Largest receptive field we accept: beyond it a single connection spans several cells and
 # the kernel's table of intermediate cells grows without helping the model.
@@ -55,6 +56,12 @@ class Params:
     corner_cutting : bool
         Allow a diagonal step or connection past a blocked orthogonal cell (the paper's
         literal weights). Off by default.
+    move_rule : {"activity", "weighted"}
+        How the command location is picked among the better neighbours. ``"activity"`` is
+        eq. (5): the neighbour with the highest activity ``x_j``. ``"weighted"`` picks the
+        highest ``w_ij x_j`` instead: the neighbour that excites the vehicle's neuron most
+        in eq. (1). It takes a diagonal step only when the diagonal neighbour is ahead by more
+        than the weight it loses, which gives shorter paths (see the README).
     turn_tolerance : float
         Neighbours whose log-activity is within this of the best count as tied; among tied
         neighbours the one keeping the current heading wins (least turning).
@@ -82,6 +89,7 @@ class Params:
     robot_radius: float | None = None
     inflation_radius: float | None = None
     corner_cutting: bool = False
+    move_rule: MoveRule = "activity"
     turn_tolerance: float = 1e-6
     soft_attenuation: float | None = None
     tolerance: float = 1e-12
@@ -92,6 +100,8 @@ class Params:
             _bad("model", self.model, "must be 'discrete' or 'shunting'")
         if self.safety_mode not in ("hard", "soft"):
             _bad("safety_mode", self.safety_mode, "must be 'hard' or 'soft'")
+        if self.move_rule not in ("activity", "weighted"):
+            _bad("move_rule", self.move_rule, "must be 'activity' or 'weighted'")
         for name in ("gamma", "beta", "A", "B", "D", "mu", "dt", "radius", "tolerance"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)):
@@ -163,6 +173,14 @@ class Params:
     def straight_cost(self) -> float:
         """Log-activity lost per straight step far from the goal (discrete model)."""
         return math.log(1.0 / self.beta) + self.gamma
+
+    @property
+    def diagonal_penalty(self) -> float:
+        """Log-units a diagonal neighbour gives up against a straight one when the command
+        location is chosen: ``ln w(1) - ln w(sqrt 2)`` for ``"weighted"``, 0 for eq. (5)."""
+        if self.move_rule == "activity":
+            return 0.0
+        return math.log(self.weight(1.0) / self.weight(math.sqrt(2.0)))
 
     @property
     def attenuation(self) -> float:

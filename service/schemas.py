@@ -140,6 +140,11 @@ class ParamsIn(_In):
     robot_radius: Annotated[float, Field(ge=0, le=1e6)] | None = None
     inflation_radius: Annotated[float, Field(ge=0, le=1e6)] | None = None
     corner_cutting: bool | None = None
+    move_rule: Literal["activity", "weighted"] | None = Field(
+        default=None,
+        description="next cell: the neighbour with the highest activity (eq. (5), the "
+        "default) or with the highest w_ij x_j, which gives shorter paths",
+    )
     turn_tolerance: Finite | None = None
     soft_attenuation: Finite | None = None
     tolerance: Finite | None = None

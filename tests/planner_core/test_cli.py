@@ -103,6 +103,7 @@ OPTIONS = [
     ["--safety-margin", "1"],
     ["--safety-margin", "1", "--safety-mode", "soft"],
     ["--corner-cutting"],
+    ["--move-rule", "weighted"],
 ]
 
 
@@ -119,6 +120,21 @@ def test_plan_options(tmp_path: Path) -> None:
         results[" ".join(extra)] = doc
     assert results["--safety-margin 1"]["min_clearance"] > results[""]["min_clearance"]
     assert results["--model shunting"]["path"][-1] == [3, 4]
+
+
+def test_move_rule_weighted_takes_the_shorter_route(tmp_path: Path) -> None:
+    # The map of test_the_weighted_rule_takes_the_straight_route_where_eq5_steps_aside.
+    path = tmp_path / "aside.txt"
+    path.write_text(".....\n.###.\n..#..\n....#\n.....\n#....\n.#...\n....#\n", "utf-8")
+    base = ("plan", str(path), "--start", "3,7", "--goal", "2,0", "--json")
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        eq5, weighted = pool.map(
+            lambda extra: run(*base, *extra, cwd=tmp_path), ([], ["--move-rule", "weighted"])
+        )
+    assert eq5.returncode == weighted.returncode == 0, (eq5.stderr, weighted.stderr)
+    assert json.loads(eq5.stdout)["length"] == pytest.approx(6 + 3 * 2**0.5)
+    doc = json.loads(weighted.stdout)
+    assert doc["length"] == 10 and doc["path"][1] == [3, 6]
 
 
 def test_plan_unreachable_is_not_an_error(tmp_path: Path) -> None:
@@ -172,6 +188,8 @@ BAD_CASES = [
                     "100"], "safety_margin"),
     ("mode", ["plan", "map.txt", "--start", "0,0", "--goal", "1,0", "--safety-mode", "x"],
      "--safety-mode"),
+    ("move-rule", ["plan", "map.txt", "--start", "0,0", "--goal", "1,0", "--move-rule", "x"],
+     "--move-rule"),
     ("unknown-option", ["plan", "map.txt", "--start", "0,0", "--goal", "1,0", "--fast"], "--fast"),
     ("no-command", [], "COMMAND"),
     ("bad-command", ["fly"], "fly"),
@@ -223,7 +241,7 @@ def test_help(tmp_path: Path) -> None:
     proc = run("plan", "--help", cwd=tmp_path)
     assert proc.returncode == 0
     for option in ("--start", "--goal", "--model", "--safety-margin", "--safety-mode",
-                   "--corner-cutting", "--json"):  # fmt: skip
+                   "--corner-cutting", "--move-rule", "--json"):  # fmt: skip
         assert option in proc.stdout
 
 

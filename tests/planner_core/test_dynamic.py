@@ -141,6 +141,7 @@ PARAMS = [
     Params(safety_margin=1),
     Params(safety_margin=2, safety_mode="soft"),
     Params(corner_cutting=True, radius=2.3),
+    Params(move_rule="weighted", safety_margin=1),
 ]
 
 

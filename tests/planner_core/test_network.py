@@ -20,10 +20,13 @@ from oracle import (
 from planner_core import GridMap, Network, Params, Status
 from planner_core.navigation import choose_move
 
-# Issue 2 asks for 1.015, the price of a diagonal in the model's single best path. Eq. (1)
-# sums activity over all paths, so where many near-shortest routes crowd together they can
-# outweigh one shortest route: over 300 seeded maps 96.7% are exactly optimal, p99 1.021,
-# max 1.0243 (test_ratio_bound_on_small_map). The model is kept as the paper has it.
+# Issue 2 asks for 1.015, the price of a diagonal in the model's single best path. Two things
+# exceed it. Eq. (5) ranks neighbours by raw activity, so a diagonal neighbour slightly ahead
+# of a straight one wins although the diagonal step costs more; the "weighted" move rule
+# ranks them by w_ij x_j and avoids that. And eq. (1) sums activity over all paths, so where
+# many near-shortest routes crowd together they can outweigh one shortest route, whatever the
+# rule. Over 300 seeded maps (test_length_ratio_distribution_over_300_seeded_maps): eq. (5)
+# 96.7% exactly optimal, p99 1.021, max 1.0243; weighted 99.3%, p99 1.000, max 1.0243.
 RATIO_BOUND = 1.03
 
 
@@ -32,9 +35,9 @@ def _plan(blocked, start, goal, **params):
     return net, net.plan_path()
 
 
-def _check_against_oracle(blocked, start, goal, *, corner_cutting=False):
+def _check_against_oracle(blocked, start, goal, *, corner_cutting=False, move_rule="activity"):
     """Plan, validate the path and return the octile length ratio (None if unreachable)."""
-    _, res = _plan(blocked, start, goal, corner_cutting=corner_cutting)
+    _, res = _plan(blocked, start, goal, corner_cutting=corner_cutting, move_rule=move_rule)
     dist = octile_dijkstra(blocked, goal, corner_cutting=corner_cutting)
     opt = dist[start[1], start[0]]
     if not np.isfinite(opt):
@@ -63,22 +66,24 @@ def build(spec):
 
 
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(map_specs, st.booleans())
-def test_plan_path_valid_and_connected_iff_oracle(spec, corner_cutting):
+@given(map_specs, st.booleans(), st.sampled_from(["activity", "weighted"]))
+def test_plan_path_valid_and_connected_iff_oracle(spec, corner_cutting, move_rule):
     blocked, start, goal = build(spec)
-    ratio = _check_against_oracle(blocked, start, goal, corner_cutting=corner_cutting)
+    ratio = _check_against_oracle(
+        blocked, start, goal, corner_cutting=corner_cutting, move_rule=move_rule
+    )
     # Sanity bound only: eq. (1) sums activity over all paths, so the roll-out can be a few
     # percent longer than the optimum; the issue's 1.5% bound is checked separately below.
     assert ratio is None or ratio <= 1.10
 
 
-def _ratio_distribution(n_maps: int, seed: int) -> tuple[np.ndarray, int, list]:
+def _ratio_distribution(n_maps: int, seed: int, move_rule: str):
     rng = np.random.default_rng(seed)
     ratios, unreachable, worst = [], 0, []
     for _ in range(n_maps):
         h, w = int(rng.integers(5, 31)), int(rng.integers(5, 31))
         blocked, start, goal = random_map(rng, h, w, 0.25)
-        r = _check_against_oracle(blocked, start, goal)
+        r = _check_against_oracle(blocked, start, goal, move_rule=move_rule)
         if r is None:
             unreachable += 1
             continue
@@ -88,23 +93,87 @@ def _ratio_distribution(n_maps: int, seed: int) -> tuple[np.ndarray, int, list]:
     return np.array(ratios), unreachable, worst
 
 
-def test_length_ratio_distribution_over_300_seeded_maps():
-    ratios, unreachable, worst = _ratio_distribution(300, seed=1)
+# Per rule: the least share of exactly optimal paths and the largest p99 seen over the 300
+# maps, with a little room (measured: 0.9668 / 1.0213 and 0.9926 / 1.0000).
+@pytest.mark.parametrize(
+    ("move_rule", "min_exact", "max_p99"), [("activity", 0.96, 1.025), ("weighted", 0.99, 1.0)]
+)
+def test_length_ratio_distribution_over_300_seeded_maps(move_rule, min_exact, max_p99):
+    ratios, unreachable, worst = _ratio_distribution(300, seed=1, move_rule=move_rule)
     exact = float(np.mean(ratios <= 1 + 1e-9))
     print(
-        f"\n[length ratio] maps={len(ratios) + unreachable} connected={len(ratios)} "
-        f"unreachable={unreachable} exactly-optimal={exact:.4f} "
+        f"\n[length ratio, {move_rule}] maps={len(ratios) + unreachable} "
+        f"connected={len(ratios)} unreachable={unreachable} exactly-optimal={exact:.4f} "
         f"p50={np.percentile(ratios, 50):.4f} p90={np.percentile(ratios, 90):.4f} "
         f"p99={np.percentile(ratios, 99):.4f} max={ratios.max():.4f} "
-        f"over-{RATIO_BOUND}={len(worst)}"
+        f"over-1.015={int(np.sum(ratios > 1.015))} over-{RATIO_BOUND}={len(worst)}"
     )
     assert len(ratios) > 200
-    assert exact > 0.9
-    assert np.percentile(ratios, 99) <= 1.025
+    assert exact >= min_exact
+    assert np.percentile(ratios, 99) <= max_p99 + 1e-9
     assert ratios.max() <= RATIO_BOUND, (
         f"{len(worst)} maps exceed the bound; worst: ratio={max(worst)[0]:.5f} "
         f"start={max(worst)[2]} goal={max(worst)[3]} rows={max(worst)[1]}"
     )
+
+
+def test_the_weighted_rule_takes_the_straight_route_where_eq5_steps_aside():
+    """A crop of map 248 of the distribution above: the start (3, 7) has a straight and a
+    diagonal neighbour ahead, the diagonal (2, 6) a little more active. Eq. (5) takes it and
+    goes round the wall on the left (6 straight + 3 diagonal, 10.243); ranked by w_ij x_j
+    the straight neighbour wins and the vehicle goes up the right side, 10 straight steps."""
+    rows = [
+        ".....",
+        ".###.",
+        "..#..",
+        "....#",
+        ".....",
+        "#....",
+        ".#...",
+        "....#",
+    ]
+    blocked = GridMap.from_rows(rows).blocked
+    start, goal = (3, 7), (2, 0)
+    net, eq5 = _plan(blocked, start, goal)
+    L = net.activity()
+    assert L[6, 2] > L[6, 3]  # the diagonal neighbour is ahead, by less than gamma
+    assert L[6, 2] - L[6, 3] < net.params.gamma
+    assert eq5.path[1] == (2, 6)
+    assert eq5.length == pytest.approx(6 + 3 * np.sqrt(2), rel=1e-12)
+    _, weighted = _plan(blocked, start, goal, move_rule="weighted")
+    check_path(blocked, weighted.path, start, goal)
+    assert weighted.path[1] == (3, 6)
+    assert weighted.length == pytest.approx(octile_dijkstra(blocked, goal)[7, 3]) == 10
+
+
+@pytest.mark.parametrize("move_rule", ["activity", "weighted"])
+@pytest.mark.parametrize("model", ["discrete", "shunting"])
+def test_each_move_is_the_best_neighbour_under_its_rule(move_rule, model):
+    """Eq. (5) (highest x_j) or the weighted rule (highest w_ij x_j, with the weights of
+    Params.weight) at every cell of paths on seeded random maps; no turning tie-break."""
+    rng = np.random.default_rng(5)
+    for _ in range(15):
+        blocked, start, goal = random_map(rng, int(rng.integers(6, 20)), int(rng.integers(6, 20)))
+        params = Params(model=model, move_rule=move_rule, turn_tolerance=0.0)
+        net = Network(GridMap.from_array(blocked), goal, start, params)
+        res = net.plan_path()
+        L = net.activity()
+        h, w = blocked.shape
+        for (x, y), nxt in zip(res.path, res.path[1:], strict=False):
+            scores = {}
+            for dx in (-1, 0, 1):
+                for dy in (-1, 0, 1):
+                    nx, ny = x + dx, y + dy
+                    if (dx, dy) == (0, 0) or not (0 <= nx < w and 0 <= ny < h):
+                        continue
+                    if blocked[ny, nx] or (dx and dy and (blocked[y, nx] or blocked[ny, x])):
+                        continue
+                    if L[ny, nx] > L[y, x]:
+                        weight = params.weight(math.hypot(dx, dy))
+                        scores[nx, ny] = L[ny, nx] + (
+                            math.log(weight) if move_rule == "weighted" else 0.0
+                        )
+            assert scores[nxt] == max(scores.values()), ((x, y), nxt, scores)
 
 
 def test_ratio_bound_on_small_map():
@@ -125,10 +194,11 @@ def test_ratio_bound_on_small_map():
         "...#....",
     ]
     blocked = GridMap.from_rows(rows).blocked
-    ratio = _check_against_oracle(blocked, (0, 1), (7, 4))
-    assert ratio is not None
-    # The known excess of the summed-activity model on this map, pinned so a change shows.
-    assert ratio == pytest.approx((6 + 3 * np.sqrt(2)) / 10, rel=1e-9)
+    for move_rule in ("activity", "weighted"):
+        ratio = _check_against_oracle(blocked, (0, 1), (7, 4), move_rule=move_rule)
+        assert ratio is not None
+        # The known excess of the summed-activity model on this map, pinned so a change shows.
+        assert ratio == pytest.approx((6 + 3 * np.sqrt(2)) / 10, rel=1e-9)
 
 
 def test_unreachable_returns_start_only():
@@ -270,12 +340,13 @@ def test_large_perfect_maze():
 
 
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(map_specs, st.booleans())
-def test_turning_preference_never_lengthens_a_static_path(spec, corner_cutting):
+@given(map_specs, st.booleans(), st.sampled_from(["activity", "weighted"]))
+def test_turning_preference_never_lengthens_a_static_path(spec, corner_cutting, move_rule):
     """Issue 2, item 6: the least-turning tie-break may change the path, never its length."""
     blocked, start, goal = build(spec)
-    _, plain = _plan(blocked, start, goal, corner_cutting=corner_cutting, turn_tolerance=0.0)
-    _, turning = _plan(blocked, start, goal, corner_cutting=corner_cutting)
+    _, plain = _plan(blocked, start, goal, corner_cutting=corner_cutting, turn_tolerance=0.0,
+                     move_rule=move_rule)  # fmt: skip
+    _, turning = _plan(blocked, start, goal, corner_cutting=corner_cutting, move_rule=move_rule)
     assert turning.status == plain.status
     assert turning.length <= plain.length + 1e-9
 

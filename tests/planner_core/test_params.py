@@ -11,6 +11,8 @@ from planner_core import GridMap, InvalidParameterError, Network, Params, Planne
 BAD_PARAMS: list[tuple[str, Any]] = [
     ("model", "hopfield"),
     ("safety_mode", "medium"),
+    ("move_rule", "steepest"),
+    ("move_rule", None),
     ("gamma", 0.0),
     ("gamma", "3"),
     ("beta", float("nan")),

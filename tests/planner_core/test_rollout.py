@@ -22,7 +22,8 @@ def _python_rollout(net: Network, start: tuple[int, int]) -> list[tuple[int, int
     path, seen, cell, heading = [start], {start}, start, None
     while cell != net.goal:
         move, _ = choose_move(L, kind, cell, heading, None, corner_cutting=p.corner_cutting,
-                              turn_tolerance=p.turn_tolerance)  # fmt: skip
+                              turn_tolerance=p.turn_tolerance,
+                              diagonal_penalty=p.diagonal_penalty)  # fmt: skip
         if move is None or move in seen:
             break
         heading = (move[0] - cell[0], move[1] - cell[1])
@@ -39,14 +40,15 @@ def _python_rollout(net: Network, start: tuple[int, int]) -> list[tuple[int, int
     turn_tolerance=st.sampled_from([0.0, 1e-6, 0.5, 3.0]),
     margin=st.sampled_from([0, 1]),
     density=st.sampled_from([0.1, 0.25, 0.4]),
+    move_rule=st.sampled_from(["activity", "weighted"]),
 )
 def test_plan_path_equals_the_python_rollout(seed, corner_cutting, turn_tolerance, margin,
-                                             density):  # fmt: skip
+                                             density, move_rule):  # fmt: skip
     rng = np.random.default_rng(seed)
     blocked, start, goal = random_map(rng, int(rng.integers(4, 25)), int(rng.integers(4, 25)),
                                       density)  # fmt: skip
     params = Params(corner_cutting=corner_cutting, turn_tolerance=turn_tolerance,
-                    safety_margin=margin)  # fmt: skip
+                    safety_margin=margin, move_rule=move_rule)  # fmt: skip
     net = Network(GridMap.from_array(blocked), goal, start, params)
     net.converge()
     result = net.plan_path()

@@ -78,6 +78,16 @@ def _sample_state() -> tuple[Network, bytes]:
     return net, net.to_bytes()
 
 
+def test_a_state_from_before_move_rule_restores_with_eq5():
+    # States stored before the move_rule parameter existed have no such key.
+    net, data = _sample_state()
+    header, arrays = _state.unpack(data)
+    del header["params"]["move_rule"]
+    old = Network.from_bytes(_state.pack(header, arrays))
+    assert old.params.move_rule == "activity"
+    assert old.to_bytes() == data
+
+
 def test_truncated_or_corrupt_bytes_raise_state_format_error():
     _, data = _sample_state()
     bad = [

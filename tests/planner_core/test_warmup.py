@@ -46,6 +46,9 @@ _SCRIPT = textwrap.dedent(
         net.plan_path(now=5.0)
     metres = Params(robot_radius=0.4, inflation_radius=0.6, safety_mode="soft")
     Network(grid, goal=(7, 3), start=(0, 0), params=metres).plan_path()
+    weighted = Params(move_rule="weighted")
+    Network(grid, goal=(7, 3), start=(0, 0), params=weighted).advance(2, now=0.0)
+    Network(grid, goal=(7, 3), start=(0, 0), params=weighted).plan_path()
     after = compiled()
     print(json.dumps({k: v for k, v in after.items() if v != before.get(k)}))
     """

@@ -61,8 +61,5 @@ def api(client: TestClient) -> PlannerClient:
 @pytest.fixture(scope="module")
 def server() -> Iterator[Server]:
     """A real ``python -m service`` process on a free 127.0.0.1 port, always stopped."""
-    srv = Server({"PLANNER_MAX_SESSIONS": "200", "PLANNER_REQUEST_TIME_BUDGET_S": "20"})
-    try:
+    with Server({"PLANNER_MAX_SESSIONS": "200", "PLANNER_REQUEST_TIME_BUDGET_S": "20"}) as srv:
         yield srv
-    finally:
-        srv.stop()

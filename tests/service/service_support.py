@@ -48,6 +48,12 @@ class Server:
                 raise RuntimeError("server did not start in 30 s")
             time.sleep(0.1)
 
+    def __enter__(self) -> Server:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
     def stop(self) -> None:
         if self.proc.poll() is None:
             self.proc.terminate()

@@ -134,15 +134,20 @@ def serpentine(n: int) -> list[str]:
 
 @pytest.fixture(scope="module")
 def tight_server() -> Server:
-    srv = Server({"PLANNER_REQUEST_TIME_BUDGET_S": "0.5", "PLANNER_MAX_CELLS": "5000000"})
-    try:
+    with Server({"PLANNER_REQUEST_TIME_BUDGET_S": "0.5", "PLANNER_MAX_CELLS": "5000000"}) as srv:
         yield srv  # type: ignore[misc]
-    finally:
-        srv.stop()
 
 
-def test_time_budget_returns_unconverged(tight_server: Server) -> None:
-    with PlannerClient(tight_server.url, timeout=120) as api:
+@pytest.fixture
+def tighter_server() -> Server:
+    # Warm, the whole 2000² serpentine converges in ~0.3 s here: two requests of 0.5 s could
+    # finish it (this test then failed). Two of 0.05 s do ~7% of its cell updates.
+    with Server({"PLANNER_REQUEST_TIME_BUDGET_S": "0.05", "PLANNER_MAX_CELLS": "5000000"}) as srv:
+        yield srv  # type: ignore[misc]
+
+
+def test_time_budget_returns_unconverged(tighter_server: Server) -> None:
+    with PlannerClient(tighter_server.url, timeout=120) as api:
         n = 2000
         s = api.create_session(map={"rows": serpentine(n)}, start=[n - 1, n - 1], goal=[0, 0])
         t0 = time.monotonic()

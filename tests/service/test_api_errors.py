@@ -39,6 +39,7 @@ def session(client: TestClient, **overrides: Any) -> Any:
         ({"goal": [6, 2]}, "GoalOccupied", ["body", "goal"]),
         ({"params": {"gamma": -1}}, "ValidationError", ["body", "params", "gamma"]),
         ({"params": {"radius": 9}}, "ValidationError", ["body", "params", "radius"]),
+        ({"params": {"move_rule": "x"}}, "ValidationError", ["body", "params", "move_rule"]),
     ],
 )
 def test_session_input_errors(

@@ -136,6 +136,21 @@ def test_a_one_pass_cap_converges_over_requests(api: PlannerClient) -> None:
     assert paths[-1]["path"] == api.path(free["id"])["path"]
 
 
+def test_move_rule_weighted(api: PlannerClient) -> None:
+    # Eq. (5) steps aside to a diagonal neighbour that is a little more active and goes the
+    # long way round; ranked by w_ij x_j the vehicle goes straight up (10 straight steps).
+    rows = [".....", ".###.", "..#..", "....#", ".....", "#....", ".#...", "....#"]
+    eq5 = api.create_session(map={"rows": rows}, start=[3, 7], goal=[2, 0])
+    assert eq5["params"]["move_rule"] == "activity"
+    assert api.path(eq5["id"])["length"] == pytest.approx(6 + 3 * 2**0.5)
+    s = api.create_session(map={"rows": rows}, start=[3, 7], goal=[2, 0],
+                           params={"move_rule": "weighted"})  # fmt: skip
+    assert s["params"]["move_rule"] == "weighted"
+    path = api.path(s["id"])
+    assert path["length"] == 10 and path["path"][1] == [3, 6]
+    assert api.step(s["id"])["position"] == [3, 6]
+
+
 def test_real_time_mode(api: PlannerClient) -> None:
     s = api.create_session(map={"rows": ["." * 20]}, start=[0, 0], goal=[19, 0],
                            params={"iterations_per_step": 1})
