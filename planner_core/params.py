@@ -61,7 +61,8 @@ class Params:
         eq. (5): the neighbour with the highest activity ``x_j``. ``"weighted"`` picks the
         highest ``w_ij x_j`` instead: the neighbour that excites the vehicle's neuron most
         in eq. (1). It takes a diagonal step only when the diagonal neighbour is ahead by more
-        than the weight it loses, which gives shorter paths (see the README).
+        than the weight it loses. That gives shorter paths, but it climbs a staircase
+        across open areas unless ``turn_tolerance`` is raised (0.25-0.5); see the README.
     turn_tolerance : float
         Neighbours whose log-activity is within this of the best count as tied; among tied
         neighbours the one keeping the current heading wins (least turning).

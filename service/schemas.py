@@ -143,7 +143,8 @@ class ParamsIn(_In):
     move_rule: Literal["activity", "weighted"] | None = Field(
         default=None,
         description="next cell: the neighbour with the highest activity (eq. (5), the "
-        "default) or with the highest w_ij x_j, which gives shorter paths",
+        "default) or with the highest w_ij x_j, which gives shorter paths but more turns in "
+        "open areas unless turn_tolerance is raised (0.25-0.5)",
     )
     turn_tolerance: Finite | None = None
     soft_attenuation: Finite | None = None

@@ -146,6 +146,24 @@ def test_the_weighted_rule_takes_the_straight_route_where_eq5_steps_aside():
     assert weighted.length == pytest.approx(octile_dijkstra(blocked, goal)[7, 3]) == 10
 
 
+def test_on_an_open_field_the_weighted_rule_climbs_a_staircase_unless_turns_are_tolerated():
+    # ADR 0003: both rules find the octile optimum; eq. (5) goes diagonal, then straight,
+    # while the weighted rule follows the share of shortest routes along the straight line.
+    grid = GridMap.from_array(np.zeros((40, 60), dtype=bool))
+    start, goal = (0, 0), (59, 20)
+    optimum = 39 + 20 * math.sqrt(2)
+    eq5 = Network(grid, goal, start).plan_path()
+    assert eq5.length == pytest.approx(optimum) and eq5.turns == 1
+    turns = []
+    for tolerance in (1e-6, 0.25, 0.5, 1.0):
+        params = Params(move_rule="weighted", turn_tolerance=tolerance)
+        res = Network(grid, goal, start, params).plan_path()
+        assert res.length == pytest.approx(optimum)
+        turns.append(res.turns)
+    assert turns[0] > 30
+    assert turns == sorted(turns, reverse=True) and turns[-1] <= 3
+
+
 @pytest.mark.parametrize("move_rule", ["activity", "weighted"])
 @pytest.mark.parametrize("model", ["discrete", "shunting"])
 def test_each_move_is_the_best_neighbour_under_its_rule(move_rule, model):
