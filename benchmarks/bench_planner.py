@@ -48,7 +48,7 @@ from scipy.sparse import csr_matrix  # noqa: E402
 from scipy.sparse.csgraph import dijkstra  # noqa: E402
 from skimage.graph import MCP_Geometric  # noqa: E402
 
-from planner_core import GridMap, Network  # noqa: E402
+from planner_core import GridMap, Network, Params  # noqa: E402
 from planner_core.landscape import reference_step  # noqa: E402
 
 Cell = tuple[int, int]
@@ -331,6 +331,12 @@ def bench_map(name: str, blocked: np.ndarray, start: Cell, goal: Cell, repeats: 
         re_status=f"{st1}/{st2}",
     )  # fmt: skip
 
+    # The same map with the optional move rule (ranking neighbours by w_ij x_j, ADR 0003).
+    weighted = Network(grid, goal, start, Params(move_rule="weighted"))
+    wres = weighted.converge(max_iterations=MAX_PASSES)
+    r["plen_w"] = weighted.plan_path(time_budget=None if wres.converged else 0.0).length
+    del weighted
+
     # peers
     r["mcp"], mp = timed(lambda: run_mcp(blocked, goal, start), reps)
     t0 = time.perf_counter()
@@ -405,6 +411,7 @@ def table(results: list[dict]) -> str:
         row("  MCP (corner cut) / Dijkstra (no cut, optimum) / A* (cut, Chebyshev)",
             lambda r: f"{r['mcp_len']:.1f} / {r['dij_len']:.1f} / {r['astar_len']:.1f}"),
         row("planner length / Dijkstra optimum", lambda r: f"{r['plen'] / r['dij_len']:.3f}"),
+        row("  with move_rule=\"weighted\"", lambda r: f"{r['plen_w'] / r['dij_len']:.3f}"),
     ]  # fmt: skip
     return "\n".join(lines)
 
