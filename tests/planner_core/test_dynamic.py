@@ -56,14 +56,16 @@ def fresh_like(net: Network) -> Network:
     return other
 
 
+@pytest.mark.parametrize("move_rule", ["activity", "weighted"])
 @pytest.mark.parametrize("car_start", [-6, -2, 0, 2, 4, 6])
-def test_vehicle_never_hits_a_car_crossing_its_route(car_start):
+def test_vehicle_never_hits_a_car_crossing_its_route(car_start, move_rule):
     blocked = city()
     grid = GridMap.from_array(blocked)
     start, goal = (0, 20), (41, 21)
-    planned = Network(grid, goal, start).plan_path().path
+    params = Params(move_rule=move_rule)
+    planned = Network(grid, goal, start, params).plan_path().path
     assert all(y in (20, 21) for _, y in planned)  # straight along the street y = 20..21
-    net = Network(grid, goal, start)
+    net = Network(grid, goal, start, params)
     # The car drives south down the street x = 20..21 and crosses the vehicle's street.
     t, crossed, waited = 0, False, 0
     pos = start
