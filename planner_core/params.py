@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import sys
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, Literal
@@ -116,6 +117,10 @@ class Params:
                 _bad("E", self.E, "must be a finite number > 0")
         if not 1.0 <= self.radius <= MAX_RADIUS:
             _bad("radius", self.radius, f"must be between 1 and {MAX_RADIUS} cells")
+        if min(self.weight(d) for d in self._distances()) < sys.float_info.min:
+            # A zero weight would cut the connection and its log would be -inf.
+            name = "gamma" if self.model == "discrete" else "mu"
+            _bad(name, getattr(self, name), "makes a lateral weight underflow to 0")
         if self.model == "discrete" and self.beta * self._weight_sum() >= 1.0:
             # Then the activity could grow without bound through eq. (1).
             _bad("beta", self.beta, "beta times the sum of the weights must be < 1")
@@ -196,14 +201,18 @@ class Params:
             return math.exp(-self.gamma * d * d)
         return self.mu / d
 
-    def _weight_sum(self) -> float:
+    def _distances(self) -> list[float]:
+        """Lengths of the lateral connections within the radius, in cells."""
         r = int(math.floor(self.radius))
-        return sum(
-            self.weight(math.hypot(dx, dy))
+        return [
+            math.hypot(dx, dy)
             for dx in range(-r, r + 1)
             for dy in range(-r, r + 1)
             if (dx or dy) and math.hypot(dx, dy) <= self.radius + 1e-9
-        )
+        ]
+
+    def _weight_sum(self) -> float:
+        return sum(self.weight(d) for d in self._distances())
 
     # -- conversion -----------------------------------------------------------------------
 

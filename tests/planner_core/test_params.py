@@ -34,6 +34,10 @@ BAD_PARAMS: list[tuple[str, Any]] = [
     ("soft_attenuation", float("inf")),
     ("max_iterations", 0),
     ("max_iterations", 2.5),
+    # Regressions: the diagonal weight exp(-2 gamma) underflowed to 0 and building the
+    # network raised a bare "math domain error" (a 500 in the service).
+    ("gamma", 400.0),
+    ("gamma", 1e300),
 ]
 
 
@@ -86,3 +90,25 @@ def test_numpy_integers_are_counts() -> None:
     net = _net()
     assert net.step(np.int64(2)) == 2
     assert net.converge(max_iterations=np.int32(50)).converged
+
+
+@pytest.mark.parametrize(
+    "params",
+    [
+        {"gamma": 100.0, "radius": 3.0},  # exp(-100 * 9) underflows
+        {"model": "shunting", "mu": 1e-320},  # mu / sqrt(2) is subnormal
+    ],
+)
+def test_weights_that_underflow_are_rejected(params: dict[str, Any]) -> None:
+    field = "mu" if params.get("model") == "shunting" else "gamma"
+    with pytest.raises(InvalidParameterError) as info:
+        Params(**params)
+    assert info.value.field == field and "underflow" in str(info.value)
+
+
+def test_the_largest_gamma_whose_weights_stay_normal_builds_a_network() -> None:
+    grid = GridMap.from_rows(["....", ".#..", "...."])
+    for move_rule in ("activity", "weighted"):
+        params = Params(gamma=350.0, beta=1e-9, move_rule=move_rule)
+        res = Network(grid, (3, 2), (0, 0), params).plan_path()
+        assert res.status == "arrived" and res.path[-1] == (3, 2)

@@ -40,6 +40,8 @@ def session(client: TestClient, **overrides: Any) -> Any:
         ({"params": {"gamma": -1}}, "ValidationError", ["body", "params", "gamma"]),
         ({"params": {"radius": 9}}, "ValidationError", ["body", "params", "radius"]),
         ({"params": {"move_rule": "x"}}, "ValidationError", ["body", "params", "move_rule"]),
+        # Regression: a diagonal weight that underflowed to 0 was a 500.
+        ({"params": {"gamma": 400}}, "ValidationError", ["body", "params", "gamma"]),
     ],
 )
 def test_session_input_errors(
