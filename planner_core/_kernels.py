@@ -12,8 +12,9 @@ at a time, and only where something can still change:
   heap), which is exact except for feedback from lower-activity neighbours. Phase 2 repeats
   Gauss-Seidel passes over the cells whose neighbours still change, until every change is
   within ``tol``. All three run in the log domain (:func:`_phase1_log`,
-  :func:`_refine_log`), or for the plain discrete model in a linear form that needs no
-  exp, held in pass order (:func:`_solve_lin`). The fixed point of eq. (1) is unique (the
+  :func:`_refine_log`), or for the plain discrete model (whose weights do not fall
+  too steeply, see ``LINEAR_SPAN``) in a linear form that needs no exp, held in pass
+  order (:func:`_solve_lin`). The fixed point of eq. (1) is unique (the
   update is a contraction), so this is the same fixed point the reference iteration
   reaches.
 
@@ -434,6 +435,10 @@ def _moves(gain, lj, pj, k, clw):
 # below).
 
 _LIN_LOG = 512.0 * math.log(2.0)
+# The largest -log(beta * w) of a connection for which that holds (less a margin for
+# rounding); with a steeper fall (gamma > ~345 with beta = 0.01) a cell lit only through
+# a diagonal would sit two blocks down and be dropped, so the log domain runs instead.
+LINEAR_SPAN = _LIN_LOG - 1.0
 _LIN_UP = 2.0**512
 _LIN_DOWN = 2.0**-512
 ZERO_K = -(2**30)  # k of x = 0 (m = 0)
@@ -1164,7 +1169,7 @@ def solve(
     """
     # Chosen here rather than in a compiled branch, so that a network compiles only the
     # form it runs: the two together took 33 s to compile, the linear form alone 18 s.
-    if consts[0] == 0.0 and table is None and pen is None:
+    if consts[9] > 0.0 and table is None and pen is None:
         return _solve_lin(
             L, kind, W, H, cdx, cdy, clw, consts, seeds, refine, tol, drop_tol, max_updates,
             max_passes, pos, hkey, hid, order, fifo, rank, cellof, pm, pk, pf, nb, pv, spare,

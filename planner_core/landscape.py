@@ -25,6 +25,7 @@ from fractions import Fraction
 import numpy as np
 from numpy.typing import NDArray
 
+from ._kernels import LINEAR_SPAN
 from .params import Params
 
 __all__ = [
@@ -153,11 +154,15 @@ _EIGHT = ((0, -1), (-1, 0), (1, 0), (0, 1), (-1, -1), (1, -1), (-1, 1), (1, 1))
 
 
 def model_constants(params: Params, conn: Connections) -> NDArray[np.float64]:
-    """Kernel constants: ``[model, log beta, log E, log A, log B, A, E, dt, eight]``.
+    """Kernel constants: ``[model, log beta, log E, log A, log B, A, E, dt, eight, linear]``.
 
     ``eight`` is 1 (corner cutting) or 0 for the plain 8-neighbour table, -1 otherwise.
+    ``linear`` is 1 when the discrete model's activity can be held in the kernels' linear
+    form (no connection falls by more than ``_kernels.LINEAR_SPAN`` log units), else 0.
     """
     eight = list(zip(conn.dx.tolist(), conn.dy.tolist(), strict=True)) == list(_EIGHT)
+    steepest = -(math.log(params.beta) + float(conn.log_w.min()))
+    linear = params.model == "discrete" and steepest < LINEAR_SPAN
     return np.array(
         [
             0.0 if params.model == "discrete" else 1.0,
@@ -169,6 +174,7 @@ def model_constants(params: Params, conn: Connections) -> NDArray[np.float64]:
             params.e_input,
             params.dt,
             (1.0 if params.corner_cutting else 0.0) if eight else -1.0,
+            1.0 if linear else 0.0,
         ],
         dtype=np.float64,
     )

@@ -17,6 +17,7 @@ from hypothesis import strategies as st
 from oracle import random_map
 
 from planner_core import GridMap, Network, Params, _kernels
+from planner_core.landscape import reference_step
 from planner_core.network import _DROP_TOL, _Positions, _Workspace
 
 
@@ -247,3 +248,27 @@ def test_prediction_leaves_a_falling_cell_to_plain_gauss_seidel():
     s = sum(u)
     assert kmax == -1 and s == pytest.approx(sum(lw) * 2.0**100, rel=1e-15)
     assert _kernels._ahead(u, s, kmax, 2.0**200, -1, lw, beta) == s
+
+
+@pytest.mark.parametrize(
+    ("params", "linear"),
+    [({"gamma": 3.0}, True), ({"gamma": 170.0}, True), ({"gamma": 200.0}, False),
+     ({"gamma": 300.0}, False), ({"beta": 1e-300}, False)],
+)  # fmt: skip
+def test_a_fall_too_steep_for_the_linear_form_is_solved_in_the_log_domain(params, linear):
+    """Regression: with gamma = 300 a diagonal connection falls by 604.6 log units, more
+    than the linear form's block of 512 ln 2 = 354.9 holds; the cell lit only through it,
+    (2, 1) below, stayed at 0 and the vehicle at (0, 0) was cut off. With beta = 1e-300
+    every step fell that far and the service answered "no valid path"."""
+    grid = GridMap.from_rows(["....", ".#..", "...."])
+    net = Network(grid, (3, 2), (0, 0), Params(**params))
+    # The linear form holds while ln(1/beta) + 2 gamma < 512 ln 2 - 1 (gamma < 174.6).
+    assert net._consts[9] == (1.0 if linear else 0.0)
+    L = net._L.copy()
+    for _ in range(60):
+        L = reference_step(L, net._kind, None, net._conn, net.params)
+    net.converge()
+    np.testing.assert_array_equal(np.isneginf(net.activity()), np.isneginf(L))
+    finite = np.isfinite(L)
+    np.testing.assert_allclose(net.activity()[finite], L[finite], rtol=1e-12)
+    assert net.plan_path().status == "arrived"

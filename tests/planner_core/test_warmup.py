@@ -49,6 +49,8 @@ _SCRIPT = textwrap.dedent(
     weighted = Params(move_rule="weighted")
     Network(grid, goal=(7, 3), start=(0, 0), params=weighted).advance(2, now=0.0)
     Network(grid, goal=(7, 3), start=(0, 0), params=weighted).plan_path()
+    steep = Params(gamma=300.0)  # too steep for the linear form: the log domain
+    Network(grid, goal=(7, 3), start=(0, 0), params=steep).plan_path()
     after = compiled()
     print(json.dumps({k: v for k, v in after.items() if v != before.get(k)}))
     """
