@@ -124,6 +124,16 @@ class Params:
         if self.model == "discrete" and self.beta * self._weight_sum() >= 1.0:
             # Then the activity could grow without bound through eq. (1).
             _bad("beta", self.beta, "beta times the sum of the weights must be < 1")
+        if self.model == "shunting" and self.B * self._weight_sum() >= self.A:
+            # The same bound: the shunting equation's gain at low activity is B sum(w) / A.
+            # At 1 or more the excitation sustains itself, the activity no longer falls
+            # away from the goal, and converging crawls over a plateau that deadlocks.
+            _bad(
+                "mu", self.mu,
+                f"gives B * sum of the weights = {self.B * self._weight_sum():.4g} >= "
+                f"A = {self.A:g}: the lateral excitation would sustain itself; use a "
+                f"smaller mu (or radius)",
+            )  # fmt: skip
         if self.e_input <= self._weight_sum() * self.upper_bound:
             _bad("E", self.E, "must exceed the summed lateral input so obstacles stay inhibited")
         if self.model == "discrete" and self.e_input < 1.0:

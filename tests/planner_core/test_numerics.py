@@ -8,11 +8,11 @@ import zlib
 import numba
 import numpy as np
 import pytest
-from hypothesis import example, given, settings
+from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 from oracle import SQRT2, decimal_log, random_map, textbook_decimal, textbook_float64
 
-from planner_core import GridMap, Network, Params, _kernels
+from planner_core import GridMap, InvalidParameterError, Network, Params, _kernels
 from planner_core.landscape import FREE, GOAL, OBSTACLE, Connections, reference_step
 
 TINY = np.finfo(np.float64).tiny  # smallest normal float64
@@ -198,12 +198,18 @@ def _reference_converge(L, kind, params, cap=50_000, pen=None):
 RADII = [math.sqrt(2.0), 1.0, 2.3]
 
 
+def _mu(model, radius):
+    """The shunting weight scale for a radius: with 20 neighbours mu = 1 would sustain its
+    own excitation (B * sum(w) >= A, rejected by Params), so it is halved."""
+    return 0.5 if model == "shunting" and radius > 2 else 1.0
+
+
 @pytest.mark.parametrize("model", ["discrete", "shunting"])
 @pytest.mark.parametrize("radius", RADII, ids=["r8", "r4", "r2.3"])
 @pytest.mark.parametrize("cc", [False, True], ids=["nocut", "cut"])
 def test_converge_equals_reference_iteration(model, radius, cc):
     rng = np.random.default_rng(zlib.crc32(repr((model, radius, cc)).encode()))
-    params = Params(model=model, radius=radius, corner_cutting=cc)
+    params = Params(model=model, radius=radius, corner_cutting=cc, mu=_mu(model, radius))
     for _ in range(4):
         blocked, start, goal = random_map(rng, int(rng.integers(4, 18)), int(rng.integers(4, 18)))
         net = Network(GridMap.from_array(blocked), goal, start, params)
@@ -214,6 +220,53 @@ def test_converge_equals_reference_iteration(model, radius, cc):
         assert np.array_equal(np.isneginf(got), np.isneginf(ref))
         f = np.isfinite(ref)
         assert np.abs(got[f] - ref[f]).max() <= 1e-8
+
+
+def _log_uniform(lo: float, hi: float) -> st.SearchStrategy[float]:
+    return st.floats(math.log10(lo), math.log10(hi)).map(lambda e: 10.0**e)
+
+
+# ~10 ms an example; about one in twenty draws the linear form with a fall too steep for it.
+@settings(max_examples=250, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    model=st.sampled_from(["discrete", "shunting"]),
+    params=st.fixed_dictionaries(
+        {},
+        optional={
+            "gamma": _log_uniform(1e-3, 360.0), "beta": _log_uniform(1e-300, 0.1),
+            "E": _log_uniform(1.0, 1e300), "A": _log_uniform(1e-3, 1e3),
+            "B": _log_uniform(1e-3, 1e3), "D": _log_uniform(1e-3, 1e3),
+            "mu": _log_uniform(1e-6, 10.0), "dt": _log_uniform(1e-3, 1.0),
+            "radius": st.floats(1.0, 3.0), "corner_cutting": st.booleans(),
+            "safety_margin": st.integers(0, 1), "safety_mode": st.just("soft"),
+            "soft_attenuation": _log_uniform(1e-3, 1e3),
+        },
+    ),
+)  # fmt: skip
+def test_converged_landscape_is_the_reference_fixed_point_across_the_parameter_range(
+    seed, model, params
+):
+    """Regression guard for the kernels' fast forms (a fall too steep for the linear form
+    left cells at 0): wherever Params accepts the parameters, the converged landscape is
+    where the reference iteration settles when started from it."""
+    try:
+        p = Params(model=model, **params)
+    except InvalidParameterError:
+        assume(False)
+    rng = np.random.default_rng(seed)
+    blocked, start, goal = random_map(rng, int(rng.integers(3, 9)), int(rng.integers(3, 9)))
+    net = Network(GridMap.from_array(blocked), goal, start, p)
+    assert net.converge().converged
+    # Soft-mode band cells stay free, with their attenuation (as in the test below).
+    kind = net._kind.copy()
+    pen = None if net._pen is None else net._pen.astype(np.float64)
+    got = net.activity()
+    ref = _reference_converge(got, kind, p, pen=pen)
+    assert np.array_equal(np.isneginf(got), np.isneginf(ref))
+    f = np.isfinite(ref)
+    if f.any():
+        assert np.abs(got[f] - ref[f]).max() <= 1e-8 * max(1.0, np.abs(ref[f]).max())
 
 
 @pytest.mark.parametrize("model", ["discrete", "shunting"])
@@ -253,7 +306,7 @@ def test_soft_margin_converge_and_step_equal_reference(model, cc):
 def test_step_k_equals_k_reference_steps(model, radius, tolerance):
     rng = np.random.default_rng(zlib.crc32(repr((model, radius, tolerance)).encode()))
     extra = {} if tolerance is None else {"tolerance": tolerance}
-    params = Params(model=model, radius=radius, **extra)
+    params = Params(model=model, radius=radius, mu=_mu(model, radius), **extra)
     conn = Connections.build(params)
     worst = 0.0
     for _ in range(8):

@@ -112,3 +112,18 @@ def test_the_largest_gamma_whose_weights_stay_normal_builds_a_network() -> None:
         params = Params(gamma=350.0, beta=1e-9, move_rule=move_rule)
         res = Network(grid, (3, 2), (0, 0), params).plan_path()
         assert res.status == "arrived" and res.path[-1] == (3, 2)
+
+
+@pytest.mark.parametrize(
+    "params", [{"mu": 2.0}, {"radius": 2.3}, {"radius": 3.0}, {"A": 5.0}, {"B": 1.5}]
+)
+def test_a_shunting_network_whose_excitation_sustains_itself_is_rejected(
+    params: dict[str, Any],
+) -> None:
+    # Regression: with B * sum(w) >= A the activity no longer falls away from the goal.
+    # Converging took thousands of passes or never ended, and in a static map most
+    # vehicles deadlocked on the plateau (mu = 2: 33 of 40 random 20x20 maps).
+    with pytest.raises(InvalidParameterError) as info:
+        Params(model="shunting", **params)
+    assert info.value.field == "mu" and "sustain" in str(info.value)
+    Params(model="shunting", **{**params, "mu": 0.5})  # a smaller weight scale is fine
