@@ -73,10 +73,15 @@ class Connections:
     def build(cls, params: Params) -> Connections:
         """Connections within ``params.radius``, with the cells each one crosses.
 
-        Without corner cutting a connection needs every cell its segment touches to be free
-        (for a diagonal: both orthogonal cells). With corner cutting only cells whose
-        interior the segment crosses count, so the 8 neighbours use the paper's literal
-        weights while a longer connection still cannot jump over a wall.
+        Without corner cutting a connection needs every cell of the rectangle between its
+        two cells to be free (for a diagonal: both orthogonal cells), so it only joins
+        cells a vehicle can drive between inside that rectangle without cutting a corner.
+        (Asking only for the cells its segment touches let a knight's-move connection
+        light a cell more than every neighbour it could step to, and with flat weights the
+        vehicle stalled there: ninth round of docs/decisions/0001-numerics.md.) With corner
+        cutting only cells whose interior the segment crosses count, so the 8 neighbours
+        use the paper's literal weights while a longer connection still cannot jump over a
+        wall.
         """
         r = params.radius
         ri = math.floor(r + 1e-9)
@@ -89,7 +94,7 @@ class Connections:
                 dxs.append(ox)
                 dys.append(oy)
                 lws.append(math.log(params.weight(d)))
-                for cx, cy in _crossed_cells(ox, oy, touching=not params.corner_cutting):
+                for cx, cy in _crossed_cells(ox, oy, rectangle=not params.corner_cutting):
                     mdx.append(cx)
                     mdy.append(cy)
                 ptr.append(len(mdx))
@@ -116,37 +121,37 @@ class Connections:
         return len(self.dx)
 
 
-def _crossed_cells(ox: int, oy: int, *, touching: bool) -> list[tuple[int, int]]:
-    """Cells other than the endpoints met by the segment between two cell centres.
+def _crossed_cells(ox: int, oy: int, *, rectangle: bool) -> list[tuple[int, int]]:
+    """Cells other than the endpoints that a connection from (0, 0) to (ox, oy) needs free.
 
-    ``touching`` counts cells whose closed square the segment meets (a corner touch
-    included); otherwise only cells whose open interior it crosses. Exact arithmetic, so a
-    segment through a cell corner is classified without rounding.
+    ``rectangle``: every cell of the rectangle the two cells span. Otherwise only the cells
+    whose open interior the segment between the two centres crosses (exact arithmetic, so
+    a segment through a cell corner is classified without rounding).
     """
     cells = []
     for cy in range(min(0, oy), max(0, oy) + 1):
         for cx in range(min(0, ox), max(0, ox) + 1):
             if (cx, cy) in ((0, 0), (ox, oy)):
                 continue
-            if _segment_meets_square(ox, oy, cx, cy, closed=touching):
+            if rectangle or _segment_crosses_square(ox, oy, cx, cy):
                 cells.append((cx, cy))
     return cells
 
 
-def _segment_meets_square(ox: int, oy: int, cx: int, cy: int, *, closed: bool) -> bool:
-    # Liang-Barsky clipping of P(t) = t * (ox, oy), t in [0, 1], against the square
-    # [cx - 1/2, cx + 1/2] x [cy - 1/2, cy + 1/2].
+def _segment_crosses_square(ox: int, oy: int, cx: int, cy: int) -> bool:
+    # Liang-Barsky clipping of P(t) = t * (ox, oy), t in [0, 1], against the open square
+    # (cx - 1/2, cx + 1/2) x (cy - 1/2, cy + 1/2).
     lo, hi = Fraction(0), Fraction(1)
     half = Fraction(1, 2)
     for d, c in ((ox, cx), (oy, cy)):
         a, b = c - half, c + half
         if d == 0:
-            if not (a <= 0 <= b if closed else a < 0 < b):
+            if not a < 0 < b:
                 return False
             continue
         t1, t2 = sorted((a / d, b / d))
         lo, hi = max(lo, t1), min(hi, t2)
-    return lo <= hi if closed else lo < hi
+    return lo < hi
 
 
 # The 8-neighbour table as Connections.build orders it; the kernels unroll this case.

@@ -535,6 +535,14 @@ class Network:
         else:
             status = Status.DEADLOCK
             reason = "the roll-out stopped before the goal"
+            if len(self._conn) > 8:
+                # Connections longer than a move can light a cell more than every
+                # neighbour it can step to (docs/decisions/0001-numerics.md, ninth round).
+                reason += (
+                    f" at {cell}: no neighbour it can move to is more active, its activity "
+                    f"comes over a connection longer than one step (radius "
+                    f"{self._params.radius:g}); flatter weights make this likelier"
+                )
         length, turns, min_c, mean_c = step_metrics(
             straight, diagonal, turns, self._clearance(xs, ys, near)
         )

@@ -471,3 +471,40 @@ def test_replan_work_on_an_open_map_follows_the_obstacle_shadow():
     res = net.converge()
     changed = _changed_cells(before, net.activity(), net.params.tolerance)
     assert res.updates <= 6 * changed + 200, (res.updates, changed)
+
+
+@pytest.mark.parametrize(
+    "params",
+    [{}, {"radius": 2.3}, {"model": "shunting"}, {"radius": 2.3, "gamma": 0.5},
+     {"model": "shunting", "radius": 2.3, "mu": 0.5}],
+)  # fmt: skip
+def test_a_long_connection_needs_its_rectangle_free(params):
+    """Regression (ninth round of docs/decisions/0001-numerics.md).
+
+    From (2, 2) the goal (1, 4) is a knight's move away. The cells the connection's segment
+    crosses, (2, 3) and (1, 3), are free, but neither diagonal step towards the goal is
+    allowed past the blocked corners (1, 2) and (2, 4). When the segment's cells were all
+    a connection needed, flat weights made the start more active than (2, 3), the only
+    neighbour it can move to, and the roll-out stopped where it began (deadlock). Now the
+    whole rectangle must be free, and the vehicle takes the 3-step route.
+    """
+    grid = GridMap.from_rows([".....", "#....", ".#..#", "...#.", "..##."])
+    res = Network(grid, (1, 4), (2, 2), Params(**params)).plan_path()
+    assert res.status == Status.ARRIVED and res.path == [(2, 2), (2, 3), (1, 3), (1, 4)]
+
+
+def test_flat_long_weights_can_still_strand_the_vehicle():
+    """The limit that remains (ninth round of docs/decisions/0001-numerics.md): with the
+    shunting model's weights mu / d over 20 neighbours, (1, 2) in the open gathers more
+    activity than (1, 1) in the gap, though (1, 1) is a step nearer the goal. The vehicle
+    stops there, and the reason says why. The 8-neighbour model takes the gap."""
+    grid = GridMap.from_rows([".....", "#.#..", "....#", "....."])
+    wide = Network(grid, (3, 0), (1, 3), Params(model="shunting", radius=2.3, mu=0.5))
+    res = wide.plan_path()
+    assert res.status == Status.DEADLOCK and res.path == [(1, 3), (1, 2)]
+    assert "longer than one step" in (res.reason or "")
+    L = wide.activity()
+    assert L[2, 1] > L[1, 1]
+    assert Network(grid, (3, 0), (1, 3), Params(model="shunting")).plan_path().status == (
+        Status.ARRIVED
+    )
