@@ -17,6 +17,7 @@ Example
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
@@ -357,8 +358,9 @@ class Network:
             Moving obstacles whose time-to-live ran out at ``now`` (default: the clock,
             ``time.time()``) are removed first.
         """
+        budget = _check_budget(time_budget)
         self.expire(now)
-        return self._converge(max_iterations, time_budget)
+        return self._converge(max_iterations, budget)
 
     def _converge(self, max_iterations: int | None, time_budget: float | None) -> ConvergeResult:
         t0 = time.perf_counter()
@@ -432,11 +434,12 @@ class Network:
         _check_count(moves, "moves", 1)
         if iterations is not None:
             _check_count(iterations, "iterations", 0)
+        budget = _check_budget(time_budget)
         self.expire(now)
         t0 = time.perf_counter()
         out: list[StepResult] = []
         for _ in range(moves):
-            status = self._move_once(iterations, time_budget, t0)
+            status = self._move_once(iterations, budget, t0)
             assert self._position is not None
             out.append(StepResult(self._position, self._position, status, self._iteration))
             if status in (Status.ARRIVED, Status.UNREACHABLE):
@@ -491,15 +494,19 @@ class Network:
         start : (int, int), optional
             Default: the vehicle's position.
         max_length : int, optional
-            Most cells in the path (default: the number of cells in the map).
+            Most cells in the path (default: the number of cells in the map); a path cut
+            there before the goal has status ``moving``.
         time_budget : float, optional
             Seconds for converging first; the path is rolled out on whatever was reached.
         now : float, optional
             Moving obstacles whose time-to-live ran out at ``now`` (default: the clock)
             are removed first.
         """
+        budget = _check_budget(time_budget)
+        if max_length is not None:
+            _check_count(max_length, "max_length", 1)
         self.expire(now)
-        conv = self._converge(None, time_budget)
+        conv = self._converge(None, budget)
         if start is None:
             if self._position is None:
                 raise PlannerError("no start and no vehicle position", field="start", value=None)
@@ -514,7 +521,7 @@ class Network:
         xs, ys, stuck, straight, diagonal, turns, near = _kernels.plan(
             self._L.reshape(-1), self._kind.reshape(-1), self._real.reshape(-1), w, h,
             start[1] * w + start[0], self._goal[1] * w + self._goal[0], p.corner_cutting,
-            p.diagonal_penalty, p.turn_tolerance, max(1, limit), self._workspace().flags,
+            p.diagonal_penalty, p.turn_tolerance, limit, self._workspace().flags,
             _CLEARANCE_SEARCH,
         )  # fmt: skip
         path = list(zip(xs.tolist(), ys.tolist(), strict=True))
@@ -532,6 +539,9 @@ class Network:
         elif not self.converged:
             status = Status.WAITING
             reason = "the landscape has not converged within the time budget"
+        elif not stuck and len(path) == limit:
+            status = Status.MOVING
+            reason = f"the path was cut at max_length={limit} cells before the goal"
         else:
             status = Status.DEADLOCK
             reason = "the roll-out stopped before the goal"
@@ -851,6 +861,22 @@ def _check_count(value: object, field: str, minimum: int) -> None:
         raise PlannerError(
             f"{field}={value!r} must be an integer >= {minimum}", field=field, value=value
         )
+
+
+def _check_budget(value: object) -> float | None:
+    """A time budget in seconds, None (or infinite) for none."""
+    if value is None:
+        return None
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, int | float | np.integer | np.floating)
+        or not value >= 0  # NaN too
+    ):
+        raise PlannerError(
+            f"time_budget={value!r} must be a number of seconds >= 0",
+            field="time_budget", value=value,
+        )  # fmt: skip
+    return None if math.isinf(value) else float(value)
 
 
 def _now(now: float | None) -> float:

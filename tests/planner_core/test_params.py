@@ -77,6 +77,30 @@ def test_advance_counts_must_be_integers(kwargs: dict[str, Any], field: str) -> 
     assert info.value.field == field
 
 
+@pytest.mark.parametrize("budget", [float("nan"), -1.0, "1", True, float("-inf")])
+@pytest.mark.parametrize("call", ["converge", "advance", "plan_path"])
+def test_time_budgets_must_be_seconds(budget: Any, call: str) -> None:
+    # Regression: converge(time_budget=nan) raised a bare ValueError (and inf an
+    # OverflowError, "1" a TypeError) once there was work to do.
+    with pytest.raises(PlannerError) as info:
+        getattr(_net(), call)(time_budget=budget)
+    assert info.value.field == "time_budget"
+
+
+def test_an_infinite_time_budget_is_no_budget() -> None:
+    net = _net()
+    assert net.converge(time_budget=float("inf")).converged
+    assert net.plan_path(time_budget=float("inf")).status == "arrived"
+
+
+@pytest.mark.parametrize("length", [0, -3, 2.5, "9", True])
+def test_path_lengths_must_be_positive_integers(length: Any) -> None:
+    # Regression: max_length=0 returned the start alone as a "deadlock".
+    with pytest.raises(PlannerError) as info:
+        _net().plan_path(max_length=length)
+    assert info.value.field == "max_length"
+
+
 @pytest.mark.parametrize("cap", [-1, 1.5, "10"])
 def test_converge_cap_must_be_an_integer(cap: Any) -> None:
     with pytest.raises(PlannerError) as info:
@@ -127,3 +151,11 @@ def test_a_shunting_network_whose_excitation_sustains_itself_is_rejected(
         Params(model="shunting", **params)
     assert info.value.field == "mu" and "sustain" in str(info.value)
     Params(model="shunting", **{**params, "mu": 0.5})  # a smaller weight scale is fine
+
+
+def test_a_path_cut_at_max_length_is_moving_not_deadlocked() -> None:
+    # Regression: a roll-out cut short by max_length was reported as a deadlock.
+    res = _net().plan_path(max_length=2)
+    assert res.status == "moving" and res.path == [(0, 0), (1, 0)]
+    assert "max_length=2" in (res.reason or "")
+    assert _net().plan_path(max_length=5).status == "arrived"
