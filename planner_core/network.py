@@ -33,6 +33,8 @@ from .enlargement import Margin, band_window, escape_limit, escape_path
 from .errors import (
     GoalOccupiedError,
     GoalOutsideMapError,
+    InvalidMapError,
+    InvalidParameterError,
     PlannerError,
     StartOccupiedError,
     StartOutsideMapError,
@@ -121,8 +123,9 @@ class Network:
         Target cell ``(x, y)``; it receives the input ``+E``.
     start : (int, int), optional
         The vehicle's cell. Without it the network only plans paths (:meth:`plan_path`).
-    params : Params
-        Model parameters; the paper's by default.
+    params : Params or mapping, optional
+        Model parameters; the paper's by default. A mapping goes through
+        :meth:`Params.from_dict`.
     now : float, optional
         Accepted like the other mutators' ``now``; a new network has no moving obstacles,
         so nothing can expire yet and the value is not used.
@@ -139,12 +142,25 @@ class Network:
         grid: GridMap,
         goal: Cell,
         start: Cell | None = None,
-        params: Params | None = None,
+        params: Params | Mapping[str, Any] | None = None,
         *,
         now: float | None = None,
     ) -> None:
+        if not isinstance(grid, GridMap):
+            raise InvalidMapError(
+                f"grid must be a GridMap, got {type(grid).__name__}", field="grid", value=None
+            )
+        if params is None:
+            params = Params()
+        elif isinstance(params, Mapping):
+            params = Params.from_dict(params)
+        elif not isinstance(params, Params):
+            raise InvalidParameterError(
+                f"params must be a Params or a mapping, got {type(params).__name__}",
+                field="params", value=None,
+            )  # fmt: skip
         self._grid = grid
-        self._params = params if params is not None else Params()
+        self._params = params
         self._conn = Connections.build(self._params)
         self._consts = model_constants(self._params, self._conn)
         # None selects the kernels compiled for the plain 8-neighbour table (_kernels)

@@ -159,3 +159,19 @@ def test_a_path_cut_at_max_length_is_moving_not_deadlocked() -> None:
     assert res.status == "moving" and res.path == [(0, 0), (1, 0)]
     assert "max_length=2" in (res.reason or "")
     assert _net().plan_path(max_length=5).status == "arrived"
+
+
+def test_a_network_takes_params_as_a_mapping_and_names_a_wrong_type() -> None:
+    grid = GridMap.from_rows(["....."])
+    net = Network(grid, (4, 0), (0, 0), {"gamma": 3.2, "move_rule": "weighted"})
+    assert net.params == Params(gamma=3.2, move_rule="weighted")
+    # Regression: a non-Params raised a bare AttributeError ('... has no attribute radius').
+    with pytest.raises(InvalidParameterError) as info:
+        Network(grid, (4, 0), (0, 0), [("gamma", 3.0)])  # type: ignore[arg-type]
+    assert info.value.field == "params"
+    with pytest.raises(InvalidParameterError) as info:
+        Network(grid, (4, 0), (0, 0), {"gama": 3.0})
+    assert info.value.field == "gama"
+    with pytest.raises(PlannerError) as err:
+        Network(["....."], (4, 0), (0, 0))  # type: ignore[arg-type]
+    assert err.value.field == "grid"
