@@ -61,6 +61,11 @@ _START_RATE = 500_000.0
 _MIN_CHUNK = 20_000
 # Shared by every empty list of cells (none is ever written to: it has no elements).
 _NO_CELLS = np.empty(0, np.int64)
+# Written into every state. Bumped when the fixed point a landscape converges to can
+# change for the same inputs. 2: a long connection needs its whole rectangle free, and
+# the log domain runs where the linear form cannot hold the activity. A state from
+# another solver is re-settled from its landscape on the next converge.
+_SOLVER = 2
 
 
 @dataclass(frozen=True)
@@ -591,6 +596,7 @@ class Network:
         self._pending = [pending] if pending.size else []
         self._refine = [refine] if refine.size else []
         header = {
+            "solver": _SOLVER,
             "params": self._params.to_dict(resolve=False),
             "goal": list(self._goal),
             "position": None if self._position is None else list(self._position),
@@ -666,6 +672,10 @@ class Network:
                     )
                 lists.append([cells] if cells.size else [])
             net._pending, net._refine = lists
+            if header.get("solver") != _SOLVER:
+                # Converged by another solver: every lit cell is checked again (its
+                # neighbours too), so the next converge settles on this solver's point.
+                net._pending.append(np.flatnonzero(np.isfinite(net._L.reshape(-1))))
         except (KeyError, TypeError, ValueError, IndexError) as exc:
             if isinstance(exc, PlannerError):
                 raise

@@ -190,3 +190,24 @@ def test_wrong_or_missing_grid_raises_state_format_error():
         Network.from_bytes(data, shifted)
     ok = Network.from_bytes(data, GridMap.from_rows(net.grid.to_rows()))
     assert ok.to_bytes(include_map=False) == data
+
+
+def test_a_state_from_another_solver_is_settled_again():
+    # A state written before the solver changed the fixed point (session 8: the rectangle
+    # rule for long connections) must not stay "converged" on a landscape this solver
+    # would not reach. Simulated by a landscape off by 5 log units in one cell.
+    grid = GridMap.from_rows(["......", ".##...", "......", "...#.."])
+    net = Network(grid, (5, 3), (0, 0), Params(radius=2.3))
+    net.converge()
+    fresh = net.activity()
+    header, arrays = _state.unpack(net.to_bytes())
+    arrays["L"] = arrays["L"].copy()
+    arrays["L"][0, 2] += 5.0
+    same = Network.from_bytes(_state.pack(header, arrays))
+    assert same.converged  # the same solver trusts its own state
+    del header["solver"]
+    old = Network.from_bytes(_state.pack(header, arrays))
+    assert not old.converged
+    assert old.converge().converged
+    np.testing.assert_allclose(old.activity(), fresh, rtol=1e-9)
+    assert "solver" in _state.unpack(old.to_bytes())[0]
