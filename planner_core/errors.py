@@ -18,6 +18,7 @@ Hierarchy::
     │   └── GoalOccupiedError
     ├── NoPathError              the goal cannot be reached from the start
     └── StateFormatError         a serialised network state that cannot be read
+        └── StaleStateError      a well-formed state whose parameters are no longer accepted
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ __all__ = [
     "OccupiedError",
     "OutOfBoundsError",
     "PlannerError",
+    "StaleStateError",
     "StartOccupiedError",
     "StartOutsideMapError",
     "StateFormatError",
@@ -116,3 +118,10 @@ class StateFormatError(PlannerError, ValueError):
     """Serialised network state that is truncated, corrupt or of an unknown version."""
 
     code = "InvalidState"
+
+
+class StaleStateError(StateFormatError):
+    """A state written by an earlier version whose parameters this one rejects (e.g. a
+    shunting network whose excitation sustains itself): start a new network."""
+
+    code = "StaleState"

@@ -36,6 +36,7 @@ from .errors import (
     InvalidMapError,
     InvalidParameterError,
     PlannerError,
+    StaleStateError,
     StartOccupiedError,
     StartOutsideMapError,
     StateFormatError,
@@ -628,6 +629,8 @@ class Network:
         StateFormatError
             Corrupt data, an unknown format version, or a ``grid`` that is not the map the
             state was made on.
+        StaleStateError
+            A state from an earlier version whose parameters are no longer accepted.
         """
         header, arrays = _state.unpack(data)
         try:
@@ -647,9 +650,15 @@ class Network:
                 raise StateFormatError(
                     "grid is not the map this state was made on", field="grid", value=grid.digest
                 )
+            try:
+                params = Params.from_dict(header["params"])
+            except InvalidParameterError as exc:
+                raise StaleStateError(
+                    f"the stored parameters are no longer accepted: {exc.message}",
+                    field="params", value=exc.value,
+                ) from None  # fmt: skip
             pos = header["position"]
-            net = cls(grid, tuple(header["goal"]), None if pos is None else tuple(pos),
-                      Params.from_dict(header["params"]))  # fmt: skip
+            net = cls(grid, tuple(header["goal"]), None if pos is None else tuple(pos), params)
             for oid, cells, expires_at in header["obstacles"]:
                 net._obstacles_changed(
                     net._obstacles.put(oid, [tuple(c) for c in cells], expires_at)

@@ -109,6 +109,7 @@ _CORE: dict[type[core.PlannerError], tuple[int, str]] = {
     core.GoalOccupiedError: (422, "Goal occupied"),
     core.OccupiedError: (422, "Cell occupied"),
     core.NoPathError: (422, "No valid path"),
+    core.StaleStateError: (410, "Stored session no longer accepted"),
     core.StateFormatError: (500, "Invalid stored state"),
     core.PlannerError: (422, "Planner error"),
 }

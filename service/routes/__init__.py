@@ -12,6 +12,8 @@ _WHY = {
     401: "missing or invalid API key (Unauthorized), when the service has keys",
     404: "not found",
     409: "conflict (map in use, stale If-Match version)",
+    410: "the stored session's parameters are no longer accepted by this version "
+    "(StaleState): start a new session",
     413: "too big (body, map, iterations)",
     422: "invalid input (validation, map, start/goal, no path)",
     429: "the key's rate limit (RateLimited, with Retry-After) or a limit of the store reached",

@@ -51,7 +51,7 @@ async def create_session(
     "/{session_id}",
     operation_id="get_session",
     summary="The session's state",
-    responses=problems(404, 422),
+    responses=problems(404, 410, 422),
 )
 async def get_session(
     session_id: str, planner: PlannerDep, tenant: TenantDep, response: Response
@@ -79,7 +79,7 @@ async def delete_session(
     "/{session_id}/obstacles",
     operation_id="update_obstacles",
     summary="Upsert / remove moving obstacles (static map cells are untouched)",
-    responses=problems(404, 409, 413, 422),
+    responses=problems(404, 409, 410, 413, 422),
 )
 async def update_obstacles(
     session_id: str,
@@ -98,7 +98,7 @@ async def update_obstacles(
     "/{session_id}/goal",
     operation_id="set_goal",
     summary="Move the goal (a moving target)",
-    responses=problems(404, 409, 413, 422),
+    responses=problems(404, 409, 410, 413, 422),
 )
 async def set_goal(
     session_id: str,
@@ -117,7 +117,7 @@ async def set_goal(
     "/{session_id}/step",
     operation_id="step_session",
     summary="Evolve the landscape and move the vehicle to its next command location(s)",
-    responses=problems(404, 409, 413, 422),
+    responses=problems(404, 409, 410, 413, 422),
 )
 async def step_session(
     session_id: str,
@@ -136,7 +136,7 @@ async def step_session(
     "/{session_id}/path",
     operation_id="get_path",
     summary="The whole path to the goal on the converged landscape; the vehicle is not moved",
-    responses=problems(404, 422),
+    responses=problems(404, 410, 422),
 )
 async def get_path(session_id: str, planner: PlannerDep, tenant: TenantDep) -> PathOut:
     return await planner.path(tenant, session_id)
@@ -154,7 +154,7 @@ async def get_path(session_id: str, planner: PlannerDep, tenant: TenantDep) -> P
                 "image/png": {"schema": {"type": "string", "format": "binary"}},
             }
         },
-        **problems(404, 422),
+        **problems(404, 410, 422),
     },
 )
 async def get_activity(

@@ -30,6 +30,7 @@ EXPECTED_ALL = [
     "PathResult",
     "PlannerError",
     "Scenario",
+    "StaleStateError",
     "StartOccupiedError",
     "StartOutsideMapError",
     "StateFormatError",

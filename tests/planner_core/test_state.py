@@ -15,7 +15,15 @@ from hypothesis import strategies as st
 from oracle import random_map
 from test_dynamic import OPS, PARAMS, apply_ops
 
-from planner_core import GridMap, Network, Params, PlannerError, StateFormatError, _state
+from planner_core import (
+    GridMap,
+    Network,
+    Params,
+    PlannerError,
+    StaleStateError,
+    StateFormatError,
+    _state,
+)
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -211,3 +219,14 @@ def test_a_state_from_another_solver_is_settled_again():
     assert old.converge().converged
     np.testing.assert_allclose(old.activity(), fresh, rtol=1e-9)
     assert "solver" in _state.unpack(old.to_bytes())[0]
+
+
+def test_a_state_whose_parameters_are_now_rejected_raises_stale_state():
+    grid = GridMap.from_rows(["......", "......"])
+    net = Network(grid, (5, 1), (0, 0), Params(model="shunting", radius=2.3, mu=0.5))
+    header, arrays = _state.unpack(net.to_bytes())
+    header["params"]["mu"] = 1.0  # accepted before B * sum(w) < A was checked
+    with pytest.raises(StaleStateError) as info:
+        Network.from_bytes(_state.pack(header, arrays))
+    assert info.value.field == "params" and "no longer accepted" in str(info.value)
+    assert isinstance(info.value, StateFormatError)

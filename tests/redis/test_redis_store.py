@@ -491,3 +491,38 @@ def test_metrics_survive_an_outage_and_show_the_store(durable_redis: RedisServer
         assert 'planner_store_errors_total{op="count",error="ConnectionError"}' in r.text
         durable_redis.start()
         assert "planner_sessions 0" in c.get("/metrics").text
+
+
+@pytest.mark.redis
+def test_a_session_whose_stored_parameters_are_now_rejected_is_gone(
+    redis_server: RedisServer,
+) -> None:
+    # An earlier version accepted a shunting network at radius 2.3 with mu = 1, which
+    # Params now rejects (B * sum(w) = 12.4 >= A). Loading it must neither be a 500 nor
+    # pin the parameter error on a request that sent none.
+    from planner_core import _state
+    from planner_core.errors import StaleStateError
+    from service.errors import PlannerInputError
+    from service.redis_store import _SESSION_MAGIC, _framed, _unframed
+
+    async def body(a: RedisStore) -> None:
+        grid = GridMap.from_rows(ROWS)
+        rec = await a.put_map("t1", grid)
+        s = state_on(grid, "t1", rec.id)
+        await a.add_session(s)
+        raw = redis.Redis.from_url(redis_server.url)
+        key = a._k("sess", s.id)
+        head, net_bytes = _unframed(_SESSION_MAGIC, raw.hget(key, "rec"), "session")
+        header, arrays = _state.unpack(net_bytes)
+        header["params"].update(model="shunting", radius=2.3)
+        raw.hset(key, "rec", _framed(_SESSION_MAGIC, head, _state.pack(header, arrays)))
+        with pytest.raises(StaleStateError) as info:
+            await a.mutate("t1", s.id, lambda st: st.version)
+        assert info.value.field == "params"
+        err = PlannerInputError(info.value)
+        assert (err.status, err.code) == (410, "StaleState")
+        await a.delete_session("t1", s.id)  # it can still be ended
+        with pytest.raises(SessionNotFound):
+            await a.mutate("t1", s.id, lambda st: st.version)
+
+    run(with_stores(redis_server, 1, body))
