@@ -196,7 +196,10 @@ class Params:
         location is chosen: ``ln w(1) - ln w(sqrt 2)`` for ``"weighted"``, 0 for eq. (5)."""
         if self.move_rule == "activity":
             return 0.0
-        return math.log(self.weight(1.0) / self.weight(math.sqrt(2.0)))
+        # In logs: the weights themselves can underflow when radius 1 leaves out diagonals.
+        if self.model == "discrete":
+            return self.gamma  # -gamma * 1 against -gamma * 2
+        return 0.5 * math.log(2.0)  # mu / 1 against mu / sqrt(2)
 
     @property
     def attenuation(self) -> float:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import pytest
@@ -175,3 +176,15 @@ def test_a_network_takes_params_as_a_mapping_and_names_a_wrong_type() -> None:
     with pytest.raises(PlannerError) as err:
         Network(["....."], (4, 0), (0, 0))  # type: ignore[arg-type]
     assert err.value.field == "grid"
+
+
+def test_the_weighted_rule_with_steep_weights_and_no_diagonal_connections() -> None:
+    # Regression: radius 1 lets gamma grow until exp(-2 gamma) is 0, and the diagonal
+    # penalty, computed from the weights, divided by zero.
+    params = Params(gamma=400.0, radius=1.0, move_rule="weighted")
+    assert params.diagonal_penalty == 400.0
+    assert Params(model="shunting", move_rule="weighted").diagonal_penalty == pytest.approx(
+        math.log(math.sqrt(2.0))
+    )
+    res = Network(GridMap.from_rows(["....", "...."]), (3, 1), (0, 0), params).plan_path()
+    assert res.status == "arrived"
