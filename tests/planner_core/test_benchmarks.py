@@ -35,3 +35,9 @@ def test_bench_planner_prints_its_table():
 def test_converge_benchmarks_run(script):
     out = _run(script, "--size", "64", "--repeats", "1")
     assert out.count("|") > 10  # a markdown table
+
+
+def test_path_quality_prints_its_table():
+    out = _run("path_quality.py", "--maps", "30", "--seed", "1")
+    assert "| move rule | gamma |" in out
+    assert out.count("| weighted |") == 3 and out.count("| activity |") == 2
