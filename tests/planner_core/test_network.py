@@ -72,8 +72,8 @@ def test_plan_path_valid_and_connected_iff_oracle(spec, corner_cutting, move_rul
     ratio = _check_against_oracle(
         blocked, start, goal, corner_cutting=corner_cutting, move_rule=move_rule
     )
-    # Sanity bound only: eq. (1) sums activity over all paths, so the roll-out can be a few
-    # percent longer than the optimum; the issue's 1.5% bound is checked separately below.
+    # Sanity bound only: eq. (5) and eq. (1)'s sum over all paths can make the roll-out a few
+    # percent longer than the optimum; how often the issue's 1.5% holds is checked below.
     assert ratio is None or ratio <= 1.10
 
 
@@ -93,12 +93,14 @@ def _ratio_distribution(n_maps: int, seed: int, move_rule: str):
     return np.array(ratios), unreachable, worst
 
 
-# Per rule: the least share of exactly optimal paths and the largest p99 seen over the 300
-# maps, with a little room (measured: 0.9668 / 1.0213 and 0.9926 / 1.0000).
+# Per rule: the least share of exactly optimal paths, the largest p99 and the most paths
+# beyond the issue's 1.5% over the 300 maps, with a little room (measured: 0.9668 / 1.0213 /
+# 4 of 271, and 0.9926 / 1.0000 / 1).
 @pytest.mark.parametrize(
-    ("move_rule", "min_exact", "max_p99"), [("activity", 0.96, 1.025), ("weighted", 0.99, 1.0)]
+    ("move_rule", "min_exact", "max_p99", "max_over"),
+    [("activity", 0.96, 1.025, 5), ("weighted", 0.99, 1.0, 1)],
 )
-def test_length_ratio_distribution_over_300_seeded_maps(move_rule, min_exact, max_p99):
+def test_length_ratio_distribution_over_300_seeded_maps(move_rule, min_exact, max_p99, max_over):
     ratios, unreachable, worst = _ratio_distribution(300, seed=1, move_rule=move_rule)
     exact = float(np.mean(ratios <= 1 + 1e-9))
     print(
@@ -111,6 +113,7 @@ def test_length_ratio_distribution_over_300_seeded_maps(move_rule, min_exact, ma
     assert len(ratios) > 200
     assert exact >= min_exact
     assert np.percentile(ratios, 99) <= max_p99 + 1e-9
+    assert int(np.sum(ratios > 1.015)) <= max_over
     assert ratios.max() <= RATIO_BOUND, (
         f"{len(worst)} maps exceed the bound; worst: ratio={max(worst)[0]:.5f} "
         f"start={max(worst)[2]} goal={max(worst)[3]} rows={max(worst)[1]}"
