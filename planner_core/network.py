@@ -650,8 +650,13 @@ class Network:
                 raise StateFormatError(
                     "grid is not the map this state was made on", field="grid", value=grid.digest
                 )
+            stored = dict(header["params"])
+            if header.get("solver") is None and stored.get("mu") == 1.0:
+                # Before session 8 mu defaulted to 1.0 and was stored so: the default now
+                # scales with the radius (1.0 over the 8 neighbours, as before).
+                stored["mu"] = None
             try:
-                params = Params.from_dict(header["params"])
+                params = Params.from_dict(stored)
             except InvalidParameterError as exc:
                 raise StaleStateError(
                     f"the stored parameters are no longer accepted: {exc.message}",

@@ -2,7 +2,8 @@
 
 Defaults are the paper's (Luo et al., Section IV): the discrete model of eqs. (1)-(4) with
 gamma = 3, E = 200, beta = 0.01 and eight lateral connections. The shunting model of Yang &
-Meng uses its usual A = 10, B = D = 1, E = 100 and weights mu / d.
+Meng uses its usual A = 10, B = D = 1, E = 100 and weights mu / d (mu = 1 over the 8
+neighbours; over a wider field mu is scaled down so the total weight stays the same).
 """
 
 from __future__ import annotations
@@ -46,7 +47,9 @@ class Params:
         Receptive field ``r`` in cells; the default sqrt(2) gives the paper's 8 neighbours.
     A, B, D, mu, dt : float
         Shunting model: passive decay, upper and lower bounds, weight scale (``w = mu / d``)
-        and the integration step in model time units.
+        and the integration step in model time units. ``mu=None`` picks 1 for the 8
+        neighbours and, for a wider ``radius``, the value that keeps their total weight
+        (0.55 at radius 2.3): with mu = 1 there the excitation would sustain itself.
     safety_margin : int
         Virtual-obstacle margin in cells, Chebyshev distance (the paper's Fig. 3 uses 1).
     safety_mode : {"hard", "soft"}
@@ -84,7 +87,7 @@ class Params:
     A: float = 10.0
     B: float = 1.0
     D: float = 1.0
-    mu: float = 1.0
+    mu: float | None = None
     dt: float = 0.1
     safety_margin: int = 0
     safety_mode: SafetyMode = "hard"
@@ -106,6 +109,8 @@ class Params:
             _bad("move_rule", self.move_rule, "must be 'activity' or 'weighted'")
         for name in ("gamma", "beta", "A", "B", "D", "mu", "dt", "radius", "tolerance"):
             value = getattr(self, name)
+            if name == "mu" and value is None:
+                continue
             if isinstance(value, bool) or not isinstance(value, (int, float)):
                 _bad(name, value, "must be a number")
             if not math.isfinite(value) or value <= 0:
@@ -119,8 +124,9 @@ class Params:
             _bad("radius", self.radius, f"must be between 1 and {MAX_RADIUS} cells")
         if min(self.weight(d) for d in self._distances()) < sys.float_info.min:
             # A zero weight would cut the connection and its log would be -inf.
-            name = "gamma" if self.model == "discrete" else "mu"
-            _bad(name, getattr(self, name), "makes a lateral weight underflow to 0")
+            if self.model == "discrete":
+                _bad("gamma", self.gamma, "makes a lateral weight underflow to 0")
+            _bad("mu", self.weight_scale, "makes a lateral weight underflow to 0")
         if self.model == "discrete" and self.beta * self._weight_sum() >= 1.0:
             # Then the activity could grow without bound through eq. (1).
             _bad("beta", self.beta, "beta times the sum of the weights must be < 1")
@@ -129,7 +135,7 @@ class Params:
             # At 1 or more the excitation sustains itself, the activity no longer falls
             # away from the goal, and converging crawls over a plateau that deadlocks.
             _bad(
-                "mu", self.mu,
+                "mu", self.weight_scale,
                 f"gives B * sum of the weights = {self.B * self._weight_sum():.4g} >= "
                 f"A = {self.A:g}: the lateral excitation would sustain itself; use a "
                 f"smaller mu (or radius)",
@@ -181,6 +187,14 @@ class Params:
         return 200.0 if self.model == "discrete" else 100.0
 
     @property
+    def weight_scale(self) -> float:
+        """The shunting model's ``mu`` with its default filled in (see the class doc)."""
+        if self.mu is not None:
+            return float(self.mu)
+        eight = 4.0 + 4.0 / math.sqrt(2.0)
+        return min(1.0, eight / sum(1.0 / d for d in self._distances()))
+
+    @property
     def upper_bound(self) -> float:
         """Largest activity a cell can hold: 1 (discrete, ``g <= 1``) or ``B`` (shunting)."""
         return 1.0 if self.model == "discrete" else self.B
@@ -212,7 +226,7 @@ class Params:
         """Lateral connection weight at Euclidean distance ``d`` cells (eq. (2) or mu / d)."""
         if self.model == "discrete":
             return math.exp(-self.gamma * d * d)
-        return self.mu / d
+        return self.weight_scale / d
 
     def _distances(self) -> list[float]:
         """Lengths of the lateral connections within the radius, in cells."""
@@ -230,10 +244,12 @@ class Params:
     # -- conversion -----------------------------------------------------------------------
 
     def to_dict(self, *, resolve: bool = True) -> dict[str, Any]:
-        """All parameters as a JSON-compatible dict (``E`` resolved unless ``resolve=False``)."""
+        """All parameters as a JSON-compatible dict (``E`` and ``mu`` resolved unless
+        ``resolve=False``)."""
         out = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
         if resolve:
             out["E"] = self.e_input
+            out["mu"] = self.weight_scale
         return out
 
     @classmethod

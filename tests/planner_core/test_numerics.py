@@ -142,7 +142,7 @@ def _shunting_residual(net, blocked, goal, corner_cutting):
                     if dx and dy and not corner_cutting and (blocked[y, nx] or blocked[ny, xx]):
                         continue
                     if not blocked[ny, nx]:
-                        e += p.mu / (SQRT2 if dx and dy else 1.0) * x[ny, nx]
+                        e += p.weight_scale / (SQRT2 if dx and dy else 1.0) * x[ny, nx]
             eq = p.B * e / (p.A + e)
             if eq == 0.0:
                 assert x[y, xx] == 0.0
@@ -198,18 +198,12 @@ def _reference_converge(L, kind, params, cap=50_000, pen=None):
 RADII = [math.sqrt(2.0), 1.0, 2.3]
 
 
-def _mu(model, radius):
-    """The shunting weight scale for a radius: with 20 neighbours mu = 1 would sustain its
-    own excitation (B * sum(w) >= A, rejected by Params), so it is halved."""
-    return 0.5 if model == "shunting" and radius > 2 else 1.0
-
-
 @pytest.mark.parametrize("model", ["discrete", "shunting"])
 @pytest.mark.parametrize("radius", RADII, ids=["r8", "r4", "r2.3"])
 @pytest.mark.parametrize("cc", [False, True], ids=["nocut", "cut"])
 def test_converge_equals_reference_iteration(model, radius, cc):
     rng = np.random.default_rng(zlib.crc32(repr((model, radius, cc)).encode()))
-    params = Params(model=model, radius=radius, corner_cutting=cc, mu=_mu(model, radius))
+    params = Params(model=model, radius=radius, corner_cutting=cc)
     for _ in range(4):
         blocked, start, goal = random_map(rng, int(rng.integers(4, 18)), int(rng.integers(4, 18)))
         net = Network(GridMap.from_array(blocked), goal, start, params)
@@ -306,7 +300,7 @@ def test_soft_margin_converge_and_step_equal_reference(model, cc):
 def test_step_k_equals_k_reference_steps(model, radius, tolerance):
     rng = np.random.default_rng(zlib.crc32(repr((model, radius, tolerance)).encode()))
     extra = {} if tolerance is None else {"tolerance": tolerance}
-    params = Params(model=model, radius=radius, mu=_mu(model, radius), **extra)
+    params = Params(model=model, radius=radius, **extra)
     conn = Connections.build(params)
     worst = 0.0
     for _ in range(8):

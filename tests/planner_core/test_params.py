@@ -140,8 +140,10 @@ def test_the_largest_gamma_whose_weights_stay_normal_builds_a_network() -> None:
 
 
 @pytest.mark.parametrize(
-    "params", [{"mu": 2.0}, {"radius": 2.3}, {"radius": 3.0}, {"A": 5.0}, {"B": 1.5}]
-)
+    "params",
+    [{"mu": 2.0}, {"radius": 2.3, "mu": 1.0}, {"radius": 3.0, "mu": 1.0}, {"A": 5.0},
+     {"B": 1.5}],
+)  # fmt: skip
 def test_a_shunting_network_whose_excitation_sustains_itself_is_rejected(
     params: dict[str, Any],
 ) -> None:
@@ -188,3 +190,17 @@ def test_the_weighted_rule_with_steep_weights_and_no_diagonal_connections() -> N
     )
     res = Network(GridMap.from_rows(["....", "...."]), (3, 1), (0, 0), params).plan_path()
     assert res.status == "arrived"
+
+
+@pytest.mark.parametrize(("radius", "mu"), [(1.0, 1.0), (math.sqrt(2.0), 1.0), (2.3, 0.5504)])
+def test_the_default_shunting_weight_keeps_the_8_neighbours_total(radius: float, mu: float) -> None:
+    # mu = None: 1 for the paper's 8 neighbours; wider fields share the same total weight,
+    # so Params(model="shunting", radius=2.3) is valid (B * sum(w) / A = 0.68, not 1.24).
+    p = Params(model="shunting", radius=radius)
+    assert p.mu is None and p.weight_scale == pytest.approx(mu, abs=1e-4)
+    assert p.to_dict()["mu"] == pytest.approx(mu, abs=1e-4)
+    assert p.to_dict(resolve=False)["mu"] is None
+    if radius > 2:
+        assert p.B * p._weight_sum() / p.A == pytest.approx(0.683, abs=1e-3)
+    grid = GridMap.from_rows(["......", ".##...", "......"])
+    assert Network(grid, (5, 2), (0, 0), p).plan_path().status == "arrived"

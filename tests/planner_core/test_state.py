@@ -230,3 +230,18 @@ def test_a_state_whose_parameters_are_now_rejected_raises_stale_state():
         Network.from_bytes(_state.pack(header, arrays))
     assert info.value.field == "params" and "no longer accepted" in str(info.value)
     assert isinstance(info.value, StateFormatError)
+
+
+def test_a_state_from_before_the_scaled_default_mu_restores_with_it():
+    # Before session 8 the default mu = 1.0 was stored as 1.0, which at radius 2.3 is
+    # now rejected; a state of that era (no solver number) takes the scaled default.
+    grid = GridMap.from_rows(["......", "......"])
+    net = Network(grid, (5, 1), (0, 0), Params(model="shunting", radius=2.3))
+    net.converge()
+    header, arrays = _state.unpack(net.to_bytes())
+    del header["solver"]
+    header["params"]["mu"] = 1.0
+    old = Network.from_bytes(_state.pack(header, arrays))
+    assert old.params == net.params and old.params.mu is None
+    assert old.converge().converged
+    np.testing.assert_allclose(old.activity(), net.activity(), rtol=1e-9)

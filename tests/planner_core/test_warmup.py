@@ -33,9 +33,8 @@ _SCRIPT = textwrap.dedent(
     for model, margin, mode, cc, radius in itertools.product(
         ("discrete", "shunting"), (0, 1), ("hard", "soft"), (False, True), (1.5, 2.3)
     ):
-        mu = 0.5 if model == "shunting" and radius > 2 else 1.0  # B * sum(w) < A
         params = Params(model=model, safety_margin=margin, safety_mode=mode,
-                        corner_cutting=cc, radius=radius, mu=mu)
+                        corner_cutting=cc, radius=radius)
         net = Network(grid, goal=(7, 3), start=(0, 0), params=params)
         net.step(3, now=0.0)
         net.converge(time_budget=0.0, now=0.0)

@@ -514,7 +514,7 @@ def test_a_session_whose_stored_parameters_are_now_rejected_is_gone(
         key = a._k("sess", s.id)
         head, net_bytes = _unframed(_SESSION_MAGIC, raw.hget(key, "rec"), "session")
         header, arrays = _state.unpack(net_bytes)
-        header["params"].update(model="shunting", radius=2.3)
+        header["params"].update(model="shunting", radius=2.3, mu=1.0)
         raw.hset(key, "rec", _framed(_SESSION_MAGIC, head, _state.pack(header, arrays)))
         with pytest.raises(StaleStateError) as info:
             await a.mutate("t1", s.id, lambda st: st.version)
