@@ -45,9 +45,11 @@ class Params:
         Slope of the transfer function ``g`` of eq. (4), ``0 < beta``.
     radius : float
         Receptive field ``r`` in cells; the default sqrt(2) gives the paper's 8 neighbours.
-    A, B, D, mu, dt : float
-        Shunting model: passive decay, upper and lower bounds, weight scale (``w = mu / d``)
-        and the integration step in model time units. ``mu=None`` picks 1 for the 8
+    A, B, D, dt : float
+        Shunting model: passive decay, upper and lower bounds, and the integration step in
+        model time units.
+    mu : float, optional
+        Shunting model: weight scale, ``w = mu / d``. None (the default) picks 1 for the 8
         neighbours and, for a wider ``radius``, the value that keeps their total weight
         (0.55 at radius 2.3): with mu = 1 there the excitation would sustain itself.
     safety_margin : int
