@@ -1123,13 +1123,15 @@ def _occupancy_values(data: object, n: int) -> NDArray[np.int64]:
         for i, v in enumerate(data):  # type: ignore[arg-type]
             if not _is_int(v):
                 _bad(f"data[{i}] must be an integer in -1..100, got {v!r}", f"data[{i}]", v)
-    values = arr.astype(np.int64)
-    bad = np.flatnonzero((values < -1) | (values > 100))
+            if not -1 <= v <= 100:  # also those beyond int64, which numpy keeps as objects
+                _bad(f"data[{i}] = {v} is outside -1..100", f"data[{i}]", v)
+    # Checked before the cast, which would wrap a uint64 above 2**63 round to negative.
+    bad = np.flatnonzero((arr < -1) | (arr > 100))
     if bad.size:
         i = int(bad[0])
-        v = int(values[i])
+        v = arr[i].item()
         _bad(f"data[{i}] = {v} is outside -1..100", f"data[{i}]", v)
-    return values
+    return arr.astype(np.int64)
 
 
 def _ros_blocked(

@@ -524,6 +524,27 @@ ERROR_CASES: list[Any] = [
         id="data-high",
     ),
     pytest.param(
+        # Regression: an integer beyond int64 raised numpy's bare OverflowError.
+        lambda: GridMap.from_occupancy_grid(
+            {"info": {"width": 2, "height": 1}, "data": [0, 10**20]}
+        ),
+        InvalidMapError,
+        "data[1]",
+        str(10**20),
+        id="data-beyond-int64",
+    ),
+    pytest.param(
+        # 2**63 fits uint64 only: the int64 cast wrapped it round and the error named
+        # -9223372036854775808.
+        lambda: GridMap.from_occupancy_grid(
+            {"info": {"width": 1, "height": 1}, "data": np.array([2**63], dtype=np.uint64)}
+        ),
+        InvalidMapError,
+        "data[0]",
+        f"= {2**63} is",
+        id="data-uint64",
+    ),
+    pytest.param(
         lambda: GridMap.from_occupancy_grid({"info": {"width": 2, "height": 1}, "data": [-2, 0]}),
         InvalidMapError,
         "data[0]",
