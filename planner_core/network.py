@@ -45,7 +45,7 @@ from .grid import GridMap
 from .landscape import FREE, GOAL, OBSTACLE, Connections, model_constants, obstacle_values
 from .navigation import PathResult, Status, StepResult, choose_move, step_metrics
 from .obstacles import DynamicObstacle, ObstacleSet
-from .params import Params
+from .params import MAX_COUNT, Params
 
 __all__ = ["ConvergeResult", "Network"]
 
@@ -897,10 +897,15 @@ def _ordered(parts: list[NDArray[np.int64]]) -> NDArray[np.int64]:
 
 
 def _check_count(value: object, field: str, minimum: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < minimum:
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, int | np.integer)
+        or not minimum <= value <= MAX_COUNT  # the kernels take int64
+    ):
         raise PlannerError(
-            f"{field}={value!r} must be an integer >= {minimum}", field=field, value=value
-        )
+            f"{field}={value!r} must be an integer in {minimum}..{MAX_COUNT}",
+            field=field, value=value,
+        )  # fmt: skip
 
 
 def _check_budget(value: object) -> float | None:

@@ -23,6 +23,9 @@ Model = Literal["discrete", "shunting"]
 SafetyMode = Literal["hard", "soft"]
 MoveRule = Literal["activity", "weighted"]
 
+# Largest count (iterations, moves, cells) we accept: the kernels take int64 arguments.
+MAX_COUNT = 2**62
+
 # Largest receptive field we accept: beyond it a single connection spans several cells and
 # the kernel's table of intermediate cells grows without helping the model.
 MAX_RADIUS = 3.0
@@ -175,9 +178,9 @@ class Params:
         if (
             isinstance(self.max_iterations, bool)
             or not isinstance(self.max_iterations, int)
-            or self.max_iterations < 1
+            or not 1 <= self.max_iterations <= MAX_COUNT
         ):
-            _bad("max_iterations", self.max_iterations, "must be an integer >= 1")
+            _bad("max_iterations", self.max_iterations, f"must be an integer in 1..{MAX_COUNT}")
 
     # -- derived values -------------------------------------------------------------------
 

@@ -35,6 +35,7 @@ BAD_PARAMS: list[tuple[str, Any]] = [
     ("soft_attenuation", float("inf")),
     ("max_iterations", 0),
     ("max_iterations", 2.5),
+    ("max_iterations", 10**20),  # regression: a numba TypingError at the first converge
     # Regressions: the diagonal weight exp(-2 gamma) underflowed to 0 and building the
     # network raised a bare "math domain error" (a 500 in the service).
     ("gamma", 400.0),
@@ -204,3 +205,21 @@ def test_the_default_shunting_weight_keeps_the_8_neighbours_total(radius: float,
         assert p.B * p._weight_sum() / p.A == pytest.approx(0.683, abs=1e-3)
     grid = GridMap.from_rows(["......", ".##...", "......"])
     assert Network(grid, (5, 2), (0, 0), p).plan_path().status == "arrived"
+
+
+@pytest.mark.parametrize(
+    ("call", "field"),
+    [
+        (lambda net: net.step(10**20), "iterations"),
+        (lambda net: net.converge(max_iterations=10**20), "max_iterations"),
+        (lambda net: net.advance(10**20), "moves"),
+        (lambda net: net.advance(1, iterations=10**20), "iterations"),
+        (lambda net: net.plan_path(max_length=10**20), "max_length"),
+    ],
+)
+def test_counts_beyond_int64_are_named(call: Any, field: str) -> None:
+    # Regression: step(10**20) raised a bare OverflowError, and converge(max_iterations=
+    # 10**20) a numba TypingError after trying for 3 s to compile a kernel for it.
+    with pytest.raises(PlannerError) as info:
+        call(_net())
+    assert info.value.field == field and str(2**62) in info.value.message
