@@ -97,10 +97,7 @@ class ObstacleSet(Mapping[str, DynamicObstacle]):
         self, oid: str, cells: Iterable[object], ttl: float | None, now: float
     ) -> list[Cell]:
         """Set obstacle ``oid`` to cover ``cells``; returns cells whose blocked state changed."""
-        if not isinstance(oid, str) or not oid:
-            raise InvalidParameterError(
-                f"obstacle id {oid!r} must be a non-empty string", field="id", value=oid
-            )
+        _check_id(oid)
         if ttl is not None and not (isinstance(ttl, (int, float)) and ttl > 0):
             raise InvalidParameterError(
                 f"ttl={ttl!r} must be a number of seconds > 0", field="ttl", value=ttl
@@ -125,6 +122,7 @@ class ObstacleSet(Mapping[str, DynamicObstacle]):
 
     def remove(self, oid: str) -> list[Cell] | None:
         """Remove ``oid``; returns the restored cells, or None if there was no such obstacle."""
+        _check_id(oid)
         old = self._items.pop(oid, None)
         if old is None:
             return None
@@ -146,3 +144,10 @@ class ObstacleSet(Mapping[str, DynamicObstacle]):
         for oid in gone:
             restored.extend(self.remove(oid) or ())
         return gone, restored
+
+
+def _check_id(oid: object) -> None:
+    if not isinstance(oid, str) or not oid:
+        raise InvalidParameterError(
+            f"obstacle id {oid!r} must be a non-empty string", field="id", value=oid
+        )

@@ -223,3 +223,14 @@ def test_counts_beyond_int64_are_named(call: Any, field: str) -> None:
     with pytest.raises(PlannerError) as info:
         call(_net())
     assert info.value.field == field and str(2**62) in info.value.message
+
+
+@pytest.mark.parametrize("oid", ["", 7, None, {"a": 1}, ("car",)])
+def test_obstacle_ids_must_be_non_empty_strings(oid: Any) -> None:
+    # Regression: remove_obstacle({...}) raised a bare "unhashable type" TypeError.
+    net = _net()
+    for call in (lambda: net.upsert_obstacle(oid, [(2, 0)]), lambda: net.remove_obstacle(oid)):
+        with pytest.raises(InvalidParameterError) as info:
+            call()
+        assert info.value.field == "id"
+    assert net.remove_obstacle("never-added") is False
