@@ -924,5 +924,14 @@ def _check_budget(value: object) -> float | None:
     return None if math.isinf(value) else float(value)
 
 
-def _now(now: float | None) -> float:
-    return time.time() if now is None else now
+def _now(now: object) -> float:
+    """A clock reading in seconds (``time.time()`` when None)."""
+    if now is None:
+        return time.time()
+    if (
+        isinstance(now, bool)
+        or not isinstance(now, int | float | np.integer | np.floating)
+        or math.isnan(now)
+    ):
+        raise PlannerError(f"now={now!r} must be a time in seconds", field="now", value=now)
+    return float(now)

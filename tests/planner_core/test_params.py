@@ -234,3 +234,18 @@ def test_obstacle_ids_must_be_non_empty_strings(oid: Any) -> None:
             call()
         assert info.value.field == "id"
     assert net.remove_obstacle("never-added") is False
+
+
+@pytest.mark.parametrize("now", [float("nan"), (0, 0), "0", True])
+def test_clock_readings_must_be_seconds(now: Any) -> None:
+    # Regression: upsert_obstacle(..., ttl=1, now=(0, 0)) raised a bare TypeError, and a
+    # NaN clock stored an expiry that never came.
+    net = _net()
+    for call in (
+        lambda: net.upsert_obstacle("car", [(2, 0)], ttl=1.0, now=now),
+        lambda: net.expire(now),
+        lambda: net.plan_path(now=now),
+    ):
+        with pytest.raises(PlannerError) as info:
+            call()
+        assert info.value.field == "now"
