@@ -132,20 +132,21 @@ class Params:
             if self.model == "discrete":
                 _bad("gamma", self.gamma, "makes a lateral weight underflow to 0")
             _bad("mu", self.weight_scale, "makes a lateral weight underflow to 0")
-        if self.model == "discrete" and self.beta * self._weight_sum() >= 1.0:
+        wsum = self._weight_sum()
+        if self.model == "discrete" and self.beta * wsum >= 1.0:
             # Then the activity could grow without bound through eq. (1).
             _bad("beta", self.beta, "beta times the sum of the weights must be < 1")
-        if self.model == "shunting" and self.B * self._weight_sum() >= self.A:
+        if self.model == "shunting" and self.B * wsum >= self.A:
             # The same bound: the shunting equation's gain at low activity is B sum(w) / A.
             # At 1 or more the excitation sustains itself, the activity no longer falls
             # away from the goal, and converging crawls over a plateau that deadlocks.
             _bad(
                 "mu", self.weight_scale,
-                f"gives B * sum of the weights = {self.B * self._weight_sum():.4g} >= "
+                f"gives B * sum of the weights = {self.B * wsum:.4g} >= "
                 f"A = {self.A:g}: the lateral excitation would sustain itself; use a "
                 f"smaller mu (or radius)",
             )  # fmt: skip
-        if self.e_input <= self._weight_sum() * self.upper_bound:
+        if self.e_input <= wsum * self.upper_bound:
             _bad("E", self.E, "must exceed the summed lateral input so obstacles stay inhibited")
         if self.model == "discrete" and self.e_input < 1.0:
             _bad("E", self.E, "must be >= 1 so the target saturates at activity 1")

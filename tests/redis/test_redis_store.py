@@ -12,19 +12,25 @@ import redis
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from planner_core import _state
+from planner_core.errors import StaleStateError
 from planner_core.grid import GridMap
 from planner_core.network import Network
 from service.errors import (
     MapInUse,
     MapNotFound,
+    PlannerInputError,
     SessionNotFound,
     TooManyMaps,
     TooManySessions,
     VersionConflict,
 )
 from service.redis_store import (
+    _SESSION_MAGIC,
     RedisStore,
     StoreUnavailableError,
+    _framed,
+    _unframed,
     decode_grid,
     decode_session,
     encode_grid,
@@ -500,11 +506,6 @@ def test_a_session_whose_stored_parameters_are_now_rejected_is_gone(
     # An earlier version accepted a shunting network at radius 2.3 with mu = 1, which
     # Params now rejects (B * sum(w) = 12.4 >= A). Loading it must neither be a 500 nor
     # pin the parameter error on a request that sent none.
-    from planner_core import _state
-    from planner_core.errors import StaleStateError
-    from service.errors import PlannerInputError
-    from service.redis_store import _SESSION_MAGIC, _framed, _unframed
-
     async def body(a: RedisStore) -> None:
         grid = GridMap.from_rows(ROWS)
         rec = await a.put_map("t1", grid)
