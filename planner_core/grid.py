@@ -1031,8 +1031,10 @@ def _parse_rows(rows: Sequence[str], max_cells: int) -> NDArray[np.bool_]:
                 row,
             )
     _check_size(width, len(rows), max_cells)
-    # One UTF-32 buffer for the whole map: a code point per cell, checked in bulk.
-    codes = np.frombuffer("".join(rows).encode("utf-32-le"), dtype="<u4").reshape(len(rows), width)
+    # One UTF-32 buffer for the whole map: a code point per cell, checked in bulk. A lone
+    # surrogate (JSON can carry one) is passed through as its code point, an unknown one.
+    raw = "".join(rows).encode("utf-32-le", "surrogatepass")
+    codes = np.frombuffer(raw, dtype="<u4").reshape(len(rows), width)
     grid: NDArray[np.bool_] = codes == ord("#")
     bad = np.flatnonzero(~(grid | (codes == ord("."))))
     if bad.size:

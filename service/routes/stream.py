@@ -86,16 +86,19 @@ class _Stream:
                 continue
             try:
                 msg = _MESSAGE.validate_python(json.loads(raw))
-            except json.JSONDecodeError as exc:
-                await self.error(
-                    ValidationFailed(
-                        f"message is not JSON: {exc.msg}",
-                        errors=[{"loc": ["message"], "msg": exc.msg, "type": "json_invalid"}],
-                    )
-                )
-                continue
             except ValidationError as exc:
                 await self.error(exc)
+                continue
+            except (ValueError, RecursionError) as exc:
+                # JSONDecodeError, and what json.loads raises past its limits: an integer
+                # of more than 4300 digits (ValueError), nesting too deep (RecursionError).
+                why = exc.msg if isinstance(exc, json.JSONDecodeError) else str(exc)
+                await self.error(
+                    ValidationFailed(
+                        f"message is not JSON: {why}",
+                        errors=[{"loc": ["message"], "msg": why, "type": "json_invalid"}],
+                    )
+                )
                 continue
             try:
                 await self.handle(msg)

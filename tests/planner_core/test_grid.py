@@ -770,6 +770,15 @@ ERROR_CASES += [
         "True",
         id="occupancy-bool",
     ),
+    # Regression: a lone surrogate (JSON allows "\ud800") failed to encode, a bare
+    # UnicodeEncodeError and a 500 in the service.
+    pytest.param(
+        lambda: GridMap.from_rows(["..", ".\ud800"]),
+        InvalidMapError,
+        "rows[1]",
+        "unknown character '\\ud800' at column 1",
+        id="rows-surrogate",
+    ),
 ]
 
 

@@ -52,6 +52,15 @@ def test_session_input_errors(
     assert body["detail"]
 
 
+def test_lone_surrogate_in_a_row_is_invalid_map(client: TestClient) -> None:
+    # Regression: JSON may escape a lone surrogate, which failed to encode: a 500.
+    raw = '{"rows": ["...", ".\\ud800."]}'
+    headers = {"content-type": "application/json"}
+    body = problem(client.post("/v1/maps", content=raw, headers=headers), 422, "InvalidMap")
+    assert body["errors"][0]["loc"] == ["body", "rows[1]"]
+    assert "unknown character" in body["detail"]
+
+
 def test_no_valid_path(client: TestClient) -> None:
     walled = {"rows": ["..#..", "..#..", "..#.."]}
     sid = session(client, map=walled, start=[0, 0], goal=[4, 2]).json()["id"]
@@ -185,7 +194,11 @@ def test_websocket_errors_are_problems(client: TestClient) -> None:
     sid = session(client).json()["id"]
     with client.websocket_connect(f"/v1/sessions/{sid}/stream") as ws:
         assert ws.receive_json()["type"] == "state"
+        # Nesting past the parser's recursion limit and an integer past Python's digit
+        # limit used to escape the handler and close the socket.
         for bad, code in [("{oops", "ValidationError"), ('{"type": "fly"}', "ValidationError"),
+                          ("[" * 100_000 + "]" * 100_000, "ValidationError"),
+                          ('{"type": "step", "moves": ' + "9" * 5000 + "}", "ValidationError"),
                           ('{"type": "goal", "goal": [99, 99]}', "GoalOutsideMap"),
                           ('{"type": "step", "version": 999}', "VersionConflict")]:
             ws.send_text(bad)
