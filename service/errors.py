@@ -7,6 +7,7 @@ mapped here; the WebSocket stream sends the same body under ``{"type": "error", 
 from __future__ import annotations
 
 import logging
+import reprlib
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from typing import Any
@@ -115,13 +116,21 @@ _CORE: dict[type[core.PlannerError], tuple[int, str]] = {
 }
 
 
+# The rejected value echoed in an error: bounded (a whole map does not come back in its own
+# error, and the work is bounded too) and in repr's escapes, so any string can be sent back.
+_echo = reprlib.Repr()  # keyword arguments only from Python 3.12
+_echo.maxlevel, _echo.maxdict, _echo.maxlist, _echo.maxtuple = 3, 4, 6, 6
+_echo.maxstring, _echo.maxlong, _echo.maxother = 60, 40, 60
+_shown = _echo.repr
+
+
 class PlannerInputError(ServiceError):
     """A planner_core error raised while handling the input found at ``loc``."""
 
     def __init__(self, exc: core.PlannerError, loc: Loc = ()) -> None:
         status, title = next(_CORE[k] for k in type(exc).__mro__ if k in _CORE)
         where = list(loc) + ([exc.field] if exc.field else [])
-        errs = [{"loc": where, "msg": exc.message}] if where else None
+        errs = [{"loc": where, "msg": exc.message, "input": _shown(exc.value)}] if where else None
         super().__init__(exc.message, errors=errs)
         self.status, self.code, self.title = status, exc.code, title
 
@@ -161,14 +170,18 @@ def _problem(
 
 
 def _validation_errors(errors: Sequence[Any]) -> list[dict[str, Any]]:
-    return [
-        {
+    out = []
+    for e in errors:
+        item = {
             "loc": [p if isinstance(p, int) else str(p) for p in e.get("loc", ())],
             "msg": str(e.get("msg", "invalid")),
             "type": str(e.get("type", "value_error")),
         }
-        for e in errors
-    ]
+        # A missing field's "input" is the object around it, not a value that was sent.
+        if "input" in e and item["type"] != "missing":
+            item["input"] = _shown(e["input"])
+        out.append(item)
+    return out
 
 
 def problem_body(exc: BaseException) -> dict[str, Any]:
@@ -198,8 +211,9 @@ def _summary(errs: list[dict[str, Any]]) -> str:
         return "invalid request"
     first = errs[0]
     where = ".".join(str(p) for p in first["loc"])
+    got = f", got {first['input']}" if "input" in first else ""
     more = f" (and {len(errs) - 1} more)" if len(errs) > 1 else ""
-    return f"{where}: {first['msg']}{more}"
+    return f"{where}: {first['msg']}{got}{more}"
 
 
 def problem_response(exc: BaseException, headers: dict[str, str] | None = None) -> JSONResponse:

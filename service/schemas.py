@@ -39,6 +39,8 @@ Coord = Annotated[int, Field(ge=-(2**31), le=2**31 - 1)]
 Cell = Annotated[list[Coord], Field(min_length=2, max_length=2, description="[x, y] cell")]
 StatusName = Literal["moving", "waiting", "arrived", "deadlock", "unreachable"]
 ObstacleId = Annotated[str, Field(min_length=1, max_length=128)]
+# A length bound also makes pydantic refuse a lone surrogate, which no store key can hold.
+MapId = Annotated[str, Field(min_length=1, max_length=128)]
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 
 
@@ -169,7 +171,7 @@ class ParamsOut(BaseModel):
 
 class SessionCreate(_In):
     map: MapIn | None = Field(default=None, description="an inline map (stored for this session)")
-    map_id: str | None = Field(default=None, description="a map uploaded with POST /v1/maps")
+    map_id: MapId | None = Field(default=None, description="a map uploaded with POST /v1/maps")
     start: Cell
     goal: Cell
     params: ParamsIn = ParamsIn()
@@ -267,6 +269,9 @@ class ProblemItem(BaseModel):
     loc: list[str | int]
     msg: str
     type: str | None = None
+    input: str | None = Field(
+        default=None, description="the rejected value, as Python's repr shortened to ~60 characters"
+    )
 
 
 class Problem(BaseModel):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import time
+import warnings
 from collections.abc import Awaitable, Callable
 from typing import Any, TypeVar
 
@@ -16,6 +17,7 @@ from planner_core import _state
 from planner_core.errors import StaleStateError
 from planner_core.grid import GridMap
 from planner_core.network import Network
+from service.app import create_app
 from service.errors import (
     MapInUse,
     MapNotFound,
@@ -36,7 +38,13 @@ from service.redis_store import (
     encode_grid,
     encode_session,
 )
+from service.settings import Settings
 from service.store import MemoryStore, SessionEvent, SessionState, new_id
+
+with warnings.catch_warnings():
+    # starlette 1.x prefers httpx2 for its TestClient; the project depends on httpx.
+    warnings.filterwarnings("ignore", message=".*httpx2.*")
+    from fastapi.testclient import TestClient
 
 RedisServer = Any  # the conftest fixture type
 
@@ -220,6 +228,25 @@ def test_an_orphaned_inline_map_can_be_deleted(kind: str, request: pytest.Fixtur
             await store.close()
 
     run(body())
+
+
+@pytest.mark.parametrize("kind", ["memory", pytest.param("redis", marks=pytest.mark.redis)])
+@pytest.mark.parametrize(
+    ("map_id", "shown"), [("\\ud800", "\\ud800"), ("", "''"), ("a" * 129, "aaaa")]
+)
+def test_a_map_id_that_is_no_id_is_a_validation_error(
+    kind: str, map_id: str, shown: str, request: pytest.FixtureRequest
+) -> None:
+    # Regression: a lone surrogate in map_id could not be encoded into a Redis key, a 500.
+    url = request.getfixturevalue("redis_server").url if kind == "redis" else "memory://"
+    raw = '{"map_id": "' + map_id + '", "start": [0, 0], "goal": [1, 0]}'  # JSON escapes kept
+    headers = {"content-type": "application/json"}
+    with TestClient(create_app(Settings(store_url=url, warm_up=False))) as client:
+        resp = client.post("/v1/sessions", content=raw, headers=headers)
+    assert resp.status_code == 422, resp.text
+    body = resp.json()
+    assert body["code"] == "ValidationError" and body["errors"][0]["loc"] == ["body", "map_id"]
+    assert shown in body["errors"][0]["input"] and shown in body["detail"]  # named back
 
 
 def test_a_failed_create_reports_its_own_error(monkeypatch: pytest.MonkeyPatch) -> None:

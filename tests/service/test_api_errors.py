@@ -52,6 +52,33 @@ def test_session_input_errors(
     assert body["detail"]
 
 
+@pytest.mark.parametrize(
+    ("overrides", "code", "shown"),
+    [
+        ({"start": "3,4"}, "ValidationError", "'3,4'"),
+        ({"params": {"gamma": "3"}}, "ValidationError", "'3'"),
+        ({"params": {"safety_margin": 10_001}}, "ValidationError", "10001"),
+        ({"params": {"beta": 7.5}}, "ValidationError", "7.5"),
+        ({"start": [8, 0]}, "StartOutsideMap", "8, 0"),
+        ({"map": {"rows": ["." * 30, "." * 29 + "?"]}}, "InvalidMap", "'?'"),
+        ({"map": {"width": 3, "height": 2, "obstacles": [[0, 0], [5, 5]]}}, "InvalidMap", "5, 5"),
+    ],
+)
+def test_errors_name_the_value_that_was_sent(
+    client: TestClient, overrides: dict[str, Any], code: str, shown: str
+) -> None:
+    body = problem(session(client, **overrides), 422, code)
+    assert shown in body["errors"][0]["input"], body
+    assert shown in body["detail"], body
+
+
+def test_an_echoed_value_is_bounded(client: TestClient) -> None:
+    # A whole map sent with one bad key does not come back in its error.
+    big = {"rows": ["." * 500] * 400, "colour": "x" * 100_000}
+    resp = session(client, map=big, start=[0, 0], goal=[1, 0])
+    assert resp.status_code == 422 and len(resp.content) < 5_000
+
+
 def test_lone_surrogate_in_a_row_is_invalid_map(client: TestClient) -> None:
     # Regression: JSON may escape a lone surrogate, which failed to encode: a 500.
     raw = '{"rows": ["...", ".\\ud800."]}'
