@@ -361,7 +361,7 @@ class Planner:
         )
 
     async def path(self, tenant: str, sid: str) -> s.PathOut:
-        def run(st: SessionState) -> s.PathOut:
+        def run(st: SessionState) -> s.PathOut | NoPathError:
             net = st.network
             deadline = time.monotonic() + self.settings.request_time_budget_s
             net.expire(now=time.time())
@@ -369,7 +369,9 @@ class Planner:
             p = net.plan_path(time_budget=max(0.0, deadline - time.monotonic()))
             converged = bool(net.converged)
             if str(p.status) == "unreachable":
-                raise NoPathError(
+                # Returned, not raised: a store drops what a call that raises did, and the
+                # landscape converged on the way is the session's to keep.
+                return NoPathError(
                     p.reason or f"goal {tuple(net.goal)} cannot be reached from {net.position}",
                     field="goal",
                 )
@@ -386,7 +388,10 @@ class Planner:
                 reason=p.reason,
             )
 
-        return await self.store.mutate(tenant, sid, run)
+        out = await self.store.mutate(tenant, sid, run)
+        if isinstance(out, NoPathError):
+            raise out
+        return out
 
     async def activity(self, tenant: str, sid: str) -> ActivitySnapshot:
         def run(st: SessionState) -> ActivitySnapshot:

@@ -249,6 +249,28 @@ def test_a_map_id_that_is_no_id_is_a_validation_error(
     assert shown in body["errors"][0]["input"] and shown in body["detail"]  # named back
 
 
+@pytest.mark.parametrize("kind", ["memory", pytest.param("redis", marks=pytest.mark.redis)])
+def test_the_landscape_a_no_valid_path_answer_converged_is_kept(
+    kind: str, request: pytest.FixtureRequest
+) -> None:
+    # Regression: GET path raised NoValidPath inside the store's call, so the Redis store
+    # dropped the landscape it had converged while the memory store kept it, and the next
+    # real-time step moved on the stale landscape under Redis but not in memory.
+    url = request.getfixturevalue("redis_server").url if kind == "redis" else "memory://"
+    body = {
+        "map": {"rows": ["..#..", "..#..", "..#.."]}, "start": [0, 0], "goal": [4, 2],
+        "params": {"iterations_per_step": 1},
+    }  # fmt: skip
+    with TestClient(create_app(Settings(store_url=url, warm_up=False))) as client:
+        sid = client.post("/v1/sessions", json=body).json()["id"]
+        assert client.get(f"/v1/sessions/{sid}").json()["converged"] is False
+        resp = client.get(f"/v1/sessions/{sid}/path")
+        assert resp.status_code == 422 and resp.json()["code"] == "NoValidPath"
+        assert client.get(f"/v1/sessions/{sid}").json()["converged"] is True
+        step = client.post(f"/v1/sessions/{sid}/step", json={}).json()
+        assert (step["status"], step["position"]) == ("unreachable", [0, 0])
+
+
 def test_a_failed_create_reports_its_own_error(monkeypatch: pytest.MonkeyPatch) -> None:
     """A store refusing the session (a limit hit in a race) is reported as such, not as
     MapInUse from the rollback, and the inline map is freed."""
