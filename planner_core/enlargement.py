@@ -36,6 +36,10 @@ Cell = tuple[int, int]
 BoolGrid = NDArray[np.bool_]
 
 
+# A margin in cells wider than any map the kernels can index (int32 cell numbers).
+_WIDEST = float(2**31)
+
+
 @dataclass(frozen=True)
 class Margin:
     """The margin in cells: Chebyshev ``cells`` united with Euclidean ``radius``."""
@@ -53,7 +57,9 @@ class Margin:
                 field=name,
                 value=metres,
             )
-        radius = metres / resolution if resolution else 0.0
+        # Capped where it already covers any map (and stays finite: 1 m at a resolution of
+        # 5e-324 m is infinitely many cells).
+        radius = min(metres / resolution, _WIDEST) if resolution else 0.0
         return cls(cells=params.safety_margin, radius=radius)
 
     @property

@@ -265,6 +265,21 @@ def test_inflation_radius_and_robot_radius_unite_into_one_euclidean_band(robot, 
     np.testing.assert_array_equal(net.virtual(), want)
 
 
+@pytest.mark.parametrize("resolution", [5e-324, 1e-300])
+def test_a_metre_margin_wider_than_any_map_covers_it(resolution):
+    # Regression: 1 m over a 5e-324 m resolution is an infinite number of cells, and the
+    # margin's reach raised OverflowError (a 500 in the service).
+    b = np.zeros((5, 6), dtype=bool)
+    b[2, 3] = True
+    grid = GridMap.from_array(b, resolution=resolution)
+    net = Network(grid, (5, 4), (0, 0), Params(robot_radius=1.0))
+    assert net.virtual().sum() == b.size - 3  # all but the obstacle, start and goal
+    res = net.plan_path()
+    assert res.status == Status.UNREACHABLE and "safety margin" in res.reason
+    soft = Network(grid, (5, 4), (0, 0), Params(robot_radius=1.0, safety_mode="soft"))
+    assert soft.plan_path().status == Status.ARRIVED
+
+
 @settings(max_examples=60, deadline=None)
 @given(st.integers(0, 2**32 - 1), st.sampled_from([1, 2]), st.booleans())
 def test_hard_margin_paths_keep_out_of_the_band_on_random_maps(seed, margin, cc):

@@ -88,6 +88,15 @@ def test_lone_surrogate_in_a_row_is_invalid_map(client: TestClient) -> None:
     assert "unknown character" in body["detail"]
 
 
+def test_a_margin_wider_than_the_map_is_no_valid_path(client: TestClient) -> None:
+    # Regression (schemathesis): 1 m at a resolution of 5e-324 m is infinitely many cells,
+    # and creating the session was a 500.
+    tiny = {"rows": SMALL, "resolution": 5e-324}
+    resp = session(client, map=tiny, params={"robot_radius": 1.0})
+    assert resp.status_code == 201, resp.text
+    problem(client.get(f"/v1/sessions/{resp.json()['id']}/path"), 422, "NoValidPath")
+
+
 def test_no_valid_path(client: TestClient) -> None:
     walled = {"rows": ["..#..", "..#..", "..#.."]}
     sid = session(client, map=walled, start=[0, 0], goal=[4, 2]).json()["id"]
