@@ -1,8 +1,9 @@
 """The service is the library behind HTTP: random sessions replayed on a Network beside it.
 
 Each example creates a session on a random map with random parameters, then sends random
-obstacle updates, goal moves, steps and path requests, applying each one to a
-:class:`planner_core.Network` built from the same inputs, and compares what comes back.
+obstacle updates, goal moves, steps (with the session's or the request's iterations per
+move) and path requests, applies each one to a :class:`planner_core.Network` built from
+the same inputs, and compares what comes back.
 With the Redis store every request decodes the session's stored state and encodes it
 again, so this also checks that nothing a request does is lost or changed on the way.
 """
@@ -64,8 +65,10 @@ def sessions(draw: st.DrawFn) -> dict[str, Any]:
     op = st.one_of(
         st.tuples(st.just("upsert"), oid, st.lists(cell, max_size=3)),
         st.tuples(st.just("remove"), oid),
+        st.tuples(st.just("clear")),
         st.tuples(st.just("goal"), cell),
-        st.tuples(st.just("step"), st.integers(1, 3)),
+        # moves, and the request's own iterations per move (None: the session's setting)
+        st.tuples(st.just("step"), st.integers(1, 3), st.none() | st.integers(0, 4)),
         st.tuples(st.just("path")),
     )
     return {
@@ -127,6 +130,10 @@ def test_every_answer_is_the_librarys(client: TestClient, case: dict[str, Any]) 
                 r = client.post(f"/v1/sessions/{sid}/obstacles", json={"remove": [op[1]]})
                 net.remove_obstacle(op[1])
                 assert r.status_code == 200 and r.json()["obstacles"] == len(net.obstacles), where
+            elif op[0] == "clear":
+                r = client.post(f"/v1/sessions/{sid}/obstacles", json={"clear": True})
+                net.clear_obstacles()
+                assert r.status_code == 200 and r.json()["obstacles"] == 0, where
             elif op[0] == "goal":
                 r = client.put(f"/v1/sessions/{sid}/goal", json={"goal": list(op[1])})
                 try:
@@ -136,11 +143,13 @@ def test_every_answer_is_the_librarys(client: TestClient, case: dict[str, Any]) 
                 else:
                     assert r.status_code == 200, (where, r.text)
             elif op[0] == "step":
-                r = client.post(f"/v1/sessions/{sid}/step", json={"moves": op[1]})
+                r = client.post(f"/v1/sessions/{sid}/step",
+                                json={"moves": op[1], "iterations": op[2]})  # fmt: skip
                 assert r.status_code == 200, (where, r.text)
                 got = r.json()
                 commands = got["commands"] if op[1] > 1 else [got["command"]]
-                want = lib_step(net, op[1], case["iterations_per_step"])
+                per_step = case["iterations_per_step"] if op[2] is None else op[2]
+                want = lib_step(net, op[1], per_step)
                 assert (commands, got["status"], got["position"]) == (
                     want["commands"], want["status"], want["position"]), where  # fmt: skip
             else:
