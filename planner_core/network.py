@@ -41,7 +41,7 @@ from .errors import (
     StartOutsideMapError,
     StateFormatError,
 )
-from .grid import GridMap
+from .grid import GridMap, _is_int, _is_number
 from .landscape import FREE, GOAL, OBSTACLE, Connections, model_constants, obstacle_values
 from .navigation import PathResult, Status, StepResult, choose_move, step_metrics
 from .obstacles import DynamicObstacle, ObstacleSet
@@ -897,11 +897,7 @@ def _ordered(parts: list[NDArray[np.int64]]) -> NDArray[np.int64]:
 
 
 def _check_count(value: object, field: str, minimum: int) -> None:
-    if (
-        isinstance(value, bool)
-        or not isinstance(value, int | np.integer)
-        or not minimum <= value <= MAX_COUNT  # the kernels take int64
-    ):
+    if not _is_int(value) or not minimum <= value <= MAX_COUNT:  # the kernels take int64
         raise PlannerError(
             f"{field}={value!r} must be an integer in {minimum}..{MAX_COUNT}",
             field=field, value=value,
@@ -912,11 +908,7 @@ def _check_budget(value: object) -> float | None:
     """A time budget in seconds, None (or infinite) for none."""
     if value is None:
         return None
-    if (
-        isinstance(value, bool)
-        or not isinstance(value, int | float | np.integer | np.floating)
-        or not value >= 0  # NaN too
-    ):
+    if not _is_number(value) or not value >= 0:  # NaN too
         raise PlannerError(
             f"time_budget={value!r} must be a number of seconds >= 0",
             field="time_budget", value=value,
@@ -928,10 +920,6 @@ def _now(now: object) -> float:
     """A clock reading in seconds (``time.time()`` when None)."""
     if now is None:
         return time.time()
-    if (
-        isinstance(now, bool)
-        or not isinstance(now, int | float | np.integer | np.floating)
-        or math.isnan(now)
-    ):
+    if not _is_number(now) or math.isnan(now):
         raise PlannerError(f"now={now!r} must be a time in seconds", field="now", value=now)
     return float(now)
