@@ -11,6 +11,7 @@ import subprocess
 import sys
 import tempfile
 import time
+import warnings
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
@@ -20,6 +21,14 @@ import pytest
 ROOT = Path(__file__).resolve().parents[2]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
+
+from service.app import create_app  # noqa: E402
+from service.settings import Settings  # noqa: E402
+
+with warnings.catch_warnings():
+    # starlette 1.x prefers httpx2 for its TestClient; the project depends on httpx.
+    warnings.filterwarnings("ignore", message=".*httpx2.*")
+    from fastapi.testclient import TestClient
 
 REDIS_SERVER = shutil.which("redis-server")
 
@@ -99,6 +108,18 @@ def durable_redis() -> Iterator[RedisServer]:
         yield srv
     finally:
         srv.close()
+
+
+@pytest.fixture(params=["memory", pytest.param("redis", marks=pytest.mark.redis)])
+def store_client(request: pytest.FixtureRequest) -> Iterator[TestClient]:
+    """The app in-process (TestClient) on the memory store, and on a redis-server of its
+    own: a test using it runs against both."""
+    if request.param == "redis":
+        url = request.getfixturevalue("redis_server").url
+    else:
+        url = "memory://"
+    with TestClient(create_app(Settings(store_url=url, warm_up=False))) as client:
+        yield client
 
 
 class Replica:

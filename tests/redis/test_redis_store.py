@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import asyncio
 import time
-import warnings
 from collections.abc import Awaitable, Callable
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import pytest
 import redis
@@ -17,7 +16,6 @@ from planner_core import _state
 from planner_core.errors import StaleStateError
 from planner_core.grid import GridMap
 from planner_core.network import Network
-from service.app import create_app
 from service.errors import (
     MapInUse,
     MapNotFound,
@@ -38,12 +36,9 @@ from service.redis_store import (
     encode_grid,
     encode_session,
 )
-from service.settings import Settings
 from service.store import MemoryStore, SessionEvent, SessionState, new_id
 
-with warnings.catch_warnings():
-    # starlette 1.x prefers httpx2 for its TestClient; the project depends on httpx.
-    warnings.filterwarnings("ignore", message=".*httpx2.*")
+if TYPE_CHECKING:
     from fastapi.testclient import TestClient
 
 RedisServer = Any  # the conftest fixture type
@@ -230,45 +225,38 @@ def test_an_orphaned_inline_map_can_be_deleted(kind: str, request: pytest.Fixtur
     run(body())
 
 
-@pytest.mark.parametrize("kind", ["memory", pytest.param("redis", marks=pytest.mark.redis)])
 @pytest.mark.parametrize(
     ("map_id", "shown"), [("\\ud800", "\\ud800"), ("", "''"), ("a" * 129, "aaaa")]
 )
 def test_a_map_id_that_is_no_id_is_a_validation_error(
-    kind: str, map_id: str, shown: str, request: pytest.FixtureRequest
+    store_client: TestClient, map_id: str, shown: str
 ) -> None:
     # Regression: a lone surrogate in map_id could not be encoded into a Redis key, a 500.
-    url = request.getfixturevalue("redis_server").url if kind == "redis" else "memory://"
     raw = '{"map_id": "' + map_id + '", "start": [0, 0], "goal": [1, 0]}'  # JSON escapes kept
     headers = {"content-type": "application/json"}
-    with TestClient(create_app(Settings(store_url=url, warm_up=False))) as client:
-        resp = client.post("/v1/sessions", content=raw, headers=headers)
+    resp = store_client.post("/v1/sessions", content=raw, headers=headers)
     assert resp.status_code == 422, resp.text
     body = resp.json()
     assert body["code"] == "ValidationError" and body["errors"][0]["loc"] == ["body", "map_id"]
     assert shown in body["errors"][0]["input"] and shown in body["detail"]  # named back
 
 
-@pytest.mark.parametrize("kind", ["memory", pytest.param("redis", marks=pytest.mark.redis)])
-def test_the_landscape_a_no_valid_path_answer_converged_is_kept(
-    kind: str, request: pytest.FixtureRequest
-) -> None:
+def test_the_landscape_a_no_valid_path_answer_converged_is_kept(store_client: TestClient) -> None:
     # Regression: GET path raised NoValidPath inside the store's call, so the Redis store
     # dropped the landscape it had converged while the memory store kept it, and the next
     # real-time step moved on the stale landscape under Redis but not in memory.
-    url = request.getfixturevalue("redis_server").url if kind == "redis" else "memory://"
+    client = store_client
     body = {
         "map": {"rows": ["..#..", "..#..", "..#.."]}, "start": [0, 0], "goal": [4, 2],
         "params": {"iterations_per_step": 1},
     }  # fmt: skip
-    with TestClient(create_app(Settings(store_url=url, warm_up=False))) as client:
-        sid = client.post("/v1/sessions", json=body).json()["id"]
-        assert client.get(f"/v1/sessions/{sid}").json()["converged"] is False
-        resp = client.get(f"/v1/sessions/{sid}/path")
-        assert resp.status_code == 422 and resp.json()["code"] == "NoValidPath"
-        assert client.get(f"/v1/sessions/{sid}").json()["converged"] is True
-        step = client.post(f"/v1/sessions/{sid}/step", json={}).json()
-        assert (step["status"], step["position"]) == ("unreachable", [0, 0])
+    sid = client.post("/v1/sessions", json=body).json()["id"]
+    assert client.get(f"/v1/sessions/{sid}").json()["converged"] is False
+    resp = client.get(f"/v1/sessions/{sid}/path")
+    assert resp.status_code == 422 and resp.json()["code"] == "NoValidPath"
+    assert client.get(f"/v1/sessions/{sid}").json()["converged"] is True
+    step = client.post(f"/v1/sessions/{sid}/step", json={}).json()
+    assert (step["status"], step["position"]) == ("unreachable", [0, 0])
 
 
 def test_a_failed_create_reports_its_own_error(monkeypatch: pytest.MonkeyPatch) -> None:

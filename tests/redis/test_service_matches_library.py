@@ -10,35 +10,18 @@ again, so this also checks that nothing a request does is lost or changed on the
 
 from __future__ import annotations
 
-import warnings
-from collections.abc import Iterator
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from planner_core import GridMap, Network, Params
 from planner_core.errors import PlannerError
-from service.app import create_app
-from service.settings import Settings
 
-with warnings.catch_warnings():
-    # starlette 1.x prefers httpx2 for its TestClient; the project depends on httpx.
-    warnings.filterwarnings("ignore", message=".*httpx2.*")
+if TYPE_CHECKING:
     from fastapi.testclient import TestClient
 
 Cell = tuple[int, int]
-
-
-@pytest.fixture(params=["memory", pytest.param("redis", marks=pytest.mark.redis)])
-def client(request: pytest.FixtureRequest) -> Iterator[TestClient]:
-    if request.param == "redis":
-        url = request.getfixturevalue("redis_server").url
-    else:
-        url = "memory://"
-    with TestClient(create_app(Settings(store_url=url, warm_up=False))) as c:
-        yield c
 
 
 @st.composite
@@ -100,7 +83,8 @@ def lib_step(net: Network, moves: int, per_step: int | str) -> dict[str, Any]:
 @settings(max_examples=60, deadline=None,
           suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 @given(case=sessions())
-def test_every_answer_is_the_librarys(client: TestClient, case: dict[str, Any]) -> None:
+def test_every_answer_is_the_librarys(store_client: TestClient, case: dict[str, Any]) -> None:
+    client = store_client
     params = case["params"]
     try:
         net = Network(GridMap.from_rows(case["rows"]), case["goal"], case["start"],
