@@ -23,6 +23,8 @@ Hierarchy::
 
 from __future__ import annotations
 
+import reprlib
+
 __all__ = [
     "GoalOccupiedError",
     "GoalOutsideMapError",
@@ -38,6 +40,34 @@ __all__ = [
     "StartOutsideMapError",
     "StateFormatError",
 ]
+
+
+class _Echo(reprlib.Repr):
+    # reprlib, because a message that quotes a whole map is no use; and an int too long
+    # for str() (over 4300 digits) would raise ValueError in the middle of reporting.
+    def repr_int(self, x: int, level: int) -> str:
+        if x.bit_length() > 4 * self.maxlong:
+            return f"<int of {x.bit_length()} bits>"
+        return super().repr_int(x, level)
+
+
+_echo = _Echo()  # keyword arguments only from Python 3.12
+_echo.maxlevel, _echo.maxdict, _echo.maxlist, _echo.maxtuple = 3, 4, 6, 6
+_echo.maxstring, _echo.maxlong, _echo.maxother = 60, 40, 60
+
+
+def shown(value: object) -> str:
+    """The offending value as an error message quotes it: its repr, bounded in length.
+
+    Any value can be shown: containers are cut after a few items, strings and ints after
+    a few dozen characters, and an int too long to print is given by its size in bits.
+
+    >>> shown("x" * 100)
+    "'xxxxxxxxxxxxxxxxxxxxxxxxxxx...xxxxxxxxxxxxxxxxxxxxxxxxxxxx'"
+    >>> shown((10**5000, 3))
+    '(<int of 16610 bits>, 3)'
+    """
+    return _echo.repr(value)
 
 
 class PlannerError(Exception):

@@ -44,18 +44,20 @@ import os
 import struct
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
-from typing import Any, Final, NoReturn, TypeAlias, TypeGuard
+from typing import Any, Final, NoReturn, TypeAlias
 
 import numpy as np
 import yaml
 from numpy.typing import ArrayLike, NDArray
 
 from planner_core._images import decode_image
+from planner_core._values import is_finite, is_int, is_number
 from planner_core.errors import (
     InvalidMapError,
     InvalidParameterError,
     MapTooLargeError,
     OutOfBoundsError,
+    shown,
 )
 
 __all__ = ["DEFAULT_MAX_CELLS", "Cell", "GridMap", "Origin"]
@@ -77,21 +79,11 @@ def _bad(message: str, field: str, value: object) -> NoReturn:
     raise InvalidMapError(message, field=field, value=value)
 
 
-def _is_int(value: object) -> TypeGuard[int | np.integer[Any]]:
-    return isinstance(value, int | np.integer) and not isinstance(value, bool | np.bool_)
-
-
-def _is_number(value: object) -> TypeGuard[int | float | np.integer[Any] | np.floating[Any]]:
-    return isinstance(value, int | float | np.integer | np.floating) and not isinstance(
-        value, bool | np.bool_
-    )
-
-
 def _check_resolution(value: object, field: str = "resolution") -> float | None:
     if value is None:
         return None
-    if not _is_number(value) or not math.isfinite(float(value)) or float(value) <= 0:
-        _bad(f"{field} must be a finite number > 0 (metres/cell), got {value!r}", field, value)
+    if not is_finite(value) or value <= 0:
+        _bad(f"{field} must be a finite number > 0 (metres/cell), got {shown(value)}", field, value)
     return float(value)
 
 
@@ -99,13 +91,13 @@ def _check_origin(value: object, field: str = "origin") -> Origin:
     if isinstance(value, Mapping):
         return _origin_from_pose(value, field)
     if isinstance(value, str | bytes) or not isinstance(value, Sequence | np.ndarray):
-        _bad(f"{field} must be [x, y, yaw] (metres, radians), got {value!r}", field, value)
+        _bad(f"{field} must be [x, y, yaw] (metres, radians), got {shown(value)}", field, value)
     items = list(value)
-    if len(items) not in (2, 3) or not all(_is_number(v) for v in items):
-        _bad(f"{field} must be [x, y, yaw] (metres, radians), got {value!r}", field, value)
+    if len(items) not in (2, 3) or not all(is_number(v) for v in items):
+        _bad(f"{field} must be [x, y, yaw] (metres, radians), got {shown(value)}", field, value)
+    if not all(is_finite(v) for v in items):
+        _bad(f"{field} must be finite, got {shown(value)}", field, value)
     floats = [float(v) for v in items] + [0.0] * (3 - len(items))
-    if not all(math.isfinite(v) for v in floats):
-        _bad(f"{field} must be finite, got {value!r}", field, value)
     # + 0.0 turns -0.0 into 0.0 so that equal maps have equal digests.
     return (floats[0] + 0.0, floats[1] + 0.0, floats[2] + 0.0)
 
@@ -114,16 +106,16 @@ def _origin_from_pose(pose: Mapping[str, Any], field: str) -> Origin:
     position = pose.get("position")
     if not isinstance(position, Mapping):
         _bad(
-            f"{field}.position must be a mapping with x and y, got {position!r}",
+            f"{field}.position must be a mapping with x and y, got {shown(position)}",
             f"{field}.position",
             position,
         )
     coords = []
     for key in ("x", "y"):
         v = position.get(key)
-        if not _is_number(v) or not math.isfinite(float(v)):
+        if not is_finite(v):
             _bad(
-                f"{field}.position.{key} must be a finite number, got {v!r}",
+                f"{field}.position.{key} must be a finite number, got {shown(v)}",
                 f"{field}.position.{key}",
                 v,
             )
@@ -133,16 +125,16 @@ def _origin_from_pose(pose: Mapping[str, Any], field: str) -> Origin:
     if orientation is not None:
         if not isinstance(orientation, Mapping):
             _bad(
-                f"{field}.orientation must be a quaternion mapping, got {orientation!r}",
+                f"{field}.orientation must be a quaternion mapping, got {shown(orientation)}",
                 f"{field}.orientation",
                 orientation,
             )
         q = []
         for key, default in (("x", 0.0), ("y", 0.0), ("z", 0.0), ("w", 1.0)):
             v = orientation.get(key, default)
-            if not _is_number(v) or not math.isfinite(float(v)):
+            if not is_finite(v):
                 _bad(
-                    f"{field}.orientation.{key} must be a finite number, got {v!r}",
+                    f"{field}.orientation.{key} must be a finite number, got {shown(v)}",
                     f"{field}.orientation.{key}",
                     v,
                 )
@@ -153,9 +145,9 @@ def _origin_from_pose(pose: Mapping[str, Any], field: str) -> Origin:
 
 
 def _check_max_cells(max_cells: object) -> int:
-    if not _is_int(max_cells) or int(max_cells) <= 0:
+    if not is_int(max_cells) or int(max_cells) <= 0:
         raise InvalidParameterError(
-            f"max_cells must be a positive integer, got {max_cells!r}",
+            f"max_cells must be a positive integer, got {shown(max_cells)}",
             field="max_cells",
             value=max_cells,
         )
@@ -166,21 +158,22 @@ def _check_size(width: int, height: int, max_cells: int) -> None:
     n = width * height
     if n > max_cells:
         raise MapTooLargeError(
-            f"map of {width}x{height} = {n} cells is more than the limit of {max_cells} cells",
+            f"map of {shown(width)}x{shown(height)} = {shown(n)} cells is more than the limit "
+            f"of {shown(max_cells)} cells",
             field="cells",
             value=n,
         )
 
 
 def _check_dim(value: object, field: str) -> int:
-    if not _is_int(value) or int(value) <= 0:
-        _bad(f"{field} must be a positive integer, got {value!r}", field, value)
+    if not is_int(value) or int(value) <= 0:
+        _bad(f"{field} must be a positive integer, got {shown(value)}", field, value)
     return int(value)
 
 
 def _check_unit_interval(value: object, field: str) -> float:
-    if not _is_number(value) or not 0.0 <= float(value) <= 1.0:
-        _bad(f"{field} must be a number in [0, 1], got {value!r}", field, value)
+    if not is_number(value) or not 0 <= value <= 1:  # not float(value): it may overflow
+        _bad(f"{field} must be a number in [0, 1], got {shown(value)}", field, value)
     return float(value)
 
 
@@ -206,10 +199,12 @@ def _cell_of(cell: object, field: str) -> Cell:
         isinstance(cell, str | bytes)
         or not isinstance(cell, Sequence | np.ndarray)
         or len(cell) != 2
-        or not all(_is_int(v) for v in cell)
+        or not all(is_int(v) for v in cell)
     ):
         raise InvalidParameterError(
-            f"{field} must be an (x, y) pair of integers, got {cell!r}", field=field, value=cell
+            f"{field} must be an (x, y) pair of integers, got {shown(cell)}",
+            field=field,
+            value=cell,
         )
     return (int(cell[0]), int(cell[1]))
 
@@ -466,12 +461,12 @@ class GridMap:
             _bad(f"occupancy grid must be a mapping, got {type(msg).__name__}", "msg", msg)
         info = msg.get("info")
         if not isinstance(info, Mapping):
-            _bad(f"info must be a mapping with width and height, got {info!r}", "info", info)
+            _bad(f"info must be a mapping with width and height, got {shown(info)}", "info", info)
         w = _check_dim(info.get("width"), "info.width")
         h = _check_dim(info.get("height"), "info.height")
-        if not _is_int(occupied_threshold) or not 0 <= occupied_threshold <= 100:
+        if not is_int(occupied_threshold) or not 0 <= occupied_threshold <= 100:
             _bad(
-                f"occupied_threshold must be an integer in 0..100, got {occupied_threshold!r}",
+                f"occupied_threshold must be an integer in 0..100, got {shown(occupied_threshold)}",
                 "occupied_threshold",
                 occupied_threshold,
             )
@@ -553,18 +548,18 @@ class GridMap:
         org = _check_origin(origin if origin is not None else meta.get("origin", (0, 0, 0)))
         negate = meta.get("negate", 0)
         if negate not in (0, 1) or isinstance(negate, float):
-            _bad(f"negate must be 0 or 1, got {negate!r}", "negate", negate)
+            _bad(f"negate must be 0 or 1, got {shown(negate)}", "negate", negate)
         occ_th = _check_unit_interval(meta.get("occupied_thresh", 0.65), "occupied_thresh")
         free_th = _check_unit_interval(meta.get("free_thresh", 0.196), "free_thresh")
         if free_th >= occ_th:
             _bad(
-                f"free_thresh {free_th!r} must be less than occupied_thresh {occ_th!r}",
+                f"free_thresh {shown(free_th)} must be less than occupied_thresh {shown(occ_th)}",
                 "free_thresh",
                 free_th,
             )
         mode = meta.get("mode", "trinary")
         if mode not in _ROS_MODES:
-            _bad(f"mode must be one of {', '.join(_ROS_MODES)}, got {mode!r}", "mode", mode)
+            _bad(f"mode must be one of {', '.join(_ROS_MODES)}, got {shown(mode)}", "mode", mode)
         if not isinstance(image, bytes | bytearray | memoryview):
             _bad(
                 f"image must be the image file's bytes, got {type(image).__name__}",
@@ -701,7 +696,7 @@ class GridMap:
             obstacles = obj.get("obstacles", [])
             if isinstance(obstacles, str | bytes | Mapping) or not isinstance(obstacles, Iterable):
                 _bad(
-                    f"obstacles must be a list of [x, y] cells, got {obstacles!r}",
+                    f"obstacles must be a list of [x, y] cells, got {shown(obstacles)}",
                     "obstacles",
                     obstacles,
                 )
@@ -860,7 +855,9 @@ class GridMap:
         c = _cell_of(cell, "cell")
         if not (0 <= c[0] < self.width and 0 <= c[1] < self.height):
             raise OutOfBoundsError(
-                f"cell {c} is outside the {self.width}x{self.height} map", field="cell", value=c
+                f"cell {shown(c)} is outside the {self.width}x{self.height} map",
+                field="cell",
+                value=c,
             )
         return c
 
@@ -907,24 +904,26 @@ class GridMap:
             isinstance(point, str | bytes)
             or not isinstance(point, Sequence | np.ndarray)
             or len(point) != 2
-            or not all(_is_number(v) and math.isfinite(float(v)) for v in point)
+            or not all(is_finite(v) for v in point)
         ):
             raise OutOfBoundsError(
-                f"point must be a finite (x, y) pair in metres, got {point!r}",
+                f"point must be a finite (x, y) pair in metres, got {shown(point)}",
                 field="point",
                 value=point,
             )
         r = 1.0 if self._resolution is None else self._resolution
-        x = math.floor((float(point[0]) - self._origin[0]) / r)
-        y = math.floor((float(point[1]) - self._origin[1]) / r)
-        if not (0 <= x < self.width and 0 <= y < self.height):
+        fx = (float(point[0]) - self._origin[0]) / r
+        fy = (float(point[1]) - self._origin[1]) / r
+        # Compared before math.floor, which raises on a quotient that overflowed to inf.
+        if not (0 <= fx < self.width and 0 <= fy < self.height):
+            cell = (math.floor(fx), math.floor(fy)) if math.isfinite(fx + fy) else "inf"
             raise OutOfBoundsError(
-                f"point {tuple(point)} (cell {(x, y)}) is outside the "
+                f"point {shown(tuple(point))} (cell {shown(cell)}) is outside the "
                 f"{self.width}x{self.height} map",
                 field="point",
                 value=point,
             )
-        return (x, y)
+        return (math.floor(fx), math.floor(fy))
 
     # ------------------------------------------------------------------ export
 
@@ -1004,7 +1003,11 @@ def _bool_array(blocked: ArrayLike, max_cells: int) -> NDArray[np.bool_]:
     if bad.size:
         y, x = divmod(int(bad[0]), w)
         v = arr[y, x].item()
-        _bad(f"blocked must hold only 0/1 or booleans; found {v!r} at [y={y}, x={x}]", "blocked", v)
+        _bad(
+            f"blocked must hold only 0/1 or booleans; found {shown(v)} at [y={y}, x={x}]",
+            "blocked",
+            v,
+        )
     return np.ascontiguousarray(ones)
 
 
@@ -1019,7 +1022,7 @@ def _parse_rows(rows: Sequence[str], max_cells: int) -> NDArray[np.bool_]:
         _bad(f"rows is empty (got {list(rows)!r}): a map needs at least one row", "rows", [])
     for i, row in enumerate(rows):
         if not isinstance(row, str):
-            _bad(f"rows[{i}] must be a string, got {row!r}", f"rows[{i}]", row)
+            _bad(f"rows[{i}] must be a string, got {shown(row)}", f"rows[{i}]", row)
     width = len(rows[0])
     if width == 0:
         _bad("rows[0] is empty: a map needs at least one column", "rows", rows[0])
@@ -1068,16 +1071,17 @@ def _parse_cells(
                 isinstance(c, str | bytes)
                 or not isinstance(c, Sequence | np.ndarray)
                 or len(c) != 2
-                or not all(_is_int(v) for v in c)
+                or not all(is_int(v) for v in c)
             ):
                 _bad(
-                    f"{field}[{i}] must be an [x, y] pair of integers, got {c!r}",
+                    f"{field}[{i}] must be an [x, y] pair of integers, got {shown(c)}",
                     f"{field}[{i}]",
                     c,
                 )
             if not (0 <= c[0] < width and 0 <= c[1] < height):  # before int64 can overflow
                 _bad(
-                    f"{field}[{i}] = {[int(c[0]), int(c[1])]} is outside the {width}x{height} map",
+                    f"{field}[{i}] = {shown([int(c[0]), int(c[1])])} is outside the "
+                    f"{width}x{height} map",
                     f"{field}[{i}]",
                     c,
                 )
@@ -1118,15 +1122,15 @@ def _occupancy_values(data: object, n: int) -> NDArray[np.int64]:
         if nonint.size:
             i = int(nonint[0])
             v = arr[i].item()
-            _bad(f"data[{i}] must be an integer in -1..100, got {v!r}", f"data[{i}]", v)
+            _bad(f"data[{i}] must be an integer in -1..100, got {shown(v)}", f"data[{i}]", v)
     elif arr.dtype.kind not in "iu" or (not isinstance(data, np.ndarray) and _has_bool(data)):
         # Mixed or non-numeric input (True beside integers becomes 1 in numpy): name the
         # first element that is not an integer.
         for i, v in enumerate(data):  # type: ignore[arg-type]
-            if not _is_int(v):
-                _bad(f"data[{i}] must be an integer in -1..100, got {v!r}", f"data[{i}]", v)
+            if not is_int(v):
+                _bad(f"data[{i}] must be an integer in -1..100, got {shown(v)}", f"data[{i}]", v)
             if not -1 <= v <= 100:  # also those beyond int64, which numpy keeps as objects
-                _bad(f"data[{i}] = {v} is outside -1..100", f"data[{i}]", v)
+                _bad(f"data[{i}] = {shown(v)} is outside -1..100", f"data[{i}]", v)
     # Checked before the cast, which would wrap a uint64 above 2**63 round to negative.
     bad = np.flatnonzero((arr < -1) | (arr > 100))
     if bad.size:

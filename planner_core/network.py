@@ -29,6 +29,7 @@ from scipy import ndimage
 from scipy.spatial import cKDTree
 
 from . import _kernels, _state
+from ._values import is_finite, is_int, is_number
 from .enlargement import Margin, band_window, escape_limit, escape_path
 from .errors import (
     GoalOccupiedError,
@@ -40,8 +41,9 @@ from .errors import (
     StartOccupiedError,
     StartOutsideMapError,
     StateFormatError,
+    shown,
 )
-from .grid import GridMap, _is_int, _is_number
+from .grid import GridMap
 from .landscape import FREE, GOAL, OBSTACLE, Connections, model_constants, obstacle_values
 from .navigation import PathResult, Status, StepResult, choose_move, step_metrics
 from .obstacles import DynamicObstacle, ObstacleSet
@@ -60,6 +62,7 @@ _CLEARANCE_SEARCH = 24
 # per second), starting from a conservative guess; a call never does less than this.
 _START_RATE = 500_000.0
 _MIN_CHUNK = 20_000
+_NO_LIMIT = 1 << 62
 # Shared by every empty list of cells (none is ever written to: it has no elements).
 _NO_CELLS = np.empty(0, np.int64)
 # Written into every state. Bumped when the fixed point a landscape converges to can
@@ -404,10 +407,10 @@ class Network:
             # A restart loses the pass order, so with a budget each call is sized to fill
             # what is left of it at the update rate measured so far.
             if time_budget is None:
-                chunk = 1 << 62
+                chunk = _NO_LIMIT
             else:
                 left = time_budget - (time.perf_counter() - t0)
-                chunk = max(_MIN_CHUNK, int(rate * left))
+                chunk = int(min(max(_MIN_CHUNK, rate * left), _NO_LIMIT))  # the kernel's int64
             ws = self._workspace()
             t1 = time.perf_counter()
             p, u, n_frontier, n_refine = _kernels.solve(
@@ -714,13 +717,15 @@ class Network:
             if isinstance(cx, bool) or isinstance(cy, bool) or int(cx) != cx or int(cy) != cy:
                 raise TypeError
             x, y = int(cx), int(cy)
-        except (TypeError, ValueError):
+        except (TypeError, ValueError, OverflowError):  # int(inf) overflows
             raise outside(
-                f"{name} {cell!r} is not an (x, y) pair of integers", field=name, value=cell
+                f"{name} {shown(cell)} is not an (x, y) pair of integers", field=name, value=cell
             ) from None
         h, w = self._grid.shape
         if not (0 <= x < w and 0 <= y < h):
-            raise outside(f"{name} ({x}, {y}) is outside the {w}x{h} map", field=name, value=[x, y])
+            raise outside(
+                f"{name} {shown((x, y))} is outside the {w}x{h} map", field=name, value=[x, y]
+            )
         blocked = self._real if dynamic else self._grid.blocked
         if blocked[y, x]:
             raise occupied(f"{name} ({x}, {y}) is an obstacle cell", field=name, value=[x, y])
@@ -897,9 +902,9 @@ def _ordered(parts: list[NDArray[np.int64]]) -> NDArray[np.int64]:
 
 
 def _check_count(value: object, field: str, minimum: int) -> None:
-    if not _is_int(value) or not minimum <= value <= MAX_COUNT:  # the kernels take int64
+    if not is_int(value) or not minimum <= value <= MAX_COUNT:  # the kernels take int64
         raise PlannerError(
-            f"{field}={value!r} must be an integer in {minimum}..{MAX_COUNT}",
+            f"{field}={shown(value)} must be an integer in {minimum}..{MAX_COUNT}",
             field=field, value=value,
         )  # fmt: skip
 
@@ -908,18 +913,22 @@ def _check_budget(value: object) -> float | None:
     """A time budget in seconds, None (or infinite) for none."""
     if value is None:
         return None
-    if not _is_number(value) or not value >= 0:  # NaN too
+    if not is_number(value) or not value >= 0:  # NaN too
         raise PlannerError(
-            f"time_budget={value!r} must be a number of seconds >= 0",
+            f"time_budget={shown(value)} must be a number of seconds >= 0",
             field="time_budget", value=value,
         )  # fmt: skip
-    return None if math.isinf(value) else float(value)
+    return float(value) if is_finite(value) else None  # more seconds than a float holds
 
 
 def _now(now: object) -> float:
     """A clock reading in seconds (``time.time()`` when None)."""
     if now is None:
         return time.time()
-    if not _is_number(now) or math.isnan(now):
-        raise PlannerError(f"now={now!r} must be a time in seconds", field="now", value=now)
-    return float(now)
+    try:
+        t = float(now) if is_number(now) else math.nan
+    except OverflowError:  # an int beyond 1.8e308
+        t = math.nan
+    if math.isnan(t):
+        raise PlannerError(f"now={shown(now)} must be a time in seconds", field="now", value=now)
+    return t

@@ -9,13 +9,15 @@ stored by one service replica expires correctly on another.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass
 from typing import Any, cast
 
 import numpy as np
 
-from .errors import InvalidParameterError, OutOfBoundsError
+from ._values import is_finite
+from .errors import InvalidParameterError, OutOfBoundsError, shown
 
 __all__ = ["DynamicObstacle", "ObstacleSet"]
 
@@ -62,15 +64,15 @@ class ObstacleSet(Mapping[str, DynamicObstacle]):
                 if isinstance(cx, bool) or isinstance(cy, bool) or int(cx) != cx or int(cy) != cy:
                     raise TypeError
                 x, y = int(cx), int(cy)
-            except (TypeError, ValueError):
+            except (TypeError, ValueError, OverflowError):  # int(inf) overflows
                 raise OutOfBoundsError(
-                    f"cells[{i}]={c!r} is not an (x, y) pair of integers",
+                    f"cells[{i}]={shown(c)} is not an (x, y) pair of integers",
                     field=f"cells[{i}]",
                     value=c,
                 ) from None
             if not (0 <= x < self._w and 0 <= y < self._h):
                 raise OutOfBoundsError(
-                    f"cells[{i}]=({x}, {y}) is outside the {self._w}x{self._h} map",
+                    f"cells[{i}]={shown((x, y))} is outside the {self._w}x{self._h} map",
                     field=f"cells[{i}]",
                     value=[x, y],
                 )
@@ -100,9 +102,15 @@ class ObstacleSet(Mapping[str, DynamicObstacle]):
         _check_id(oid)
         if ttl is not None and not (isinstance(ttl, (int, float)) and ttl > 0):
             raise InvalidParameterError(
-                f"ttl={ttl!r} must be a number of seconds > 0", field="ttl", value=ttl
+                f"ttl={shown(ttl)} must be a number of seconds > 0", field="ttl", value=ttl
             )
-        return self.put(oid, cells, None if ttl is None else now + float(ttl))
+        if ttl is None:
+            expires = None
+        elif is_finite(ttl):
+            expires = now + float(ttl)
+        else:  # inf, or an int too large for a float: never expires
+            expires = math.inf
+        return self.put(oid, cells, expires)
 
     def put(self, oid: str, cells: Iterable[object], expires_at: float | None) -> list[Cell]:
         """Set ``oid`` with an absolute expiry time (used when restoring a state)."""
@@ -149,5 +157,5 @@ class ObstacleSet(Mapping[str, DynamicObstacle]):
 def _check_id(oid: object) -> None:
     if not isinstance(oid, str) or not oid:
         raise InvalidParameterError(
-            f"obstacle id {oid!r} must be a non-empty string", field="id", value=oid
+            f"obstacle id {shown(oid)} must be a non-empty string", field="id", value=oid
         )

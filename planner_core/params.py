@@ -15,7 +15,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, Literal
 
-from .errors import InvalidParameterError
+from ._values import is_finite
+from .errors import InvalidParameterError, shown
 
 __all__ = ["Params"]
 
@@ -118,12 +119,12 @@ class Params:
                 continue
             if isinstance(value, bool) or not isinstance(value, (int, float)):
                 _bad(name, value, "must be a number")
-            if not math.isfinite(value) or value <= 0:
+            if not is_finite(value) or value <= 0:
                 _bad(name, value, "must be a finite number > 0")
         if self.E is not None:
             if isinstance(self.E, bool) or not isinstance(self.E, (int, float)):
                 _bad("E", self.E, "must be a number")
-            if not math.isfinite(self.E) or self.E <= 0:
+            if not is_finite(self.E) or self.E <= 0:
                 _bad("E", self.E, "must be a finite number > 0")
         if not 1.0 <= self.radius <= MAX_RADIUS:
             _bad("radius", self.radius, f"must be between 1 and {MAX_RADIUS} cells")
@@ -159,7 +160,7 @@ class Params:
             if value is not None and (
                 isinstance(value, bool)
                 or not isinstance(value, (int, float))
-                or not math.isfinite(value)
+                or not is_finite(value)
                 or value < 0
             ):
                 _bad(name, value, "must be a finite number of metres >= 0")
@@ -172,7 +173,7 @@ class Params:
             if (
                 isinstance(value, bool)
                 or not isinstance(value, (int, float))
-                or not math.isfinite(value)
+                or not is_finite(value)
                 or value < 0
             ):
                 _bad(name, value, "must be a finite number >= 0")
@@ -273,4 +274,4 @@ class Params:
 
 
 def _bad(name: str, value: object, why: str) -> None:
-    raise InvalidParameterError(f"parameter {name}={value!r} {why}", field=name, value=value)
+    raise InvalidParameterError(f"parameter {name}={shown(value)} {why}", field=name, value=value)

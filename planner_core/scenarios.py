@@ -33,8 +33,8 @@ from types import MappingProxyType
 
 import numpy as np
 
-from .errors import InvalidParameterError
-from .grid import GridMap
+from .errors import InvalidParameterError, MapTooLargeError, shown
+from .grid import DEFAULT_MAX_CELLS, GridMap
 
 __all__ = ["SCENARIOS", "Car", "Scenario", "city_grid", "double_u", "four_doors_room"]
 
@@ -309,10 +309,17 @@ def city_grid(
     ):
         if isinstance(value, bool) or not isinstance(value, int) or value < low:
             raise InvalidParameterError(
-                f"{name}={value!r} must be an integer >= {low}", field=name, value=value
+                f"{name}={shown(value)} must be an integer >= {low}", field=name, value=value
             )
     pitch = block_size + street_width
     side = blocks * pitch + street_width
+    if side * side > DEFAULT_MAX_CELLS:  # refused before numpy tries to allocate it
+        raise MapTooLargeError(
+            f"a city of {shown(side)}x{shown(side)} cells is more than the limit of "
+            f"{DEFAULT_MAX_CELLS} cells",
+            field="cells",
+            value=side * side,
+        )
     if car_length > side:
         raise InvalidParameterError(
             f"car_length={car_length} is longer than the {side}-cell street",

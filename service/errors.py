@@ -7,7 +7,6 @@ mapped here; the WebSocket stream sends the same body under ``{"type": "error", 
 from __future__ import annotations
 
 import logging
-import reprlib
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from typing import Any
@@ -116,12 +115,10 @@ _CORE: dict[type[core.PlannerError], tuple[int, str]] = {
 }
 
 
-# The rejected value echoed in an error: bounded (a whole map does not come back in its own
-# error, and the work is bounded too) and in repr's escapes, so any string can be sent back.
-_echo = reprlib.Repr()  # keyword arguments only from Python 3.12
-_echo.maxlevel, _echo.maxdict, _echo.maxlist, _echo.maxtuple = 3, 4, 6, 6
-_echo.maxstring, _echo.maxlong, _echo.maxother = 60, 40, 60
-_shown = _echo.repr
+# The rejected value echoed in an error as planner_core's messages quote it: bounded (a
+# whole map does not come back in its own error) and in repr's escapes, so any string can
+# be sent back.
+_shown = core.shown
 
 
 class PlannerInputError(ServiceError):

@@ -1,0 +1,33 @@
+"""Type checks for the numbers callers pass in, shared by every module that validates them."""
+
+from __future__ import annotations
+
+import math
+from typing import Any, TypeAlias, TypeGuard
+
+import numpy as np
+
+Number: TypeAlias = int | float | np.integer[Any] | np.floating[Any]
+
+
+def is_int(value: object) -> TypeGuard[int | np.integer[Any]]:
+    """An integer, numpy's included, but not a bool (which Python counts as one)."""
+    return isinstance(value, int | np.integer) and not isinstance(value, bool | np.bool_)
+
+
+def is_number(value: object) -> TypeGuard[Number]:
+    """A real number, numpy's included, but not a bool."""
+    return isinstance(value, int | float | np.integer | np.floating) and not isinstance(
+        value, bool | np.bool_
+    )
+
+
+def is_finite(value: object) -> TypeGuard[Number]:
+    """A number that is finite as a float: not NaN or infinite, nor an int beyond 1.8e308,
+    on which ``float()`` and ``math.isfinite`` raise OverflowError."""
+    if not is_number(value):
+        return False
+    try:
+        return math.isfinite(value)
+    except OverflowError:
+        return False
