@@ -364,9 +364,10 @@ class Planner:
         def run(st: SessionState) -> s.PathOut | NoPathError:
             net = st.network
             deadline = time.monotonic() + self.settings.request_time_budget_s
-            net.expire(now=time.time())
+            now = time.time()  # one reading: plan_path would otherwise expire at another
+            net.expire(now=now)
             ran, _ = self._converge(net, deadline, self.settings.max_iterations_per_request)
-            p = net.plan_path(time_budget=max(0.0, deadline - time.monotonic()))
+            p = net.plan_path(time_budget=max(0.0, deadline - time.monotonic()), now=now)
             converged = bool(net.converged)
             if str(p.status) == "unreachable":
                 # Returned, not raised: a store drops what a call that raises did, and the
