@@ -87,6 +87,15 @@ def _check_resolution(value: object, field: str = "resolution") -> float | None:
     return float(value)
 
 
+def _read_text(path: Path) -> str:
+    try:
+        # utf-8-sig: a byte-order mark (Windows editors write one) is not a column
+        return path.read_text(encoding="utf-8-sig")
+    except UnicodeDecodeError as exc:
+        where = f"{exc.reason} at byte {exc.start}"
+        _bad(f"{str(path)!r} is not UTF-8 text ({where})", "path", str(path))
+
+
 def _check_origin(value: object, field: str = "origin") -> Origin:
     if isinstance(value, Mapping):
         return _origin_from_pose(value, field)
@@ -610,14 +619,15 @@ class GridMap:
         FileNotFoundError
             The YAML file does not exist.
         InvalidMapError
-            ``field="path"`` (not a YAML mapping), ``"image"`` (missing or unreadable),
-            plus everything :meth:`from_ros` raises.
+            ``field="path"`` (not UTF-8 text, not valid YAML, not a YAML mapping),
+            ``"image"`` (missing or unreadable), plus everything :meth:`from_ros` raises.
         """
         yaml_path = Path(path)
-        text = yaml_path.read_text(encoding="utf-8-sig")
+        text = _read_text(yaml_path)
         try:
             meta = yaml.safe_load(text)
-        except yaml.YAMLError as exc:
+        # ValueError: an int too long for Python to convert; RecursionError: deep nesting
+        except (yaml.YAMLError, ValueError, RecursionError) as exc:
             _bad(f"{str(yaml_path)!r} is not valid YAML: {exc}", "path", str(yaml_path))
         if not isinstance(meta, Mapping):
             _bad(
@@ -747,14 +757,13 @@ class GridMap:
         FileNotFoundError
             The file does not exist.
         InvalidMapError
-            ``field="path"`` (unknown suffix, invalid JSON), and everything the reader
-            raises.
+            ``field="path"`` (unknown suffix, not UTF-8 text, invalid JSON), and
+            everything the reader raises.
         """
         p = Path(path)
         suffix = p.suffix.lower()
         if suffix == ".txt":
-            # utf-8-sig: a byte-order mark (Windows editors write one) is not a column
-            lines = p.read_text(encoding="utf-8-sig").splitlines()
+            lines = _read_text(p).splitlines()
             while lines and not lines[-1].strip():
                 lines.pop()
             return cls.from_rows(
@@ -764,9 +773,11 @@ class GridMap:
                 max_cells=max_cells,
             )
         if suffix == ".json":
+            text = _read_text(p)
             try:
-                obj = json.loads(p.read_text(encoding="utf-8-sig"))
-            except json.JSONDecodeError as exc:
+                obj = json.loads(text)
+            # JSONDecodeError is a ValueError, like an int too long to convert
+            except (ValueError, RecursionError) as exc:
                 _bad(f"{str(p)!r} is not valid JSON: {exc}", "path", str(p))
             return cls.from_json(obj, resolution=resolution, origin=origin, max_cells=max_cells)
         if suffix in (".yaml", ".yml"):

@@ -185,6 +185,29 @@ def test_load_by_suffix(tmp_path: Path) -> None:
         GridMap.load(tmp_path / "missing.txt")
 
 
+@pytest.mark.parametrize(
+    ("name", "content", "match"),
+    [
+        ("m.txt", b"..\x80.\n....\n", "is not UTF-8 text"),
+        ("m.json", b"\xff\xfe{}", "is not UTF-8 text"),
+        ("m.yaml", b"image: \xff.pgm\n", "is not UTF-8 text"),
+        ("m.json", b"[" * 100_000 + b"]" * 100_000, "is not valid JSON"),
+        ("m.yaml", b"[" * 100_000 + b"]" * 100_000, "is not valid YAML"),
+        ("m.json", b'{"width": ' + b"1" * 5000 + b', "height": 1}', "is not valid JSON"),
+        ("m.yaml", b"image: m.pgm\nnegate: " + b"1" * 5000 + b"\n", "is not valid YAML"),
+    ],
+    ids=["txt-bytes", "json-bytes", "yaml-bytes", "json-deep", "yaml-deep", "json-int", "yaml-int"],
+)
+def test_load_names_a_file_it_cannot_parse(
+    tmp_path: Path, name: str, content: bytes, match: str
+) -> None:
+    # Regression: these raised a bare UnicodeDecodeError, RecursionError or ValueError.
+    (tmp_path / name).write_bytes(content)
+    with pytest.raises(InvalidMapError, match=match) as err:
+        GridMap.load(tmp_path / name)
+    assert err.value.field == "path"
+
+
 # ---------------------------------------------------------------- ROS map_server
 
 
