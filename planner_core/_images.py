@@ -96,6 +96,11 @@ def _fail(reason: str, value: object = None) -> InvalidMapError:
     return InvalidMapError(f"image: {reason}", field="image", value=value)
 
 
+# Decimal digits that always fit an int64; a header value or sample with more is out of
+# range as it stands (and int() refuses more than 4300).
+_MAX_DIGITS = 18
+
+
 def _check_size(width: int, height: int, max_pixels: int | None) -> None:
     if max_pixels is not None and width * height > max_pixels:
         n = width * height
@@ -182,6 +187,8 @@ def decode_pgm(data: bytes, *, max_pixels: int | None = None) -> DecodedImage:
         token = m.group(1)
         if not token.isdigit():
             raise _fail(f"PGM {name} is not a decimal integer: {token[:20]!r}", token[:20])
+        if len(token.lstrip(b"0")) > _MAX_DIGITS:  # int() refuses over 4300 digits
+            raise _fail(f"PGM {name} has {len(token)} digits: out of range", token[:20])
         header.append(int(token))
         pos = m.end()
     width, height, maxval = header
@@ -212,7 +219,9 @@ def decode_pgm(data: bytes, *, max_pixels: int | None = None) -> DecodedImage:
         for i, tok in enumerate(tokens):
             if not tok.isdigit():
                 raise _fail(f"PGM P2 sample {i} is not a decimal integer: {tok[:20]!r}", tok[:20])
-        # Digits only from here, so the bulk string-to-integer cast cannot fail.
+            if len(tok) > _MAX_DIGITS and len(tok.lstrip(b"0")) > _MAX_DIGITS:  # > int64
+                raise _fail(f"PGM P2 sample {i} = {tok[:20]!r} exceeds maxval {maxval}", tok[:20])
+        # Digits that fit an int64 from here, so the bulk string-to-integer cast cannot fail.
         samples = np.array(tokens).astype(np.int64)
 
     bad = np.flatnonzero(samples > maxval)

@@ -466,6 +466,12 @@ def test_pgm_p2_read_back_by_pillow() -> None:
         (b"P5\n0 2\n255\n", "empty", (0, 2)),
         (b"P5\n2", "truncated before height", "height"),
         (b"P5\n2 -2\n255\n", "height is not a decimal", b"-2"),
+        # Regressions: int() refused the 5000-digit header value (ValueError), and the
+        # bulk cast of a 20-digit sample overflowed int64 (OverflowError, a 500 from the
+        # service's POST /v1/maps).
+        (b"P5\n" + b"9" * 5000 + b" 2\n255\n", "width has 5000 digits", b"9" * 20),
+        (b"P2\n2 1\n255\n" + b"9" * 20 + b" 0", "exceeds maxval 255", b"9" * 20),
+        (b"P2\n2 1\n255\n" + b"9" * 18 + b" 0", "exceeds maxval 255", 10**18 - 1),
     ],
 )
 def test_pgm_errors(data: bytes, reason: str, value: object) -> None:
@@ -474,6 +480,11 @@ def test_pgm_errors(data: bytes, reason: str, value: object) -> None:
     assert info.value.field == "image"
     assert reason in info.value.message
     assert info.value.value == value
+
+
+def test_pgm_p2_leading_zeros_are_digits_not_size() -> None:
+    img = decode_image(b"P2\n2 1\n255\n" + b"0" * 30 + b"255 0000007")
+    assert img.pixels[:, :, 0].tolist() == [[255, 7]]
 
 
 def test_pgm_max_pixels() -> None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import base64
 from collections.abc import Callable
 from typing import Any
 
@@ -86,6 +87,15 @@ def test_lone_surrogate_in_a_row_is_invalid_map(client: TestClient) -> None:
     body = problem(client.post("/v1/maps", content=raw, headers=headers), 422, "InvalidMap")
     assert body["errors"][0]["loc"] == ["body", "rows[1]"]
     assert "unknown character" in body["detail"]
+
+
+def test_a_pgm_sample_beyond_int64_is_invalid_map(client: TestClient) -> None:
+    # Regression: the bulk cast of a 20-digit P2 sample overflowed int64: a 500.
+    image = base64.b64encode(b"P2\n2 1\n255\n" + b"9" * 20 + b" 0\n").decode()
+    resp = client.post("/v1/maps", json={"image_data": image, "resolution": 0.05})
+    body = problem(resp, 422, "InvalidMap")
+    assert body["errors"][0]["loc"] == ["body", "image"]
+    assert "exceeds maxval 255" in body["detail"]
 
 
 def test_a_margin_wider_than_the_map_is_no_valid_path(client: TestClient) -> None:
