@@ -927,9 +927,12 @@ class GridMap:
         fy = (float(point[1]) - self._origin[1]) / r
         # Compared before math.floor, which raises on a quotient that overflowed to inf.
         if not (0 <= fx < self.width and 0 <= fy < self.height):
-            cell = (math.floor(fx), math.floor(fy)) if math.isfinite(fx + fy) else "inf"
+            if math.isfinite(fx) and math.isfinite(fy):
+                cell = f"cell {shown((math.floor(fx), math.floor(fy)))}"
+            else:
+                cell = "more cells away than a float holds"
             raise OutOfBoundsError(
-                f"point {shown(tuple(point))} (cell {shown(cell)}) is outside the "
+                f"point {shown(tuple(point))} ({cell}) is outside the "
                 f"{self.width}x{self.height} map",
                 field="point",
                 value=point,

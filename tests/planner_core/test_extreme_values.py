@@ -126,7 +126,7 @@ def test_a_time_budget_beyond_the_kernels_int64_converges() -> None:
 
 def test_world_to_cell_whose_quotient_overflows_is_outside() -> None:
     tiny = GridMap.from_rows(["..."], resolution=1e-300)
-    with pytest.raises(pc.OutOfBoundsError, match=r"cell 'inf'") as err:
+    with pytest.raises(pc.OutOfBoundsError, match=r"more cells away than a float holds") as err:
         tiny.world_to_cell((1e308, 0.0))
     assert err.value.field == "point"
     assert tiny.world_to_cell((2.5e-300, 0.0)) == (2, 0)
