@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from typing import Any, TypeAlias, TypeGuard
+from typing import Any, TypeAlias, TypeGuard, cast
 
 import numpy as np
 
@@ -31,3 +31,15 @@ def is_finite(value: object) -> TypeGuard[Number]:
         return math.isfinite(value)
     except OverflowError:
         return False
+
+
+def int_pair(value: object) -> tuple[int, int] | None:
+    """``value`` as an (x, y) pair of integers (integral floats count, bools do not), or
+    None when it is not one."""
+    try:
+        cx, cy = cast(tuple[Any, Any], value)
+        if isinstance(cx, bool) or isinstance(cy, bool) or int(cx) != cx or int(cy) != cy:
+            return None
+        return int(cx), int(cy)
+    except (TypeError, ValueError, OverflowError):  # not a pair, not numbers, int(inf)
+        return None

@@ -21,7 +21,7 @@ import math
 import time
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
-from typing import Any, cast
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -29,7 +29,7 @@ from scipy import ndimage
 from scipy.spatial import cKDTree
 
 from . import _kernels, _state
-from ._values import is_finite, is_int, is_number
+from ._values import int_pair, is_finite, is_int, is_number
 from .enlargement import Margin, band_window, escape_limit, escape_path
 from .errors import (
     GoalOccupiedError,
@@ -712,15 +712,12 @@ class Network:
         *,
         dynamic: bool = False,
     ) -> Cell:
-        try:
-            cx, cy = cast(tuple[Any, Any], cell)
-            if isinstance(cx, bool) or isinstance(cy, bool) or int(cx) != cx or int(cy) != cy:
-                raise TypeError
-            x, y = int(cx), int(cy)
-        except (TypeError, ValueError, OverflowError):  # int(inf) overflows
+        pair = int_pair(cell)
+        if pair is None:
             raise outside(
                 f"{name} {shown(cell)} is not an (x, y) pair of integers", field=name, value=cell
-            ) from None
+            )
+        x, y = pair
         h, w = self._grid.shape
         if not (0 <= x < w and 0 <= y < h):
             raise outside(

@@ -12,11 +12,10 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass
-from typing import Any, cast
 
 import numpy as np
 
-from ._values import is_finite
+from ._values import int_pair, is_finite
 from .errors import InvalidParameterError, OutOfBoundsError, shown
 
 __all__ = ["DynamicObstacle", "ObstacleSet"]
@@ -59,17 +58,14 @@ class ObstacleSet(Mapping[str, DynamicObstacle]):
     def _cells(self, cells: Iterable[object]) -> tuple[Cell, ...]:
         out: list[Cell] = []
         for i, c in enumerate(cells):
-            try:
-                cx, cy = cast(tuple[Any, Any], c)
-                if isinstance(cx, bool) or isinstance(cy, bool) or int(cx) != cx or int(cy) != cy:
-                    raise TypeError
-                x, y = int(cx), int(cy)
-            except (TypeError, ValueError, OverflowError):  # int(inf) overflows
+            pair = int_pair(c)
+            if pair is None:
                 raise OutOfBoundsError(
                     f"cells[{i}]={shown(c)} is not an (x, y) pair of integers",
                     field=f"cells[{i}]",
                     value=c,
-                ) from None
+                )
+            x, y = pair
             if not (0 <= x < self._w and 0 <= y < self._h):
                 raise OutOfBoundsError(
                     f"cells[{i}]={shown((x, y))} is outside the {self._w}x{self._h} map",

@@ -115,19 +115,15 @@ _CORE: dict[type[core.PlannerError], tuple[int, str]] = {
 }
 
 
-# The rejected value echoed in an error as planner_core's messages quote it: bounded (a
-# whole map does not come back in its own error) and in repr's escapes, so any string can
-# be sent back.
-_shown = core.shown
-
-
 class PlannerInputError(ServiceError):
     """A planner_core error raised while handling the input found at ``loc``."""
 
     def __init__(self, exc: core.PlannerError, loc: Loc = ()) -> None:
         status, title = next(_CORE[k] for k in type(exc).__mro__ if k in _CORE)
         where = list(loc) + ([exc.field] if exc.field else [])
-        errs = [{"loc": where, "msg": exc.message, "input": _shown(exc.value)}] if where else None
+        errs = (
+            [{"loc": where, "msg": exc.message, "input": core.shown(exc.value)}] if where else None
+        )
         super().__init__(exc.message, errors=errs)
         self.status, self.code, self.title = status, exc.code, title
 
@@ -176,7 +172,7 @@ def _validation_errors(errors: Sequence[Any]) -> list[dict[str, Any]]:
         }
         # A missing field's "input" is the object around it, not a value that was sent.
         if "input" in e and item["type"] != "missing":
-            item["input"] = _shown(e["input"])
+            item["input"] = core.shown(e["input"])
         out.append(item)
     return out
 
