@@ -262,6 +262,112 @@ def _step_value(i, L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts, ta
 
 
 @nb.njit(cache=True, inline="always")
+def _shunting_ahead(i, L, kind, pen, W, H, clw, consts):
+    """The shunting model's value for cell ``i`` in a refinement pass, 8-neighbour table,
+    with its lower neighbours predicted (the shunting counterpart of :func:`_ahead`).
+
+    The shunting model's activity falls only by a factor of a few per cell, so the
+    neighbours below a cell, which a pass in decreasing order reaches after it, feed back
+    a large share of its input; a plain Gauss-Seidel pass leaves that share a pass behind,
+    and the passes grew with the path (213 on a 512² random map). Predicting the lower
+    neighbours' input as ``c x`` with ``c = s_below / x_old`` turns
+    ``x = B' (s_above + s_below) / (A + s_above + s_below)`` (``B' = B e^-pen``) into
+    ``c x^2 + (A + s_above - B' c) x - B' s_above = 0``, whose positive root is
+    ``2 B' s_above / (p + sqrt(p^2 + 4 c B' s_above))`` with ``p = A + s_above - B' c``:
+    no cancellation, and far from the goal, where ``s_above`` underflows, it reads
+    ``B' s_above / p``. The fixed point satisfies it equally. The same guards as
+    :func:`_ahead`: only while the loop gain ``B' c / (A + s_above)`` is below a half, and
+    only for a rising cell or one fed mostly from above.
+    """
+    k = kind[i]
+    if k == OBSTACLE:
+        return NEG
+    li = L[i]
+    j, ok = _links8(i, kind, W, H, consts[8] > 0.0)
+    t0 = L[j[0]] + clw[0] if ok[0] else NEG
+    t1 = L[j[1]] + clw[1] if ok[1] else NEG
+    t2 = L[j[2]] + clw[2] if ok[2] else NEG
+    t3 = L[j[3]] + clw[3] if ok[3] else NEG
+    t4 = L[j[4]] + clw[4] if ok[4] else NEG
+    t5 = L[j[5]] + clw[5] if ok[5] else NEG
+    t6 = L[j[6]] + clw[6] if ok[6] else NEG
+    t7 = L[j[7]] + clw[7] if ok[7] else NEG
+    top = max(max(max(t0, t1), max(t2, t3)), max(max(t4, t5), max(t6, t7)))
+    if top == NEG:
+        return NEG
+    # Split by the neighbour's value (a missing connection adds 0 to either side).
+    e0 = _exp_neg(t0 - top)
+    e1 = _exp_neg(t1 - top)
+    e2 = _exp_neg(t2 - top)
+    e3 = _exp_neg(t3 - top)
+    e4 = _exp_neg(t4 - top)
+    e5 = _exp_neg(t5 - top)
+    e6 = _exp_neg(t6 - top)
+    e7 = _exp_neg(t7 - top)
+    below = (
+        e0 * (L[j[0]] < li)
+        + e1 * (L[j[1]] < li)
+        + e2 * (L[j[2]] < li)
+        + e3 * (L[j[3]] < li)
+        + e4 * (L[j[4]] < li)
+        + e5 * (L[j[5]] < li)
+        + e6 * (L[j[6]] < li)
+        + e7 * (L[j[7]] < li)
+    )
+    above = (e0 + e1 + e2 + e3 + e4 + e5 + e6 + e7) - below
+    return _shunting_predict(i, k, li, top, above, below, pen, consts)
+
+
+@nb.njit(cache=True, inline="always")
+def _shunting_predict(i, k, li, top, above, below, pen, consts):
+    """:func:`_shunting_ahead` from the lateral input split at the cell's old value
+    ``li``: ``top + log(above)`` from neighbours at or above it, ``top + log(below)``."""
+    if k != GOAL and li > NEG and above > 0.0 and below > 0.0:
+        la = top + math.log(above)
+        c = below * math.exp(top - li)
+        bp = consts[4] - (pen[i] if pen is not None else 0.0)
+        b = math.exp(bp)
+        a = consts[5]
+        sa = math.exp(la)
+        if b * c < 0.5 * (a + sa):
+            p = a + sa - b * c
+            v = math.log(2.0) + bp + la - math.log(p + math.sqrt(p * p + 4.0 * c * b * sa))
+            # The map x -> B' (s_above + c x) / (A + s_above + c x) is increasing and a
+            # contraction here, so its fixed point v lies above li exactly when the plain
+            # update does: a rising cell is one whose prediction rises.
+            if v >= li or below <= above:
+                return v
+    return _output(_with_target(top + math.log(above + below), k, consts), i, k, pen, consts)
+
+
+@nb.njit(cache=True)
+def _shunting_ahead_table(i, L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts):
+    """:func:`_shunting_ahead` for any connection table (not inlined, as
+    :func:`_lateral_table`)."""
+    k = kind[i]
+    if k == OBSTACLE:
+        return NEG
+    li = L[i]
+    x = i % W
+    y = i // W
+    ta, above, tb, below = NEG, 0.0, NEG, 0.0
+    for q in range(cdx.shape[0]):
+        j = _connected(x, y, q, W, H, kind, cdx, cdy, mptr, mdx, mdy)
+        if j >= 0:
+            if L[j] < li:
+                tb, below = _lse_add(L[j] + clw[q], tb, below)
+            else:
+                ta, above = _lse_add(L[j] + clw[q], ta, above)
+    top = max(ta, tb)
+    if top == NEG:
+        return NEG
+    # both partial sums relative to the larger top
+    above = above * math.exp(ta - top) if ta > NEG else 0.0
+    below = below * math.exp(tb - top) if tb > NEG else 0.0
+    return _shunting_predict(i, k, li, top, above, below, pen, consts)
+
+
+@nb.njit(cache=True, inline="always")
 def _significant(old, new, tol):
     if old == new:
         return False
@@ -1064,7 +1170,17 @@ def _refine_log(
             if flags[i] & ACTIVE == 0:
                 continue
             flags[i] &= ~ACTIVE
-            v = _equilibrium(i, L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts, table)
+            if consts[0] != 0.0:
+                if table is None:
+                    v = _shunting_ahead(i, L, kind, pen, W, H, clw, consts)
+                else:
+                    v = _shunting_ahead_table(
+                        i, L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts
+                    )
+            else:
+                v = _equilibrium(
+                    i, L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts, table
+                )
             updates += 1
             if not _significant(L[i], v, tol):
                 continue

@@ -41,3 +41,8 @@ def test_path_quality_prints_its_table():
     out = _run("path_quality.py", "--maps", "30", "--seed", "1")
     assert "| move rule | gamma |" in out
     assert out.count("| weighted |") == 3 and out.count("| activity |") == 2
+
+
+def test_bench_models_prints_its_table():
+    out = _run("bench_models.py", "--sizes", "24", "--repeats", "1")
+    assert out.count("| 24² |") == 4 and "| shunting, radius 2.3 |" in out

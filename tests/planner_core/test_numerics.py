@@ -164,6 +164,31 @@ def test_shunting_fixed_point_is_equilibrium(h, w, seed, cc):
     assert 0 < v[goal[1], goal[0]] < net.params.B
 
 
+@pytest.mark.parametrize(
+    "extra",
+    [{}, {"corner_cutting": True}, {"radius": 2.3}, {"safety_margin": 1, "safety_mode": "soft"}],
+    ids=["r8", "cut", "r2.3", "soft"],
+)
+def test_shunting_passes_take_in_the_feedback_of_lower_neighbours(extra):
+    """The shunting model's activity falls only by a factor of a few per cell, so the
+    neighbours below a cell feed back a large share of its input, which a plain
+    Gauss-Seidel pass in decreasing order leaves a pass behind: on this 120² map that took
+    44-83 passes (and 213 on a 512² one). With those neighbours predicted, 28-39; the fixed
+    point is still the reference iteration's."""
+    blocked = np.random.default_rng(120).random((120, 120)) < 0.2
+    blocked[0, 0] = blocked[119, 119] = False
+    params = Params(model="shunting", **extra)
+    net = Network(GridMap.from_array(blocked), (119, 119), (0, 0), params)
+    res = net.converge()
+    assert res.converged and res.iterations <= 42, res
+    pen = None if net._pen is None else net._pen.astype(np.float64)
+    got = net.activity()
+    ref = _reference_converge(got, net._kind.copy(), params, pen=pen)
+    assert np.array_equal(np.isneginf(got), np.isneginf(ref))
+    f = np.isfinite(ref)
+    assert np.abs(got[f] - ref[f]).max() <= 1e-8 * np.abs(ref[f]).max()
+
+
 def test_discrete_values_are_linear_activity_and_obstacles_zero():
     blocked, _, goal = random_map(np.random.default_rng(3), 12, 12)
     net = _converged(blocked, goal)
