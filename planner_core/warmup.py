@@ -56,7 +56,8 @@ def warm_up() -> float:
     Returns
     -------
     float
-        Seconds taken: ~0.2 s from a filled cache, about two minutes without.
+        Seconds taken: ~0.2 s from a filled cache, two to six minutes without
+        (by the CPU and its load).
     """
     t0 = time.perf_counter()
     grid = GridMap.from_rows(list(_ROWS))
