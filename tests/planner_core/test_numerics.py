@@ -173,7 +173,7 @@ def test_shunting_passes_take_in_the_feedback_of_lower_neighbours(extra):
     """The shunting model's activity falls only by a factor of a few per cell, so the
     neighbours below a cell feed back a large share of its input, which a plain
     Gauss-Seidel pass in decreasing order leaves a pass behind: on this 120² map that took
-    44-83 passes (and 213 on a 512² one). With those neighbours predicted, 28-39; the fixed
+    44-83 passes (and 213 on a 512² one). With those neighbours predicted, 26-37; the fixed
     point is still the reference iteration's."""
     blocked = np.random.default_rng(120).random((120, 120)) < 0.2
     blocked[0, 0] = blocked[119, 119] = False
