@@ -323,15 +323,14 @@ def _shunting_predict(i, k, li, top, above, below, pen, consts):
     """:func:`_shunting_ahead` from the lateral input split at the cell's old value
     ``li``: ``top + log(above)`` from neighbours at or above it, ``top + log(below)``."""
     if k != GOAL and li > NEG and above > 0.0 and below > 0.0:
-        la = top + math.log(above)
         c = below * math.exp(top - li)
         bp = consts[4] - (pen[i] if pen is not None else 0.0)
         b = math.exp(bp)
         a = consts[5]
-        sa = math.exp(la)
+        sa = above * math.exp(top)  # 0 far from the goal, where only p matters
         if b * c < 0.5 * (a + sa):
             p = a + sa - b * c
-            v = math.log(2.0) + bp + la - math.log(p + math.sqrt(p * p + 4.0 * c * b * sa))
+            v = top + bp + math.log(2.0 * above / (p + math.sqrt(p * p + 4.0 * c * b * sa)))
             # The map x -> B' (s_above + c x) / (A + s_above + c x) is increasing and a
             # contraction here, so its fixed point v lies above li exactly when the plain
             # update does: a rising cell is one whose prediction rises.
