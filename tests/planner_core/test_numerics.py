@@ -186,7 +186,7 @@ def test_shunting_passes_take_in_the_feedback_of_lower_neighbours(extra):
     ref = _reference_converge(got, net._kind.copy(), params, pen=pen)
     assert np.array_equal(np.isneginf(got), np.isneginf(ref))
     f = np.isfinite(ref)
-    assert np.abs(got[f] - ref[f]).max() <= 1e-8 * np.abs(ref[f]).max()
+    assert np.abs(got[f] - ref[f]).max() <= 1e-9  # log units: relative in x (seen: 4e-11)
 
 
 def test_discrete_values_are_linear_activity_and_obstacles_zero():
