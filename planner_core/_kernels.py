@@ -130,8 +130,9 @@ def _links8(i, kind, W, H, cc):
 
 
 @nb.njit(cache=True, inline="always")
-def _lateral8(i, L, kind, W, H, clw, cc):
-    """The default 8-neighbour table, unrolled for speed; a missing connection adds exp(-inf)."""
+def _terms8(i, L, kind, W, H, clw, cc):
+    """The 8 lateral terms ``log w_ij + L_j`` of cell ``i`` (-inf for a missing
+    connection), unrolled, with their maximum and the neighbours' indices."""
     j, ok = _links8(i, kind, W, H, cc)
     t0 = L[j[0]] + clw[0] if ok[0] else NEG
     t1 = L[j[1]] + clw[1] if ok[1] else NEG
@@ -142,17 +143,24 @@ def _lateral8(i, L, kind, W, H, clw, cc):
     t6 = L[j[6]] + clw[6] if ok[6] else NEG
     t7 = L[j[7]] + clw[7] if ok[7] else NEG
     top = max(max(max(t0, t1), max(t2, t3)), max(max(t4, t5), max(t6, t7)))
+    return j, (t0, t1, t2, t3, t4, t5, t6, t7), top
+
+
+@nb.njit(cache=True, inline="always")
+def _lateral8(i, L, kind, W, H, clw, cc):
+    """The default 8-neighbour table, unrolled for speed; a missing connection adds exp(-inf)."""
+    _, t, top = _terms8(i, L, kind, W, H, clw, cc)
     if top == NEG:
         return NEG
     acc = (
-        _exp_neg(t0 - top)
-        + _exp_neg(t1 - top)
-        + _exp_neg(t2 - top)
-        + _exp_neg(t3 - top)
-        + _exp_neg(t4 - top)
-        + _exp_neg(t5 - top)
-        + _exp_neg(t6 - top)
-        + _exp_neg(t7 - top)
+        _exp_neg(t[0] - top)
+        + _exp_neg(t[1] - top)
+        + _exp_neg(t[2] - top)
+        + _exp_neg(t[3] - top)
+        + _exp_neg(t[4] - top)
+        + _exp_neg(t[5] - top)
+        + _exp_neg(t[6] - top)
+        + _exp_neg(t[7] - top)
     )
     return top + math.log(acc)
 
@@ -283,27 +291,18 @@ def _shunting_ahead(i, L, kind, pen, W, H, clw, consts):
     if k == OBSTACLE:
         return NEG
     li = L[i]
-    j, ok = _links8(i, kind, W, H, consts[8] > 0.0)
-    t0 = L[j[0]] + clw[0] if ok[0] else NEG
-    t1 = L[j[1]] + clw[1] if ok[1] else NEG
-    t2 = L[j[2]] + clw[2] if ok[2] else NEG
-    t3 = L[j[3]] + clw[3] if ok[3] else NEG
-    t4 = L[j[4]] + clw[4] if ok[4] else NEG
-    t5 = L[j[5]] + clw[5] if ok[5] else NEG
-    t6 = L[j[6]] + clw[6] if ok[6] else NEG
-    t7 = L[j[7]] + clw[7] if ok[7] else NEG
-    top = max(max(max(t0, t1), max(t2, t3)), max(max(t4, t5), max(t6, t7)))
+    j, t, top = _terms8(i, L, kind, W, H, clw, consts[8] > 0.0)
     if top == NEG:
         return NEG
     # Split by the neighbour's value (a missing connection adds 0 to either side).
-    e0 = _exp_neg(t0 - top)
-    e1 = _exp_neg(t1 - top)
-    e2 = _exp_neg(t2 - top)
-    e3 = _exp_neg(t3 - top)
-    e4 = _exp_neg(t4 - top)
-    e5 = _exp_neg(t5 - top)
-    e6 = _exp_neg(t6 - top)
-    e7 = _exp_neg(t7 - top)
+    e0 = _exp_neg(t[0] - top)
+    e1 = _exp_neg(t[1] - top)
+    e2 = _exp_neg(t[2] - top)
+    e3 = _exp_neg(t[3] - top)
+    e4 = _exp_neg(t[4] - top)
+    e5 = _exp_neg(t[5] - top)
+    e6 = _exp_neg(t[6] - top)
+    e7 = _exp_neg(t[7] - top)
     below = (
         e0 * (L[j[0]] < li)
         + e1 * (L[j[1]] < li)
