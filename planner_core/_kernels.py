@@ -31,6 +31,9 @@ from typing import Any
 
 import numba as nb
 import numpy as np
+from llvmlite import ir
+from numba.core import cgutils, types
+from numba.extending import intrinsic
 
 NEG = -np.inf
 OBSTACLE = 2
@@ -421,6 +424,37 @@ def jacobi(L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts, active, k,
             flags[cur[t]] = 0
         it += 1
     return it, cur
+
+
+def _prefetch_typer(typingctx, a, i):
+    """``_prefetch(a, i)`` in a kernel: start loading the cache line of ``a[i]`` (row i of
+    a 2-D ``a``) ahead of its use.
+
+    The passes read rows in an order known a few cells in advance, but each cell's update
+    is long enough that the CPU does not reach the next cell's loads on its own: its
+    misses would otherwise be paid one after another.
+    """
+
+    def codegen(context, builder, sig, args):
+        aryty = sig.args[0]
+        ary = context.make_array(aryty)(context, builder, args[0])
+        row = context.cast(builder, args[1], sig.args[1], types.intp)
+        idx = [row] + [context.get_constant(types.intp, 0)] * (aryty.ndim - 1)
+        ptr = cgutils.get_item_pointer(context, builder, aryty, ary, idx, wraparound=False)
+        i8p = ir.IntType(8).as_pointer()
+        i32 = ir.IntType(32)
+        fnty = ir.FunctionType(ir.VoidType(), [i8p, i32, i32, i32])
+        # named for the pointer type as this llvmlite spells it (typed or opaque)
+        fn = builder.module.declare_intrinsic("llvm.prefetch", [i8p], fnty)
+        # read, high temporal locality, data cache
+        builder.call(fn, [builder.bitcast(ptr, i8p), i32(0), i32(3), i32(1)])
+        return context.get_dummy_value()
+
+    return types.void(a, i), codegen
+
+
+# Any: the kernels call it with (a, i), which mypy cannot tell from the typer's signature.
+_prefetch: Any = intrinsic(_prefetch_typer)
 
 
 # -- indexed max-heap, 4-ary: half the levels of a binary heap; phase 1 measured ~20% faster
@@ -850,6 +884,7 @@ def _phase1_lin(
     beta = math.exp(consts[1])
     inv_tol = 1.0 / tol
     sentinel = cellof.shape[0] - 1
+    last = W * H - 1
     while n > 0 and updates < max_updates:
         p, n = _pop(hkey, hid, pos, n)
         f = pf[p]
@@ -884,8 +919,20 @@ def _phase1_lin(
                 bw = beta * lw[q]
                 pf[rq] = g | _add_lin(rq, g, m[q], k[q], bw, m_old, k_old, m_new, k_new, pm, pk)
             else:
+                if pos[rq] < 0:
+                    # First in the heap: its pop will read the map rows around it
+                    # (_link), long enough from now for the loads to arrive.
+                    _prefetch(nb, rq)
+                    c = np.int64(cellof[rq])
+                    for cq in (max(c - W, 0), c, min(c + W, last)):
+                        _prefetch(rank, cq)
+                        _prefetch(L, cq)
                 n = _push(hkey, hid, pos, n, v + clw[q], rq)
     return updates, norder, n, npos
+
+
+# How many cells ahead the refinement pass prefetches the neighbour table row.
+_PREFETCH = 8
 
 
 @nb.njit(cache=True, nogil=True, _nrt=False)  # type: ignore[call-overload]
@@ -906,6 +953,8 @@ def _refine_lin(
         t = 0
         while t < norder and updates < max_updates:
             p = order[t]
+            if t + _PREFETCH < norder:
+                _prefetch(nb, order[t + _PREFETCH])
             t += 1
             if pf[p] & P_ACTIVE == 0:
                 continue

@@ -272,3 +272,31 @@ def test_a_fall_too_steep_for_the_linear_form_is_solved_in_the_log_domain(params
     finite = np.isfinite(L)
     np.testing.assert_allclose(net.activity()[finite], L[finite], rtol=1e-12)
     assert net.plan_path().status == "arrived"
+
+
+def test_prefetch_emits_the_instruction_and_leaves_the_data_alone():
+    """The passes' prefetch hint (on 1-D and 2-D arrays, 32- and 64-bit indices) compiles
+    to a prefetch instruction and reads nothing into the result."""
+
+    @numba.njit
+    def touch(a, b, nb, idx32):
+        s = 0.0
+        for t in range(idx32.shape[0]):
+            _kernels._prefetch(a, np.int64(idx32[t]))
+            _kernels._prefetch(b, idx32[t])
+            _kernels._prefetch(nb, idx32[t])
+            s += a[idx32[t]] + b[idx32[t]] + nb[idx32[t], 7]
+        return s
+
+    rng = np.random.default_rng(0)
+    n = 1000
+    a = rng.random(n)
+    b = rng.integers(0, 100, n).astype(np.int32)
+    nb = rng.integers(0, 100, (n, 8)).astype(np.uint32)
+    idx = rng.permutation(n).astype(np.int32)
+    before = (a.copy(), b.copy(), nb.copy())
+    assert touch(a, b, nb, idx) == pytest.approx(float(a.sum() + b.sum() + nb[:, 7].sum()))
+    for x, y in zip((a, b, nb), before, strict=True):
+        np.testing.assert_array_equal(x, y)
+    asm = touch.inspect_asm(touch.signatures[0])
+    assert asm.count("prefetch") >= 3
