@@ -3,8 +3,11 @@
 A :class:`Network` owns the whole state: the log-activity landscape, the cell inputs
 (static map, moving obstacles, virtual obstacles, goal), the vehicle's position, heading
 and visited flags. Changing an input marks the affected cells; :meth:`Network.step` and
-:meth:`Network.converge` then continue from the current landscape. Nothing restarts from
-zero.
+:meth:`Network.converge` then continue from the current landscape. A moved goal is the
+one change that leaves no old activity with any support (the goal is the model's only
+positive input), so :meth:`Network.converge` rebuilds the landscape from the new goal,
+at the cost of a converge from scratch, while :meth:`Network.step` lets the old activity
+decay as eq. (1) does.
 
 Example
 -------
@@ -114,7 +117,8 @@ class _Positions:
         self.nb = np.empty((n + 1, 8), np.uint32)
         self.pv = np.empty(n + 1, np.float32)
         # Rows to renumber the positions through (_kernels._relayout); their pages are
-        # mapped only if that happens (a moved goal on a large map: 49 B/cell more).
+        # mapped only if that happens (a large region invalidated and rebuilt the other
+        # way round, as when a door closes: 49 B/cell more).
         self.spare = (
             np.empty(n + 1, np.int32), np.empty(n + 1, np.float64), np.empty(n + 1, np.int32),
             np.empty(n + 1, np.uint8), np.empty((n + 1, 8), np.uint32),
@@ -201,6 +205,9 @@ class Network:
         # had not finished refining; both empty when the landscape is at its fixed point.
         self._pending: list[NDArray[np.int64]] = []
         self._refine: list[NDArray[np.int64]] = []
+        # The cell whose target input the landscape was built from (None: nothing built
+        # yet); see _drop_lost_source.
+        self._source: Cell | None = None
         self._ws: _Workspace | None = None
         self._static_clearance: NDArray[np.float64] | None = None
         self._update([(0, h, 0, w)])
@@ -310,7 +317,9 @@ class Network:
         return gone
 
     def set_goal(self, goal: Cell) -> None:
-        """Move the target. The landscape continues from its current state."""
+        """Move the target. Obstacles, margins and the vehicle stay; the next
+        :meth:`converge` rebuilds the landscape from the new goal (the old one was its only
+        source), :meth:`step` continues from the current one."""
         new = self._check_cell(goal, "goal", GoalOutsideMapError, GoalOccupiedError, dynamic=True)
         if new == self._goal:
             return
@@ -357,6 +366,8 @@ class Network:
         self._iteration += int(its)
         if left.size:
             self._pending.append(left)
+        else:
+            self._source = self._lit_goal()
         return int(its)
 
     def converge(
@@ -392,6 +403,8 @@ class Network:
         if max_iterations is not None:
             _check_count(max_iterations, "max_iterations", 0)
         cap = self._params.max_iterations if max_iterations is None else int(max_iterations)
+        if self._pending or self._refine:
+            self._drop_lost_source()
         # The refine list keeps its pass order (the kernel skips repeats): sorting it by
         # index would refine in memory order, which converges far more slowly.
         seeds, refine = _unique(self._pending), _ordered(self._refine)
@@ -431,6 +444,7 @@ class Network:
                 self._refine = [refine] if refine.size else []
                 break
         self._iteration += passes
+        self._source = self._lit_goal()
         return ConvergeResult(passes, self.converged, time.perf_counter() - t0, updates)
 
     # -- navigation -----------------------------------------------------------------------
@@ -606,6 +620,7 @@ class Network:
             "position": None if self._position is None else list(self._position),
             "heading": None if self._heading is None else list(self._heading),
             "iteration": self._iteration,
+            "source": None if self._source is None else list(self._source),
             "obstacles": [
                 [oid, [list(c) for c in o.cells], o.expires_at]
                 for oid, o in self._obstacles.items()
@@ -679,6 +694,16 @@ class Network:
             heading = header["heading"]
             net._heading = None if heading is None else (int(heading[0]), int(heading[1]))
             net._iteration = int(header["iteration"])
+            # States from before session 13 do not name it: their next moved goal is found
+            # by the solver's phase 0 instead, to the same landscape.
+            source = header.get("source")
+            if source is not None:
+                pair = int_pair(source)
+                if pair is None or not (0 <= pair[0] < w and 0 <= pair[1] < h):
+                    raise StateFormatError(
+                        "source is not a cell of the map", field="source", value=source
+                    )
+                net._source = pair
             lists = []
             for name in ("pending", "refine"):
                 cells = arrays[name].astype(np.int64)
@@ -791,6 +816,30 @@ class Network:
             else:
                 for x, y in todo:
                     self._refresh_window(y, y + 1, x, x + 1)
+
+    def _lit_goal(self) -> Cell | None:
+        """The goal, if it holds the target's input (a moving obstacle can cover it)."""
+        gx, gy = self._goal
+        return self._goal if self._kind[gy, gx] == GOAL else None
+
+    def _drop_lost_source(self) -> None:
+        """Blank the landscape when the cell it was built from no longer holds the target.
+
+        The target is the model's only positive input, and without one every activity
+        decays to 0 (eq. (1) with beta * sum(w) < 1, the shunting model with
+        B * sum(w) < A; both checked by Params). So a moved or covered goal leaves no old
+        activity with any support, even one cell away: the solver's phase 0 would
+        invalidate every reached cell one by one (850k visits on 1024², about half a
+        converge). The landscape takes that value here at once and is rebuilt from the goal.
+        The real-time mode (:meth:`step`) still lets the old activity decay as eq. (1) does.
+        """
+        if self._source is None or self._source == self._lit_goal():
+            return
+        gx, gy = self._goal
+        self._L.fill(-np.inf)
+        self._pending = [np.array([gy * self._grid.width + gx], dtype=np.int64)]
+        self._refine = []
+        self._source = None
 
     def _compute_exempt(self) -> frozenset[Cell]:
         assert self._depth is not None

@@ -19,7 +19,9 @@ from planner_core import (
     StartOccupiedError,
     StartOutsideMapError,
     Status,
+    _state,
 )
+from planner_core.landscape import Connections, reference_step
 from planner_core.obstacles import DynamicObstacle
 
 
@@ -303,11 +305,13 @@ def test_set_goal_warm_start_and_errors():
         net.set_goal(tuple(map(int, free[1][::-1])))
 
 
-def test_a_moved_goal_costs_about_a_converge_from_scratch():
+def test_phase0_rebuilds_a_lost_goal_in_about_a_converge_from_scratch():
     # Regression: phase 0 pushed cells with keys taken before their supports were
     # invalidated, so they popped too early and sat ahead of their supports in the pass
     # order; moving the goal across a 120² map took 17 passes (2.6x the updates of a
-    # converge from scratch) instead of 5.
+    # converge from scratch) instead of 5. A network now blanks such a landscape itself
+    # (next test); phase 0 still meets it in a state from before session 13, which does
+    # not name the cell its landscape was built from.
     n = 120
     rng = np.random.default_rng(2)
     blocked = rng.random((n, n)) < 0.2
@@ -317,12 +321,78 @@ def test_a_moved_goal_costs_about_a_converge_from_scratch():
     net = Network(grid, goal=(n - 2, n // 2), start=(0, 0))
     net.converge()
     net.set_goal((n - 1, n - 1))
+    header, arrays = _state.unpack(net.to_bytes())
+    del header["source"]
+    net = Network.from_bytes(_state.pack(header, arrays))
     warm = net.converge()
     scratch = Network(grid, goal=(n - 1, n - 1), start=(0, 0)).converge()
     assert warm.converged
     assert warm.iterations <= scratch.iterations + 1
     assert warm.updates <= 1.6 * scratch.updates
     assert_same_landscape(net, fresh_like(net))
+
+
+@pytest.mark.parametrize("params", PARAMS, ids=range(len(PARAMS)))
+def test_a_moved_goal_costs_no_more_than_a_converge_from_scratch(params):
+    # The old goal was the only positive input, so once it moves no old activity keeps
+    # any support, even a cell away. Phase 0 found that out cell by cell: on this map a
+    # goal moved to the next cell took 1.2-1.3x the updates of a converge from scratch.
+    blocked, start, goal = random_map(np.random.default_rng(7), 60, 60, 0.1)
+    grid = GridMap.from_array(blocked)
+    net = Network(grid, goal, start, params)
+    net.converge()
+    path = net.plan_path().path
+    assert len(path) > 10
+    for new in (path[-2], path[len(path) // 2], goal):
+        net.set_goal(new)
+        warm = net.converge()
+        fresh = Network(grid, new, start, params)
+        scratch = fresh.converge()
+        assert warm.converged and warm.iterations <= scratch.iterations
+        assert warm.updates <= scratch.updates
+        assert_same_landscape(net, fresh)
+
+
+def test_the_real_time_mode_lets_the_old_landscape_decay_after_a_goal_move():
+    # Only converge() blanks a landscape whose goal moved: step() runs eq. (1) from the
+    # state as it is, so the old activity decays while the new wave spreads.
+    blocked, start, goal = random_map(np.random.default_rng(6), 30, 30, 0.2)
+    net = Network(GridMap.from_array(blocked), goal, start)
+    net.converge()
+    L = net.activity()
+    net.set_goal(net.plan_path().path[3])
+    net.step(2)
+    conn = Connections.build(net.params)
+    for _ in range(2):
+        L = reference_step(L, net._kind, None, conn, net.params)
+    got = net.activity()
+    assert np.array_equal(np.isneginf(got), np.isneginf(L))
+    assert np.isfinite(L).sum() > 100
+    f = np.isfinite(L)
+    assert np.abs(got[f] - L[f]).max() <= 1e-10  # step()'s active set skips changes < tol
+    net.converge()
+    assert_same_landscape(net, fresh_like(net))
+
+
+def test_a_goal_covered_only_between_converges_keeps_its_landscape():
+    blocked, start, goal = random_map(np.random.default_rng(7), 40, 40, 0.2)
+    net = Network(GridMap.from_array(blocked), goal, start)
+    net.converge()
+    before = net.activity()
+    net.upsert_obstacle("car", [goal], now=0.0)
+    net.remove_obstacle("car")
+    res = net.converge(now=0.0)
+    assert res.updates < 50  # the goal and its neighbours, checked again
+    np.testing.assert_array_equal(net.activity(), before)
+    # Covered at the converge, the goal has no input: no activity anywhere. Uncovered, the
+    # landscape is rebuilt from it.
+    net.upsert_obstacle("car", [goal], now=0.0)
+    net.converge(now=0.0)
+    assert np.isneginf(net.activity()).all()
+    assert net.plan_path(now=0.0).status == Status.UNREACHABLE
+    net.remove_obstacle("car")
+    net.converge(now=0.0)
+    np.testing.assert_array_equal(net.activity(), before)
 
 
 def test_upsert_out_of_bounds_names_the_cell():

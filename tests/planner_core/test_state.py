@@ -148,6 +148,8 @@ def test_well_formed_but_inconsistent_states_are_rejected():
     # Semantically impossible values must at least be refused with a planner error.
     for edit in (lambda h, b: ({**h, "goal": [99, 99]}, b),
                  lambda h, b: ({**h, "obstacles": [["x", [[99, 0]], None]]}, b),
+                 lambda h, b: ({**h, "source": [99, 0]}, b),
+                 lambda h, b: ({**h, "source": "here"}, b),
                  lambda h, b: ({**h, "params": {**h["params"], "beta": -1}}, b)):  # fmt: skip
         with pytest.raises(PlannerError):
             Network.from_bytes(_rewrite(data, edit))
