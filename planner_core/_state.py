@@ -2,9 +2,10 @@
 
 Layout: ``b"TMPN"``, a little-endian ``uint16`` format version, a ``uint32`` CRC-32 of
 the rest, then a ``uint32`` header length, a JSON header (parameters, goal, vehicle,
-heading, iteration, moving obstacles with their expiry times, map metadata and array
-sizes) and the raw arrays: log-activity (float64), visited flags and, optionally, the
-static map (bit-packed), and the cells still pending convergence (int64).
+heading, iteration, the cell the landscape was built from, moving obstacles with their
+expiry times, map metadata and array sizes) and the raw arrays: log-activity (float64),
+visited flags and, optionally, the static map (bit-packed), and the cells still pending
+convergence (int64).
 
 The arrays are not compressed: float64 activity gains little (~20%) and zlib cost ten
 times a Redis round trip on a 1024^2 map. Derived arrays (cell kinds, margin band, soft
