@@ -74,7 +74,10 @@ def _connected(x, y, k, W, H, kind, cdx, cdy, mptr, mdx, mdy):
 # faster on the 1024² converge. Terms below e^-40 are under one ulp of a sum whose largest
 # term is 1, so they are 0 here. Cody-Waite reduction to |r| <= ln2/2 (fdlibm's split of
 # ln 2, exact in k * _LN2_HI), the Taylor series to r^13 (remainder < 1e-17), and 2^k from
-# a table: within 1 ulp of math.exp (tests/planner_core/test_numerics.py).
+# a table: within 1 ulp of math.exp (tests/planner_core/test_numerics.py). Compiled once
+# and left to LLVM to inline (the machine code has no call to it): inlined by numba, its
+# series was typed again at each of its 16 call sites in every kernel and specialisation,
+# and compiling every kernel took 336 s instead of 195.
 _INV_LN2 = 1.0 / math.log(2.0)
 _LN2_HI = 6.93147180369123816490e-01
 _LN2_LO = 1.90821492927058770002e-10
@@ -82,7 +85,7 @@ _EXP_TAYLOR = tuple(1.0 / math.factorial(n) for n in range(13, -1, -1))  # r^13 
 _POW2 = np.array([2.0**k for k in range(-58, 1)])
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _exp_neg(z):
     zc = z if z > -40.0 else -40.0
     k = math.floor(zc * _INV_LN2 + 0.5)

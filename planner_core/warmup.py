@@ -56,7 +56,7 @@ def warm_up() -> float:
     Returns
     -------
     float
-        Seconds taken: ~0.2 s from a filled cache, two to six minutes without
+        Seconds taken: ~0.2 s from a filled cache, two to four minutes without
         (by the CPU and its load).
     """
     t0 = time.perf_counter()

@@ -398,3 +398,22 @@ def test_kernel_exp_within_one_ulp_of_math_exp():
 def test_kernel_exp_property(z):
     got = float(_exp_neg_many(np.array([z]))[0])
     assert abs(got - math.exp(z)) <= np.spacing(math.exp(z))
+
+
+def test_kernel_exp_is_inlined_into_its_callers_by_llvm():
+    # numba compiles _exp_neg as a function of its own (inlined by numba, its series was
+    # typed again at every call site and compiling the kernels took 70% longer); the
+    # 8-neighbour sums must still not pay a call per term.
+    @numba.njit
+    def eight(t):
+        return (
+            _kernels._exp_neg(t[0]) + _kernels._exp_neg(t[1]) + _kernels._exp_neg(t[2])
+            + _kernels._exp_neg(t[3]) + _kernels._exp_neg(t[4]) + _kernels._exp_neg(t[5])
+            + _kernels._exp_neg(t[6]) + _kernels._exp_neg(t[7])
+        )  # fmt: skip
+
+    t = np.array([0.0, -0.5, -3.0, -6.0, -7.5, -12.0, -39.0, -np.inf])
+    assert eight(t) == pytest.approx(float(np.exp(t).sum()), rel=1e-15)
+    ir = eight.inspect_llvm(eight.signatures[0])
+    calls = [line for line in ir.splitlines() if " call " in line and "_exp_neg" in line]
+    assert not calls, calls[:2]
