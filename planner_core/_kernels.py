@@ -1088,8 +1088,11 @@ def _solve_lin(
     pm[sentinel] = 0.0
     pk[sentinel] = ZERO_K
     pf[sentinel] = 0
-    npos = 0
-    norder = 0
+    # Counters passed to _phase1_lin start as int64, not the literal 0: numba would
+    # compile the callee once for Literal[int](0) and again for int64 (so for
+    # _phase1_log in _solve_log).
+    npos = np.int64(0)
+    norder = np.int64(0)
     updates = 0
     # The refine list first: placed in its pass order, not pushed, linked after phase 0.
     for t in range(refine.shape[0]):
@@ -1143,7 +1146,7 @@ def _solve_lin(
             pv[p] = np.nan
     # Seed the heap: the moved positions at their new values, and each valid one offers
     # its support to the neighbours left without any. Visited positions are the linked ones.
-    n = 0
+    n = np.int64(0)
     for p in range(npos):
         if pf[p] & P_LINKED == 0:
             continue
@@ -1358,7 +1361,7 @@ def _solve_log(
     N = W * H
     K = cdx.shape[0]
     updates = 0
-    norder = 0
+    norder = np.int64(0)
     for s in range(refine.shape[0]):
         c = refine[s]
         if flags[c] & INORDER == 0:
@@ -1405,7 +1408,7 @@ def _solve_log(
             cellof[nv] = i
             nv += 1
         pm[rank[i]] = v
-    n = 0
+    n = np.int64(0)
     for t in range(nv):
         i = cellof[t]
         rank[i] = -1
