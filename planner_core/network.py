@@ -694,8 +694,9 @@ class Network:
             heading = header["heading"]
             net._heading = None if heading is None else (int(heading[0]), int(heading[1]))
             net._iteration = int(header["iteration"])
-            # States from before session 13 do not name it: their next moved goal is found
-            # by the solver's phase 0 instead, to the same landscape.
+            # The cell the landscape was built from. States from before session 13 do not
+            # name it: their next moved goal is found by the solver's phase 0 instead, to
+            # the same landscape.
             source = header.get("source")
             if source is not None:
                 pair = int_pair(source)
