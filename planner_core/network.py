@@ -836,10 +836,9 @@ class Network:
         """
         if self._source is None or self._source == self._lit_goal():
             return
-        gx, gy = self._goal
         self._L.fill(-np.inf)
-        self._pending = [np.array([gy * self._grid.width + gx], dtype=np.int64)]
-        self._refine = []
+        self._pending, self._refine = [], []
+        self._mark([self._goal])
         self._source = None
 
     def _compute_exempt(self) -> frozenset[Cell]:
