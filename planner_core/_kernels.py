@@ -1524,7 +1524,10 @@ def rollout(L, kind, W, H, start, goal, cc, diag_pen, turn_tol, limit, flags):
         flags[c] |= SEEN
         if npath == path.shape[0]:
             grown = np.empty(min(limit, 2 * npath), np.int64)
-            grown[:npath] = path
+            # A loop, not grown[:npath] = path: the slice assignment compiles numba's
+            # shape-mismatch error message, 3-5 s of the first plan's compile.
+            for t in range(npath):
+                grown[t] = path[t]
             path = grown
         path[npath] = c
         npath += 1

@@ -72,6 +72,23 @@ def test_plan_path_equals_the_python_rollout(seed, corner_cutting, turn_toleranc
         assert result.mean_clearance == pytest.approx(mean_c, rel=1e-12)
 
 
+def test_a_path_longer_than_the_first_buffer_comes_back_whole():
+    # The kernel starts with room for 4 (W + H) cells and doubles it as the path grows. One
+    # corridor winding through 20 rows of 40 cells: 819 cells against the first 316.
+    rows, width = 20, 40
+    blocked = np.ones((2 * rows - 1, width), dtype=bool)
+    blocked[0::2, :] = False
+    for r in range(rows - 1):
+        blocked[2 * r + 1, width - 1 if r % 2 == 0 else 0] = False
+    start, goal = (0, 0), (0 if rows % 2 == 0 else width - 1, 2 * rows - 2)  # the far end
+    net = Network(GridMap.from_array(blocked), goal, start)
+    net.converge()
+    result = net.plan_path()
+    assert result.status == "arrived"
+    assert len(result.path) == int((~blocked).sum()) == 819 > 4 * (width + 2 * rows - 1)
+    assert result.path == _python_rollout(net, start)
+
+
 @settings(max_examples=100, deadline=None)
 @given(st.lists(st.sampled_from(MOVES), max_size=60), st.integers(0, 50), st.integers(0, 50))
 def test_path_metrics_count_length_and_turns(moves, x0, y0):
