@@ -22,6 +22,14 @@ Connections are a table of offsets (see :class:`planner_core.landscape.Connectio
 Both kernels take ``table`` (the plain 8-neighbour table) and ``pen`` (no soft margin) as
 None where unused: numba compiles one version per argument type, without the branch that
 is not taken, which measured ~1.5x faster per cell (see :func:`_equilibrium`).
+
+Helpers are inlined one of two ways. ``forceinline=True`` (LLVM's alwaysinline): numba
+types the helper once per signature and LLVM inlines the machine code; the log-domain
+helpers and the Jacobi step are built so, and ``_nrt=False`` in every kernel that calls
+them keeps their array arguments free of reference counting. ``inline="always"``
+(numba's inliner): the helper's IR is copied and typed again at each call site, which
+costs compile time, but the linear form's helpers ran 1-6% faster this way than inlined
+by LLVM (docs/decisions/0001-numerics.md, sixteenth round).
 """
 
 from __future__ import annotations
@@ -56,7 +64,7 @@ def _offset(x, y, k, W, H, cdx, cdy):
     return ny * W + nx
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, forceinline=True)
 def _connected(x, y, k, W, H, kind, cdx, cdy, mptr, mdx, mdy):
     j = _offset(x, y, k, W, H, cdx, cdy)
     if j < 0:
@@ -74,10 +82,9 @@ def _connected(x, y, k, W, H, kind, cdx, cdy, mptr, mdx, mdy):
 # faster on the 1024² converge. Terms below e^-40 are under one ulp of a sum whose largest
 # term is 1, so they are 0 here. Cody-Waite reduction to |r| <= ln2/2 (fdlibm's split of
 # ln 2, exact in k * _LN2_HI), the Taylor series to r^13 (remainder < 1e-17), and 2^k from
-# a table: within 1 ulp of math.exp (tests/planner_core/test_numerics.py). Compiled once
-# and left to LLVM to inline (the machine code has no call to it): inlined by numba, its
-# series was typed again at each of its 16 call sites in every kernel and specialisation,
-# and compiling every kernel took 336 s instead of 195.
+# a table: within 1 ulp of math.exp (tests/planner_core/test_numerics.py). Inlined by LLVM,
+# not numba: by numba, its series was typed again at each of its 16 call sites in every
+# kernel and specialisation, and compiling every kernel took 336 s instead of 195.
 _INV_LN2 = 1.0 / math.log(2.0)
 _LN2_HI = 6.93147180369123816490e-01
 _LN2_LO = 1.90821492927058770002e-10
@@ -85,7 +92,7 @@ _EXP_TAYLOR = tuple(1.0 / math.factorial(n) for n in range(13, -1, -1))  # r^13 
 _POW2 = np.array([2.0**k for k in range(-58, 1)])
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, forceinline=True)
 def _exp_neg(z):
     zc = z if z > -40.0 else -40.0
     k = math.floor(zc * _INV_LN2 + 0.5)
@@ -96,7 +103,7 @@ def _exp_neg(z):
     return p * _POW2[int(k) + 58] if z > -40.0 else 0.0
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, forceinline=True)
 def _lse_add(v, top, acc):
     if v == NEG:
         return top, acc
@@ -135,7 +142,7 @@ def _links8(i, kind, W, H, cc):
     return j, (n, w, e, s, nw, ne, sw, se)
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, forceinline=True)
 def _terms8(i, L, kind, W, H, clw, cc):
     """The 8 lateral terms ``log w_ij + L_j`` of cell ``i`` (-inf for a missing
     connection), unrolled, with their maximum and the neighbours' indices."""
@@ -152,7 +159,7 @@ def _terms8(i, L, kind, W, H, clw, cc):
     return j, (t0, t1, t2, t3, t4, t5, t6, t7), top
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, forceinline=True)
 def _lateral8(i, L, kind, W, H, clw, cc):
     """The default 8-neighbour table, unrolled for speed; a missing connection adds exp(-inf)."""
     _, t, top = _terms8(i, L, kind, W, H, clw, cc)
@@ -171,8 +178,9 @@ def _lateral8(i, L, kind, W, H, clw, cc):
     return top + math.log(acc)
 
 
-# Not inlined: kept out of the hot 8-neighbour path, where its loop costs ~2x per cell.
-@nb.njit(cache=True)
+# Not inlined (forceinline=False, or it would inherit the flag from its inlined callers):
+# kept out of the hot 8-neighbour path, where its loop costs ~2x per cell.
+@nb.njit(cache=True, forceinline=False)
 def _lateral_table(i, L, kind, W, H, cdx, cdy, clw, mptr, mdx, mdy):
     """Any connection table: one pass of a streaming logsumexp."""
     x = i % W
@@ -186,7 +194,7 @@ def _lateral_table(i, L, kind, W, H, cdx, cdy, clw, mptr, mdx, mdy):
     return NEG if top == NEG else top + math.log(acc)
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, forceinline=True)
 def _with_target(s, k, consts):
     """Add the target's input E to the lateral input ``s`` (log domain) if ``k`` is GOAL."""
     if k != GOAL:
@@ -199,7 +207,7 @@ def _with_target(s, k, consts):
     return le + math.log1p(math.exp(s - le))
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, forceinline=True)
 def _excitation(i, k, L, kind, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts):
     """log of the lateral input sum_j w_ij [x_j]+, plus E at the target (``k`` = kind)."""
     if consts[8] >= 0.0:
@@ -209,7 +217,7 @@ def _excitation(i, k, L, kind, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts):
     return _with_target(s, k, consts)
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, forceinline=True)
 def _output(e, i, k, pen, consts):
     """The cell's value for the excitation ``e``: eq. (4), or B e / (A + e) (shunting)."""
     if e == NEG:
@@ -223,7 +231,8 @@ def _output(e, i, k, pen, consts):
     return v
 
 
-@nb.njit(cache=True)
+# Not inlined, as _lateral_table.
+@nb.njit(cache=True, forceinline=False)
 def _equilibrium_table(i, L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts):
     k = kind[i]
     if k == OBSTACLE:
@@ -232,7 +241,7 @@ def _equilibrium_table(i, L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, con
     return _output(_with_target(s, k, consts), i, k, pen, consts)
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, forceinline=True)
 def _equilibrium(i, L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts, table):
     """The cell's value given its neighbours: eq. (1)-(4), or B e / (A + e) (shunting).
 
@@ -250,7 +259,7 @@ def _equilibrium(i, L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts, t
     return _output(_with_target(s, k, consts), i, k, pen, consts)
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, forceinline=True)
 def _step_value(i, L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts, table):
     """One iteration of the model for one cell (the reference step, cell-wise)."""
     if consts[0] == 0.0:
@@ -275,7 +284,7 @@ def _step_value(i, L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts, ta
     return b + math.log1p(math.exp(a - b))
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, forceinline=True)
 def _shunting_ahead(i, L, kind, pen, W, H, clw, consts):
     """The shunting model's value for cell ``i`` in a refinement pass, 8-neighbour table,
     with its lower neighbours predicted (the shunting counterpart of :func:`_ahead`).
@@ -323,7 +332,7 @@ def _shunting_ahead(i, L, kind, pen, W, H, clw, consts):
     return _shunting_predict(i, k, li, top, above, below, pen, consts)
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, forceinline=True)
 def _shunting_predict(i, k, li, top, above, below, pen, consts):
     """:func:`_shunting_ahead` from the lateral input split at the cell's old value
     ``li``: ``top + log(above)`` from neighbours at or above it, ``top + log(below)``."""
@@ -344,7 +353,7 @@ def _shunting_predict(i, k, li, top, above, below, pen, consts):
     return _output(_with_target(top + math.log(above + below), k, consts), i, k, pen, consts)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, forceinline=False)
 def _shunting_ahead_table(i, L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts):
     """:func:`_shunting_ahead` for any connection table (not inlined, as
     :func:`_lateral_table`)."""
@@ -371,7 +380,7 @@ def _shunting_ahead_table(i, L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, 
     return _shunting_predict(i, k, li, top, above, below, pen, consts)
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, forceinline=True)
 def _significant(old, new, tol):
     if old == new:
         return False
@@ -384,49 +393,60 @@ def _significant(old, new, tol):
 
 
 # nogil: the service converges in worker threads; other requests must keep running.
-@nb.njit(cache=True, nogil=True)
-def jacobi(L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts, active, k, tol, flags, table):
+# No NRT: the helpers it calls are separate functions that LLVM inlines, and with the NRT
+# each call with array arguments kept a reference count increment and decrement.
+@nb.njit(cache=True, nogil=True, _nrt=False)  # type: ignore[call-overload]
+def jacobi(
+    L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts, active, k, tol, flags, table,
+    cur, nxt, buf,
+):  # fmt: skip
     """Run up to ``k`` synchronous iterations from the active cells.
 
-    Returns ``(iterations, next_active)``; ``next_active`` is empty when the landscape is
-    stationary (no cell changed by more than ``tol`` and none was newly reached).
-    ``flags`` is scratch, all zero on entry and on exit. ``table``: see _equilibrium.
+    ``cur`` and ``nxt`` (int32) and ``buf`` (float64) are scratch with room for every cell.
+    Returns ``(iterations, m)``: the cells still active are ``cur[:m]``, none when the
+    landscape is stationary (no cell changed by more than ``tol`` and none was newly
+    reached). ``flags`` is scratch, all zero on entry and on exit. ``table``: see
+    _equilibrium.
     """
     K = cdx.shape[0]
-    cur = active.copy()
-    buf = np.empty(cur.shape[0], np.float64)
+    a = cur
+    b = nxt
+    n = active.shape[0]
+    for t in range(n):
+        a[t] = active[t]
     it = 0
-    while it < k and cur.shape[0] > 0:
-        n = cur.shape[0]
-        if buf.shape[0] < n:
-            buf = np.empty(n, np.float64)
+    while it < k and n > 0:
         for t in range(n):
             buf[t] = _step_value(
-                cur[t], L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts, table
-            )
-        nxt = np.empty(n * (K + 1), np.int64)
+                np.int64(a[t]), L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts,
+                table,
+            )  # fmt: skip
         m = 0
         for t in range(n):
-            i = cur[t]
+            i = np.int64(a[t])
             if _significant(L[i], buf[t], tol):
                 x = i % W
                 y = i // W
                 if flags[i] & ACTIVE == 0:
                     flags[i] |= ACTIVE
-                    nxt[m] = i
+                    b[m] = i
                     m += 1
                 for kk in range(K):
                     j = _offset(x, y, kk, W, H, cdx, cdy)
                     if j >= 0 and flags[j] & ACTIVE == 0:
                         flags[j] |= ACTIVE
-                        nxt[m] = j
+                        b[m] = j
                         m += 1
             L[i] = buf[t]
-        cur = nxt[:m].copy()
         for t in range(m):
-            flags[cur[t]] = 0
+            flags[b[t]] = 0
+        a, b = b, a
+        n = m
         it += 1
-    return it, cur
+    if it % 2 == 1:  # the cells left are in nxt
+        for t in range(n):
+            cur[t] = nxt[t]
+    return it, n
 
 
 def _prefetch_typer(typingctx, a, i):
@@ -537,7 +557,7 @@ def _pop(hkey, hid, pos, n):
     return c, n
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, forceinline=True)
 def _gain(old, v, consts, log_tol):
     """How far a change of a cell from ``old`` to ``v`` reaches, for :func:`_moves`.
 
@@ -557,7 +577,7 @@ def _gain(old, v, consts, log_tol):
     return max(v, old) + math.log(abs(v - old)) + scale - log_tol
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, forceinline=True)
 def _moves(gain, lj, pj, k, clw):
     """Can the change summarised by ``gain`` move neighbour j by more than the tolerance?"""
     if lj == NEG or lj + pj >= 0.0:

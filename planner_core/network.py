@@ -358,11 +358,13 @@ class Network:
         ws = self._workspace()
         c = self._conn
         h, w = self._grid.shape
-        its, left = _kernels.jacobi(
+        its, m = _kernels.jacobi(
             self._L.reshape(-1), self._kind.reshape(-1), self._pen_arg(), w, h,
             c.dx, c.dy, c.log_w, c.mid_ptr, c.mid_dx, c.mid_dy, self._consts,
             active, int(k), self._params.tolerance, ws.flags, self._table,
+            ws.order, ws.fifo, np.empty(h * w, np.float64),
         )  # fmt: skip
+        left = ws.order[:m].astype(np.int64)
         self._iteration += int(its)
         if left.size:
             self._pending.append(left)

@@ -417,3 +417,30 @@ def test_kernel_exp_is_inlined_into_its_callers_by_llvm():
     ir = eight.inspect_llvm(eight.signatures[0])
     calls = [line for line in ir.splitlines() if " call " in line and "_exp_neg" in line]
     assert not calls, calls[:2]
+
+
+def test_the_iteration_step_is_inlined_without_reference_counting():
+    # The log-domain helpers are separate numba functions that LLVM inlines
+    # (forceinline); jacobi runs them per cell, so no call and no reference count may be
+    # left in its loop (both made step() 8-20% slower in an experiment).
+    net = Network(GridMap.from_rows(["....", ".#..", "...."]), (3, 2), params=Params())
+    c, h, w = net._conn, 3, 4
+    args = (
+        net._kind.reshape(-1), None, w, h, c.dx, c.dy, c.log_w, c.mid_ptr, c.mid_dx,
+        c.mid_dy, net._consts,
+    )  # fmt: skip
+
+    @numba.njit(_nrt=False)  # type: ignore[call-overload]
+    def step_value(i, L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts):
+        return _kernels._step_value(i, L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy,
+                                    consts, None)  # fmt: skip
+
+    L0 = net._L.reshape(-1).copy()
+    net.step(1)  # from the initial state every cell is active or stays unreached
+    for i in range(w * h):
+        assert step_value(np.int64(i), L0, *args) == net._L.reshape(-1)[i]
+    ir = step_value.inspect_llvm(step_value.signatures[0])
+    calls = [line for line in ir.splitlines() if " call " in line and "_kernels" in line]
+    assert not calls, calls[:2]
+    assert "NRT_incref" not in ir
+    assert _kernels.jacobi.targetoptions["_nrt"] is False
