@@ -4,7 +4,7 @@ numba compiles a kernel for each combination of argument types on its first call
 keeps the machine code in its cache (``NUMBA_CACHE_DIR``, else next to the sources or in
 the user's cache directory). Without a cache the first plan on a new machine, container or
 cache directory takes ~30 s, and the shunting model, a soft margin or a wider connection
-radius 20-25 s more each (session 13's CPU). :func:`warm_up` pays that once, up front:
+radius about 10 s more each (session 14's CPU). :func:`warm_up` pays that once, up front:
 ``python -m planner_core warmup`` at image build time fills the cache, and a service calls
 it at start-up, where it then only loads the cached code (well under a second).
 

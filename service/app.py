@@ -101,7 +101,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
 def _warm_up() -> None:
     """Compile the kernels (or load them from numba's cache) before a request needs them:
-    without a cache each kind of plan would first wait 15-30 s for the compiler."""
+    without a cache each kind of plan would first wait 10-30 s for the compiler."""
     try:
         log.info("planner kernels ready in %.1f s", warm_up())
     except Exception:  # the kernels then compile on first use instead

@@ -1,5 +1,5 @@
 """warm_up compiles every kernel specialisation the planner calls, so that nothing is left
-to compile when a real request comes (a cold compile takes 15-30 s per specialisation)."""
+to compile when a real request comes (a cold compile takes 10-30 s per specialisation)."""
 
 from __future__ import annotations
 
