@@ -179,8 +179,9 @@ def _lateral8(i, L, kind, W, H, clw, cc):
 
 
 # Not inlined (forceinline=False, or it would inherit the flag from its inlined callers):
-# kept out of the hot 8-neighbour path, where its loop costs ~2x per cell.
-@nb.njit(cache=True, forceinline=False)
+# kept out of the hot 8-neighbour path, where its loop costs ~2x per cell. No NRT, as
+# the kernels that call it (see the module docstring).
+@nb.njit(cache=True, forceinline=False, _nrt=False)  # type: ignore[call-overload]
 def _lateral_table(i, L, kind, W, H, cdx, cdy, clw, mptr, mdx, mdy):
     """Any connection table: one pass of a streaming logsumexp."""
     x = i % W
@@ -232,7 +233,7 @@ def _output(e, i, k, pen, consts):
 
 
 # Not inlined, as _lateral_table.
-@nb.njit(cache=True, forceinline=False)
+@nb.njit(cache=True, forceinline=False, _nrt=False)  # type: ignore[call-overload]
 def _equilibrium_table(i, L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts):
     k = kind[i]
     if k == OBSTACLE:
@@ -353,7 +354,7 @@ def _shunting_predict(i, k, li, top, above, below, pen, consts):
     return _output(_with_target(top + math.log(above + below), k, consts), i, k, pen, consts)
 
 
-@nb.njit(cache=True, forceinline=False)
+@nb.njit(cache=True, forceinline=False, _nrt=False)  # type: ignore[call-overload]
 def _shunting_ahead_table(i, L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts):
     """:func:`_shunting_ahead` for any connection table (not inlined, as
     :func:`_lateral_table`)."""
