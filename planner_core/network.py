@@ -68,6 +68,7 @@ _MIN_CHUNK = 20_000
 _NO_LIMIT = 1 << 62
 # Shared by every empty list of cells (none is ever written to: it has no elements).
 _NO_CELLS = np.empty(0, np.int64)
+_BLANK_SCAN = 64  # cells of the map per seed: see Network._seeds
 # Written into every state. Bumped when the fixed point a landscape converges to can
 # change for the same inputs. 2: a long connection needs its whole rectangle free, and
 # the log domain runs where the linear form cannot hold the activity. A state from
@@ -352,7 +353,7 @@ class Network:
         _check_count(k, "iterations", 0)
         if k == 0 or self.converged:
             return 0
-        seeds = _unique(self._pending + self._refine)
+        seeds = self._seeds(self._pending + self._refine)
         self._pending, self._refine = [], []
         active = self._with_neighbours(seeds)
         ws = self._workspace()
@@ -409,7 +410,7 @@ class Network:
             self._drop_lost_source()
         # The refine list keeps its pass order (the kernel skips repeats): sorting it by
         # index would refine in memory order, which converges far more slowly.
-        seeds, refine = _unique(self._pending), _ordered(self._refine)
+        seeds, refine = self._seeds(self._pending), _ordered(self._refine)
         self._pending, self._refine = [], []
         passes = updates = 0
         c = self._conn
@@ -770,6 +771,23 @@ class Network:
             nx, ny = xs + dx, ys + dy
             ok = (nx >= 0) & (nx < w) & (ny >= 0) & (ny < h)
             parts.append(ny[ok] * w + nx[ok])
+        return _unique(parts)
+
+    def _seeds(self, parts: list[NDArray[np.int64]]) -> NDArray[np.int64]:
+        """The cells of ``parts`` whose change can reach the landscape, once each.
+
+        On a landscape with no activity anywhere (a fresh network, or one blanked for a
+        moved goal), a cell other than the target stays without activity whatever its
+        input became, and the wave from the target reads the inputs as they are now. A
+        fresh network with a safety margin has one seed per virtual cell: 174k on a 512²
+        random map, where 11 cells are reached. The map is scanned for activity only
+        when there is a seed per ``_BLANK_SCAN`` cells or more, where the scan costs far
+        less than the seeds would in the solver.
+        """
+        L = self._L.reshape(-1)
+        if sum(p.size for p in parts) * _BLANK_SCAN >= L.size and not np.isfinite(L).any():
+            kind = self._kind.reshape(-1)
+            parts = [p[kind[p] == GOAL] for p in parts]
         return _unique(parts)
 
     def _workspace(self) -> _Workspace:

@@ -308,3 +308,36 @@ def test_hard_margin_paths_keep_out_of_the_band_on_random_maps(seed, margin, cc)
     strict[start[1], start[0]] = strict[goal[1], goal[0]] = False
     if np.isfinite(octile_dijkstra(strict, goal, corner_cutting=cc)[start[1], start[0]]):
         assert res.status == Status.ARRIVED, res.reason
+
+
+@pytest.mark.parametrize("params", [
+    Params(safety_margin=1),
+    Params(safety_margin=2, safety_mode="soft"),
+    Params(safety_margin=1, model="shunting"),
+    Params(safety_margin=1, radius=2.3),
+])  # fmt: skip
+def test_a_fresh_network_does_not_visit_its_virtual_cells(params, monkeypatch):
+    # Regression: every virtual (or soft-band) cell was a seed of the first converge, and
+    # the solver visited each one and its neighbours on a landscape with no activity
+    # anywhere: 261k updates for the 11 cells reached on a 512² random map.
+    blocked, start, goal = random_map(np.random.default_rng(3), 80, 80, 0.12)
+    grid = GridMap.from_array(blocked)
+    net = Network(grid, goal, start, params)
+    seeds = sum(p.size for p in net._pending)
+    assert seeds > 1_000  # the band, and the goal
+    result = net.converge()
+    assert result.converged
+    # The same landscape as a converge that gets every seed (the check off), which
+    # visits each seed at least once more.
+    monkeypatch.setattr("planner_core.network._BLANK_SCAN", 0)
+    every = Network(grid, goal, start, params)
+    assert every.converge().updates >= result.updates + seeds - 1
+    assert np.array_equal(every.activity(), net.activity())
+    # And the real-time mode agrees with itself the same way.
+    monkeypatch.undo()
+    a, b = Network(grid, goal, start, params), Network(grid, goal, start, params)
+    monkeypatch.setattr("planner_core.network._BLANK_SCAN", 0)
+    b.step(12)
+    monkeypatch.undo()
+    a.step(12)
+    assert np.array_equal(a.activity(), b.activity())
