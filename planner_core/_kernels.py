@@ -25,11 +25,12 @@ is not taken, which measured ~1.5x faster per cell (see :func:`_equilibrium`).
 
 Helpers are inlined one of two ways. ``forceinline=True`` (LLVM's alwaysinline): numba
 types the helper once per signature and LLVM inlines the machine code; the log-domain
-helpers and the Jacobi step are built so, and ``_nrt=False`` in every kernel that calls
-them keeps their array arguments free of reference counting. ``inline="always"``
-(numba's inliner): the helper's IR is copied and typed again at each call site, which
-costs compile time, but the linear form's helpers ran 1-6% faster this way than inlined
-by LLVM (docs/decisions/0001-numerics.md, sixteenth round).
+helpers and the Jacobi step are built so. They and every kernel that calls them are
+``_nrt=False``, which keeps their array arguments free of reference counting; it is set
+on each, as numba would let a helper inherit it from whichever caller compiles it first.
+``inline="always"`` (numba's inliner): the helper's IR is copied and typed again at each
+call site, which costs compile time, but the linear form's helpers ran 1-6% faster this
+way than inlined by LLVM (docs/decisions/0001-numerics.md, sixteenth round).
 """
 
 from __future__ import annotations
@@ -64,7 +65,7 @@ def _offset(x, y, k, W, H, cdx, cdy):
     return ny * W + nx
 
 
-@nb.njit(cache=True, forceinline=True)
+@nb.njit(cache=True, forceinline=True, _nrt=False)  # type: ignore[call-overload]
 def _connected(x, y, k, W, H, kind, cdx, cdy, mptr, mdx, mdy):
     j = _offset(x, y, k, W, H, cdx, cdy)
     if j < 0:
@@ -92,7 +93,7 @@ _EXP_TAYLOR = tuple(1.0 / math.factorial(n) for n in range(13, -1, -1))  # r^13 
 _POW2 = np.array([2.0**k for k in range(-58, 1)])
 
 
-@nb.njit(cache=True, forceinline=True)
+@nb.njit(cache=True, forceinline=True, _nrt=False)  # type: ignore[call-overload]
 def _exp_neg(z):
     zc = z if z > -40.0 else -40.0
     k = math.floor(zc * _INV_LN2 + 0.5)
@@ -103,7 +104,7 @@ def _exp_neg(z):
     return p * _POW2[int(k) + 58] if z > -40.0 else 0.0
 
 
-@nb.njit(cache=True, forceinline=True)
+@nb.njit(cache=True, forceinline=True, _nrt=False)  # type: ignore[call-overload]
 def _lse_add(v, top, acc):
     if v == NEG:
         return top, acc
@@ -142,7 +143,7 @@ def _links8(i, kind, W, H, cc):
     return j, (n, w, e, s, nw, ne, sw, se)
 
 
-@nb.njit(cache=True, forceinline=True)
+@nb.njit(cache=True, forceinline=True, _nrt=False)  # type: ignore[call-overload]
 def _terms8(i, L, kind, W, H, clw, cc):
     """The 8 lateral terms ``log w_ij + L_j`` of cell ``i`` (-inf for a missing
     connection), unrolled, with their maximum and the neighbours' indices."""
@@ -159,7 +160,7 @@ def _terms8(i, L, kind, W, H, clw, cc):
     return j, (t0, t1, t2, t3, t4, t5, t6, t7), top
 
 
-@nb.njit(cache=True, forceinline=True)
+@nb.njit(cache=True, forceinline=True, _nrt=False)  # type: ignore[call-overload]
 def _lateral8(i, L, kind, W, H, clw, cc):
     """The default 8-neighbour table, unrolled for speed; a missing connection adds exp(-inf)."""
     _, t, top = _terms8(i, L, kind, W, H, clw, cc)
@@ -195,7 +196,7 @@ def _lateral_table(i, L, kind, W, H, cdx, cdy, clw, mptr, mdx, mdy):
     return NEG if top == NEG else top + math.log(acc)
 
 
-@nb.njit(cache=True, forceinline=True)
+@nb.njit(cache=True, forceinline=True, _nrt=False)  # type: ignore[call-overload]
 def _with_target(s, k, consts):
     """Add the target's input E to the lateral input ``s`` (log domain) if ``k`` is GOAL."""
     if k != GOAL:
@@ -208,7 +209,7 @@ def _with_target(s, k, consts):
     return le + math.log1p(math.exp(s - le))
 
 
-@nb.njit(cache=True, forceinline=True)
+@nb.njit(cache=True, forceinline=True, _nrt=False)  # type: ignore[call-overload]
 def _excitation(i, k, L, kind, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts):
     """log of the lateral input sum_j w_ij [x_j]+, plus E at the target (``k`` = kind)."""
     if consts[8] >= 0.0:
@@ -218,7 +219,7 @@ def _excitation(i, k, L, kind, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts):
     return _with_target(s, k, consts)
 
 
-@nb.njit(cache=True, forceinline=True)
+@nb.njit(cache=True, forceinline=True, _nrt=False)  # type: ignore[call-overload]
 def _output(e, i, k, pen, consts):
     """The cell's value for the excitation ``e``: eq. (4), or B e / (A + e) (shunting)."""
     if e == NEG:
@@ -242,7 +243,7 @@ def _equilibrium_table(i, L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, con
     return _output(_with_target(s, k, consts), i, k, pen, consts)
 
 
-@nb.njit(cache=True, forceinline=True)
+@nb.njit(cache=True, forceinline=True, _nrt=False)  # type: ignore[call-overload]
 def _equilibrium(i, L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts, table):
     """The cell's value given its neighbours: eq. (1)-(4), or B e / (A + e) (shunting).
 
@@ -260,7 +261,7 @@ def _equilibrium(i, L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts, t
     return _output(_with_target(s, k, consts), i, k, pen, consts)
 
 
-@nb.njit(cache=True, forceinline=True)
+@nb.njit(cache=True, forceinline=True, _nrt=False)  # type: ignore[call-overload]
 def _step_value(i, L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts, table):
     """One iteration of the model for one cell (the reference step, cell-wise)."""
     if consts[0] == 0.0:
@@ -285,7 +286,7 @@ def _step_value(i, L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts, ta
     return b + math.log1p(math.exp(a - b))
 
 
-@nb.njit(cache=True, forceinline=True)
+@nb.njit(cache=True, forceinline=True, _nrt=False)  # type: ignore[call-overload]
 def _shunting_ahead(i, L, kind, pen, W, H, clw, consts):
     """The shunting model's value for cell ``i`` in a refinement pass, 8-neighbour table,
     with its lower neighbours predicted (the shunting counterpart of :func:`_ahead`).
@@ -333,7 +334,7 @@ def _shunting_ahead(i, L, kind, pen, W, H, clw, consts):
     return _shunting_predict(i, k, li, top, above, below, pen, consts)
 
 
-@nb.njit(cache=True, forceinline=True)
+@nb.njit(cache=True, forceinline=True, _nrt=False)  # type: ignore[call-overload]
 def _shunting_predict(i, k, li, top, above, below, pen, consts):
     """:func:`_shunting_ahead` from the lateral input split at the cell's old value
     ``li``: ``top + log(above)`` from neighbours at or above it, ``top + log(below)``."""
@@ -381,7 +382,7 @@ def _shunting_ahead_table(i, L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, 
     return _shunting_predict(i, k, li, top, above, below, pen, consts)
 
 
-@nb.njit(cache=True, forceinline=True)
+@nb.njit(cache=True, forceinline=True, _nrt=False)  # type: ignore[call-overload]
 def _significant(old, new, tol):
     if old == new:
         return False
@@ -558,7 +559,7 @@ def _pop(hkey, hid, pos, n):
     return c, n
 
 
-@nb.njit(cache=True, forceinline=True)
+@nb.njit(cache=True, forceinline=True, _nrt=False)  # type: ignore[call-overload]
 def _gain(old, v, consts, log_tol):
     """How far a change of a cell from ``old`` to ``v`` reaches, for :func:`_moves`.
 
@@ -578,7 +579,7 @@ def _gain(old, v, consts, log_tol):
     return max(v, old) + math.log(abs(v - old)) + scale - log_tol
 
 
-@nb.njit(cache=True, forceinline=True)
+@nb.njit(cache=True, forceinline=True, _nrt=False)  # type: ignore[call-overload]
 def _moves(gain, lj, pj, k, clw):
     """Can the change summarised by ``gain`` move neighbour j by more than the tolerance?"""
     if lj == NEG or lj + pj >= 0.0:
