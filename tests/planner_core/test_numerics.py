@@ -421,8 +421,9 @@ def test_kernel_exp_is_inlined_into_its_callers_by_llvm():
 
 def test_the_iteration_step_is_inlined_without_reference_counting():
     # The log-domain helpers are separate numba functions that LLVM inlines
-    # (forceinline); jacobi runs them per cell, so no call and no reference count may be
-    # left in its loop (both made step() 8-20% slower in an experiment).
+    # (forceinline); jacobi runs them per cell, so no call may be left in its loop, and
+    # neither it nor they may count references (both made step() 8-20% slower in an
+    # experiment). Cached kernels cannot show their IR, so a fresh caller is compiled.
     net = Network(GridMap.from_rows(["....", ".#..", "...."]), (3, 2), params=Params())
     c, h, w = net._conn, 3, 4
     args = (
@@ -442,5 +443,5 @@ def test_the_iteration_step_is_inlined_without_reference_counting():
     ir = step_value.inspect_llvm(step_value.signatures[0])
     calls = [line for line in ir.splitlines() if " call " in line and "_kernels" in line]
     assert not calls, calls[:2]
-    assert "NRT_incref" not in ir
-    assert _kernels.jacobi.targetoptions["_nrt"] is False
+    for kernel in (_kernels.jacobi, _kernels._step_value, _kernels._lateral8):
+        assert kernel.targetoptions["_nrt"] is False
