@@ -160,6 +160,17 @@ def perfect_maze(rng: np.random.Generator, k: int) -> NDArray[np.bool_]:
     return blocked
 
 
+def serpentine(rows: int, width: int) -> NDArray[np.bool_]:
+    """One corridor winding through ``rows`` rows of ``width`` cells, walls between them:
+    it starts at (0, 0) and ends at the far end of the last row."""
+    blocked = np.ones((2 * rows - 1, width), dtype=bool)
+    blocked[0::2, :] = False
+    for r in range(rows - 1):
+        x = width - 1 if r % 2 == 0 else 0  # the opening to the next row alternates sides
+        blocked[2 * r + 1, x] = False
+    return blocked
+
+
 # -- the textbook model ------------------------------------------------------------------
 
 

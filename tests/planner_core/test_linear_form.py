@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from oracle import random_map
+from oracle import random_map, serpentine
 
 from planner_core import GridMap, Network, Params, _kernels
 from planner_core.landscape import reference_step
@@ -202,23 +202,12 @@ def test_linear_form_round_trip(v):
     assert back[0] == -np.inf and m[0] == 0.0
 
 
-def _serpentine(rows, width):
-    """One corridor winding through ``rows`` rows of ``width`` cells, walls between them."""
-    h = 2 * rows - 1
-    blocked = np.ones((h, width), dtype=bool)
-    blocked[0::2, :] = False
-    for r in range(rows - 1):
-        x = width - 1 if r % 2 == 0 else 0  # the opening to the next row alternates sides
-        blocked[2 * r + 1, x] = False
-    return blocked
-
-
 def test_replan_far_from_the_goal_converges_in_a_few_passes():
     # Regression: converting a cell with |L| > ~5000 into the linear form carries more
     # relative error than the 1e-12 tolerance. In a warm start those phantom changes spread
     # up the corridor in the order they spread, one cell per pass (a 511² maze took
     # thousands of passes; this map took more than 50).
-    blocked = _serpentine(60, 200)  # one corridor of 11,999 cells; L reaches about -91,700
+    blocked = serpentine(60, 200)  # one corridor of 11,999 cells; L reaches about -91,700
     goal, start = (0, 0), (0, 118)
     cut = (100, 116)
     net = Network(GridMap.from_array(blocked), goal, start)

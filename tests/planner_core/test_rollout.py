@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from oracle import random_map
+from oracle import random_map, serpentine
 from scipy import ndimage
 
 from planner_core import GridMap, Network, Params
@@ -76,10 +76,7 @@ def test_a_path_longer_than_the_first_buffer_comes_back_whole():
     # The kernel starts with room for 4 (W + H) cells and doubles it as the path grows. One
     # corridor winding through 20 rows of 40 cells: 819 cells against the first 316.
     rows, width = 20, 40
-    blocked = np.ones((2 * rows - 1, width), dtype=bool)
-    blocked[0::2, :] = False
-    for r in range(rows - 1):
-        blocked[2 * r + 1, width - 1 if r % 2 == 0 else 0] = False
+    blocked = serpentine(rows, width)
     start, goal = (0, 0), (0 if rows % 2 == 0 else width - 1, 2 * rows - 2)  # the far end
     net = Network(GridMap.from_array(blocked), goal, start)
     net.converge()

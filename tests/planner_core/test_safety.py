@@ -334,9 +334,7 @@ def test_a_fresh_network_does_not_visit_its_virtual_cells(params, monkeypatch):
     assert every.converge().updates >= result.updates + seeds - 1
     assert np.array_equal(every.activity(), net.activity())
     # And the real-time mode agrees with itself the same way.
-    monkeypatch.undo()
     a, b = Network(grid, goal, start, params), Network(grid, goal, start, params)
-    monkeypatch.setattr("planner_core.network._BLANK_SCAN", 0)
     b.step(12)
     monkeypatch.undo()
     a.step(12)
