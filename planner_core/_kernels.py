@@ -828,12 +828,13 @@ def _relax_pos(p, pm, pk, pf, nb, cellof, lw, consts, beta, tol, inv_tol):
     """Recompute position p in a refinement pass and mark the neighbours its change can
     move.
 
-    Returns 0 (within ``tol``), 1 (changed) or 2 (changed, and marked a cell that is not
-    yet in the pass order).
+    Returns ``(out, marked)``: ``out`` 0 (within ``tol``), 1 (changed) or 2 (changed, and
+    marked a cell that is not yet in the pass order); ``marked`` the cells it marked that
+    were not marked yet.
     """
     f = pf[p]
     if f & P_OBSTACLE:
-        return 0
+        return 0, 0
     r, m, k, u, kmax = _inputs_pos(p, pm, pk, nb, lw)
     s = u[0] + u[1] + u[2] + u[3] + u[4] + u[5] + u[6] + u[7]
     kd = GOAL if f & P_GOAL else 0
@@ -844,20 +845,22 @@ def _relax_pos(p, pm, pk, pf, nb, cellof, lw, consts, beta, tol, inv_tol):
     m_new, k_new = _output_lin(cellof[p], kd, s, kmax, consts, beta)
     moved, a, ka = _change_lin(m_old, k_old, m_new, k_new, beta, tol, inv_tol)
     if not moved:
-        return 0
+        return 0, 0
     pm[p] = m_new
     pk[p] = k_new
     pf[p] = f | P_MOVED
     sentinel = cellof.shape[0] - 1
     out = 1
+    marked = 0
     for q in range(8):
         rq = r[q]
         if rq != sentinel and _moves_lin(a * lw[q], ka, m[q], k[q]):
             g = pf[rq]
             pf[rq] = g | P_ACTIVE
+            marked += (g & P_ACTIVE) == 0
             if g & P_ORDER == 0:
                 out = 2
-    return out
+    return out, marked
 
 
 @nb.njit(cache=True, inline="always")
@@ -963,20 +966,19 @@ _PREFETCH = 8
 @nb.njit(cache=True, nogil=True, _nrt=False)  # type: ignore[call-overload]
 def _refine_lin(
     L, kind, W, H, lw, consts, tol, max_updates, passes, max_passes, updates, order, norder,
-    npos, rank, cellof, pm, pk, pf, nb,
+    active, npos, rank, cellof, pm, pk, pf, nb,
 ):  # fmt: skip
     """Phase 2 of :func:`solve` in the linear form, on positions, after
-    :func:`_phase1_lin` (``passes``: the passes already made). Returns
-    ``(passes, updates, norder, npos)``."""
+    :func:`_phase1_lin` (``passes``: the passes already made; ``active``: how many cells
+    are marked). Stops as soon as no cell is marked, not after a pass that recomputes
+    nothing. Returns ``(passes, updates, norder, npos)``."""
     cc = consts[8] > 0.0
     beta = math.exp(consts[1])
     inv_tol = 1.0 / tol
     sentinel = cellof.shape[0] - 1
-    pending = True
-    while pending and updates < max_updates and passes < max_passes:
-        pending = False
+    while active > 0 and updates < max_updates and passes < max_passes:
         t = 0
-        while t < norder and updates < max_updates:
+        while t < norder and active > 0 and updates < max_updates:
             p = order[t]
             if t + _PREFETCH < norder:
                 _prefetch(nb, order[t + _PREFETCH])
@@ -984,11 +986,9 @@ def _refine_lin(
             if pf[p] & P_ACTIVE == 0:
                 continue
             pf[p] &= ~P_ACTIVE
-            r = _relax_pos(p, pm, pk, pf, nb, cellof, lw, consts, beta, tol, inv_tol)
+            r, marked = _relax_pos(p, pm, pk, pf, nb, cellof, lw, consts, beta, tol, inv_tol)
             updates += 1
-            if r == 0:
-                continue
-            pending = True
+            active += marked - 1
             if r == 2:  # neighbours that must join the pass, at its end
                 for q in range(8):
                     rq = nb[p, q]
@@ -1203,10 +1203,10 @@ def _solve_lin(
     if n == 0 and norder >= _RELAYOUT_MIN and 2 * _far_steps(order, norder) >= norder:
         _relayout(norder, npos, order, rank, cellof, pm, pk, pf, nb, hid, spare)
         cellof, pm, pk, pf, nb = spare
-    if n == 0:
+    if n == 0:  # every cell in the order is marked (above)
         passes, updates, norder, npos = _refine_lin(
             L, kind, W, H, lw, consts, tol, max_updates, passes, max_passes, updates, order,
-            norder, npos, rank, cellof, pm, pk, pf, nb,
+            norder, norder, npos, rank, cellof, pm, pk, pf, nb,
         )  # fmt: skip
     # Hand back what is left to do, back in cells, and clean the workspace. Placed cells
     # that are not ACTIVE agree with their neighbours: only the ACTIVE ones need refining.

@@ -21,7 +21,7 @@ from planner_core.landscape import reference_step
 from planner_core.network import _DROP_TOL, _Positions, _Workspace
 
 
-def _solve(net, L, seeds, pen, ws, *, max_updates=1 << 62, refine=None):
+def _solve(net, L, seeds, pen, ws, *, max_updates=1 << 62, refine=None, max_passes=1 << 30):
     h, w = net.grid.shape
     c = net._conn
     refine = np.empty(0, np.int64) if refine is None else refine
@@ -29,7 +29,7 @@ def _solve(net, L, seeds, pen, ws, *, max_updates=1 << 62, refine=None):
     return _kernels.solve(
         L, net._kind.reshape(-1), pen, w, h, c.dx, c.dy, c.log_w, c.mid_ptr, c.mid_dx,
         c.mid_dy, net._consts, seeds, refine, net.params.tolerance, _DROP_TOL,
-        max_updates, 1 << 30, ws.flags, ws.pos, ws.hkey, ws.hid, ws.order, ws.fifo, ws.rank,
+        max_updates, max_passes, ws.flags, ws.pos, ws.hkey, ws.hid, ws.order, ws.fifo, ws.rank,
         ps.cellof, ps.pm, ps.pk, ps.pf, ps.nb, ps.pv, ps.spare, None,
     )  # fmt: skip
 
@@ -177,6 +177,24 @@ def test_interrupted_linear_solve_hands_back_and_resumes(in_ordered_pass):
     assert n_frontier == 0 and n_refine == 0
     _assert_clean(ws)
     _assert_same_landscape(L, whole._L.reshape(-1), net.params.tolerance)
+
+
+@pytest.mark.parametrize("seed", [3, 11, 12])
+def test_the_refinement_stops_when_no_cell_is_left_to_recompute(seed):
+    # Regression: the refinement made one more pass after the last that changed a cell,
+    # recomputing nothing (9 ms on the 1024² converge, 2% of it). Every pass the solve
+    # counts must do work: stopped one pass early, it hands back cells to refine.
+    blocked, start, goal = random_map(np.random.default_rng(seed), 40, 40)
+    net = Network(GridMap.from_array(blocked), goal, start)
+    seeds = np.unique(np.concatenate(net._pending))
+    ws = _Workspace(net.grid.n_cells)
+    L = net._L.reshape(-1).copy()
+    passes, _, n_frontier, n_refine = _solve(net, L, seeds, None, ws)
+    assert n_frontier == 0 and n_refine == 0 and passes >= 2
+    early = net._L.reshape(-1).copy()
+    _, _, n_frontier, n_refine = _solve(net, early, seeds, None, ws, max_passes=passes - 1)
+    assert n_frontier == 0 and n_refine > 0
+    _assert_clean(ws)
 
 
 @numba.njit
