@@ -220,6 +220,28 @@ def test_linear_form_round_trip(v):
     assert back[0] == -np.inf and m[0] == 0.0
 
 
+@numba.njit
+def _keys(m, k):
+    out = np.empty_like(m)
+    for t in range(m.shape[0]):
+        out[t] = _kernels._key_lin(m[t], k[t])
+    return out
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.floats(min_value=0.0, max_value=511.999), st.floats(0.0, 1.0), st.integers(-9, 0))
+def test_heap_keys_order_cells_as_their_activity_does(e, de, k):
+    # the ordered pass's keys: within 0.06 below the log-activity, and never out of order
+    m = np.array([2.0**e, 2.0 ** min(e + de, 511.999), 1.0, 2.0**512 * (1 - 2**-52)])
+    ks = np.full(4, k, np.int64)
+    key = _keys(m, ks)
+    exact = np.log(m) + k * _kernels._LIN_LOG
+    assert np.all((key <= exact + 1e-9 * np.abs(exact)) & (key >= exact - 0.06))
+    assert key[1] >= key[0]
+    # across a block edge, up to rounding
+    assert _keys(np.array([1.0]), np.array([k + 1]))[0] >= key[3] - 1e-12 * abs(key[3])
+
+
 def test_replan_far_from_the_goal_converges_in_a_few_passes():
     # Regression: converting a cell with |L| > ~5000 into the linear form carries more
     # relative error than the 1e-12 tolerance. In a warm start those phantom changes spread
