@@ -1,8 +1,9 @@
 """Seeded benchmark maps: random blocked grids and perfect (DFS) mazes.
 
 Maps are bool arrays ``blocked[y, x]``. Reachability is checked 4-connected: without
-corner cutting a diagonal step needs both orthogonal cells free, so 8-connected moves
-reach exactly the 4-connected component.
+corner cutting a diagonal step needs one of its orthogonal cells free, which joins the
+same cells in two straight steps, so 8-connected moves reach exactly the 4-connected
+component.
 """
 
 from __future__ import annotations

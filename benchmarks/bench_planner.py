@@ -16,8 +16,8 @@ table (metrics in rows, maps in columns) on stdout; progress goes to stderr.
 
 Peers (same map, same process): scikit-image ``MCP_Geometric(fully_connected=True)``
 (corner cutting allowed, diagonal cost sqrt(2)), ``scipy.sparse.csgraph.dijkstra`` on an
-8-connected CSR graph *without* corner cutting (a diagonal edge only when both orthogonal
-cells are free: the planner's default rule, so its path length is the exact optimum for
+8-connected CSR graph *without* corner cutting (no diagonal edge between two blocked
+orthogonal cells: the planner's default rule, so its path length is the exact optimum for
 the planner's moves) and ``pyastar2d.astar_path(allow_diagonal=True)`` (corner cutting
 allowed; a diagonal step costs the same as a straight one, so it optimises a Chebyshev
 cost, not octile). Path lengths are all reported octile (straight 1, diagonal sqrt(2)).
@@ -149,7 +149,7 @@ def converge_peaks(grid: GridMap, goal: Cell, start: Cell) -> tuple[float, float
 
 
 def build_csr(blocked: np.ndarray) -> csr_matrix:
-    """8-connected grid graph over free cells; diagonals only when both orthogonals free."""
+    """8-connected grid graph over free cells; diagonals only when an orthogonal is free."""
     h, w = blocked.shape
     free = ~blocked
     idx = np.arange(h * w).reshape(h, w)
@@ -165,7 +165,7 @@ def build_csr(blocked: np.ndarray) -> csr_matrix:
             # the two orthogonal cells: (x+dx, y) and (x, y+dy)
             c1 = (slice(ys0, ys1), slice(xs0 + dx, xs1 + dx))
             c2 = (slice(ys0 + dy, ys1 + dy), slice(xs0, xs1))
-            ok &= free[c1] & free[c2]
+            ok &= free[c1] | free[c2]
             cost = SQRT2
         u = idx[a][ok]
         v = idx[b][ok]

@@ -67,15 +67,22 @@ def _offset(x, y, k, W, H, cdx, cdy):
 
 @nb.njit(cache=True, forceinline=True, _nrt=False)  # type: ignore[call-overload]
 def _connected(x, y, k, W, H, kind, cdx, cdy, mptr, mdx, mdy):
+    """Index of the cell that connection ``k`` joins (x, y) to, or -1 where the map ends
+    or the connection is cut (see :class:`planner_core.landscape.Connections`)."""
     j = _offset(x, y, k, W, H, cdx, cdy)
     if j < 0:
         return -1
+    # A diagonal step is cut only between two blocked cells, a longer connection by any.
+    diagonal = abs(cdx[k]) == 1 and abs(cdy[k]) == 1
+    blocked = 0
     for m in range(mptr[k], mptr[k + 1]):
         mx = x + mdx[m]
         my = y + mdy[m]
         if mx < 0 or my < 0 or mx >= W or my >= H or kind[my * W + mx] == OBSTACLE:
-            return -1
-    return j
+            if not diagonal:
+                return -1
+            blocked += 1
+    return -1 if blocked == 2 else j
 
 
 # exp(z) for z <= 0, inlined into the 8-neighbour sum: libm's exp is reached through three
@@ -135,10 +142,11 @@ def _links8(i, kind, W, H, cc):
     s = down & (kind[js] != OBSTACLE)
     w = left & (kind[i + dw] != OBSTACLE)
     e = right & (kind[i + de] != OBSTACLE)
-    nw = up & left & (kind[jn + dw] != OBSTACLE) & ((n & w) | cc)
-    ne = up & right & (kind[jn + de] != OBSTACLE) & ((n & e) | cc)
-    sw = down & left & (kind[js + dw] != OBSTACLE) & ((s & w) | cc)
-    se = down & right & (kind[js + de] != OBSTACLE) & ((s & e) | cc)
+    # a diagonal is cut between two blocked orthogonal cells, unless corners may be cut
+    nw = up & left & (kind[jn + dw] != OBSTACLE) & ((n | w) | cc)
+    ne = up & right & (kind[jn + de] != OBSTACLE) & ((n | e) | cc)
+    sw = down & left & (kind[js + dw] != OBSTACLE) & ((s | w) | cc)
+    se = down & right & (kind[js + de] != OBSTACLE) & ((s | e) | cc)
     j = (jn, i + dw, i + de, js, jn + dw, jn + de, js + dw, js + de)
     return j, (n, w, e, s, nw, ne, sw, se)
 
@@ -1528,7 +1536,7 @@ def rollout(L, kind, W, H, start, goal, cc, diag_pen, turn_tol, limit, flags):
             j = ny * W + nx
             if kind[j] == OBSTACLE:
                 continue
-            if k >= 4 and not cc and (kind[y * W + nx] == OBSTACLE or kind[ny * W + x] == OBSTACLE):
+            if k >= 4 and not cc and kind[y * W + nx] == OBSTACLE and kind[ny * W + x] == OBSTACLE:
                 continue
             if not L[j] > here:
                 continue
@@ -1548,7 +1556,7 @@ def rollout(L, kind, W, H, start, goal, cc, diag_pen, turn_tol, limit, flags):
                 va = L[a] - diag_pen if hx != 0 and hy != 0 else L[a]
                 ok = kind[a] != OBSTACLE and L[a] > here and va >= best_v - turn_tol
                 if ok and hx != 0 and hy != 0 and not cc:
-                    ok = kind[y * W + ax] != OBSTACLE and kind[ay * W + x] != OBSTACLE
+                    ok = kind[y * W + ax] != OBSTACLE or kind[ay * W + x] != OBSTACLE
                 if ok:
                     best = a
         if flags[best] & SEEN:

@@ -97,7 +97,7 @@ def build_parser() -> argparse.ArgumentParser:
     plan.add_argument("--safety-mode", choices=("hard", "soft"), default="hard")
     plan.add_argument(
         "--corner-cutting", action="store_true",
-        help="allow diagonal steps past a blocked orthogonal cell",
+        help="allow diagonal steps between two blocked orthogonal cells",
     )  # fmt: skip
     plan.add_argument(
         "--move-rule", choices=("activity", "weighted"), default="activity",

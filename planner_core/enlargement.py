@@ -162,9 +162,9 @@ def escape_path(
                     continue
                 if blocked[ny, nx] or (nx, ny) in parent:
                     continue
-                # Moves refuse a diagonal past a virtual obstacle, so the way out may only
-                # take one between cells that stay free.
-                if dx and dy and not corner_cutting and (corner(nx, cy) or corner(cx, ny)):
+                # Moves refuse a diagonal between two obstacles, virtual ones included, so
+                # the way out may only take one beside a cell that stays free.
+                if dx and dy and not corner_cutting and corner(nx, cy) and corner(cx, ny):
                     continue
                 parent[(nx, ny)] = (cx, cy)
                 if not in_band(nx, ny):

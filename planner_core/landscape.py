@@ -58,7 +58,8 @@ class Connections:
         ``log w`` of each connection (eq. (2), or ``log(mu / d)`` for the shunting model).
     mid_ptr : ndarray of int64, shape (K + 1,)
         Connection ``k`` is cut when any of the cells ``mid_dx/mid_dy[mid_ptr[k]:mid_ptr[k+1]]``
-        (offsets from the same neuron) is an obstacle: this is the corner-cutting rule.
+        (offsets from the same neuron) is an obstacle, a diagonal step when both of its
+        (two orthogonal cells) are: this is the corner-cutting rule.
     mid_dx, mid_dy : ndarray of int64
     """
 
@@ -73,9 +74,10 @@ class Connections:
     def build(cls, params: Params) -> Connections:
         """Connections within ``params.radius``, with the cells each one crosses.
 
-        Without corner cutting a connection needs every cell of the rectangle between its
-        two cells to be free (for a diagonal: both orthogonal cells), so it only joins
-        cells a vehicle can drive between inside that rectangle without cutting a corner.
+        Without corner cutting a diagonal step is cut between two blocked orthogonal
+        cells (issue 2's definition of corner cutting; docs/decisions/0004), and a longer
+        connection needs every cell of the rectangle between its two cells to be free, so
+        it only joins cells a vehicle can drive between inside that rectangle.
         (Asking only for the cells its segment touches let a knight's-move connection
         light a cell more than every neighbour it could step to, and with flat weights the
         vehicle stalled there: ninth round of docs/decisions/0001-numerics.md.) With corner
@@ -195,9 +197,18 @@ def _lateral(L: FloatGrid, kind: KindGrid, conn: Connections) -> FloatGrid:
     for k in range(len(conn)):
         dx, dy = int(conn.dx[k]), int(conn.dy[k])
         term = Lp[pad + dy : pad + dy + h, pad + dx : pad + dx + w] + conn.log_w[k]
-        for m in range(int(conn.mid_ptr[k]), int(conn.mid_ptr[k + 1])):
-            mx, my = int(conn.mid_dx[m]), int(conn.mid_dy[m])
-            cut = blocked[pad + my : pad + my + h, pad + mx : pad + mx + w]
+        mids = [
+            blocked[pad + my : pad + my + h, pad + mx : pad + mx + w]
+            for mx, my in zip(
+                conn.mid_dx[conn.mid_ptr[k] : conn.mid_ptr[k + 1]].tolist(),
+                conn.mid_dy[conn.mid_ptr[k] : conn.mid_ptr[k + 1]].tolist(),
+                strict=True,
+            )
+        ]
+        if mids:
+            # a diagonal step is cut between two blocked cells, a longer connection by any
+            rule = np.logical_and if abs(dx) == abs(dy) == 1 else np.logical_or
+            cut = rule.reduce(mids)
             term = np.where(cut, -np.inf, term)
         terms[k] = term
     top = terms.max(axis=0)

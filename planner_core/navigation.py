@@ -79,7 +79,8 @@ class PathResult:
 
 def allowed_moves(kind: NDArray[np.uint8], cell: Cell, *, corner_cutting: bool) -> list[Cell]:
     """Neighbours the vehicle may command now: in the map, not an obstacle (real, or
-    virtual in hard mode) and, without corner cutting, not past a blocked orthogonal cell."""
+    virtual in hard mode) and, without corner cutting, not a diagonal between two blocked
+    orthogonal cells."""
     h, w = kind.shape
     x, y = cell
     out = []
@@ -87,12 +88,7 @@ def allowed_moves(kind: NDArray[np.uint8], cell: Cell, *, corner_cutting: bool) 
         nx, ny = x + dx, y + dy
         if not (0 <= nx < w and 0 <= ny < h) or kind[ny, nx] == OBSTACLE:
             continue
-        if (
-            dx
-            and dy
-            and not corner_cutting
-            and (kind[y, nx] == OBSTACLE or kind[ny, x] == OBSTACLE)
-        ):
+        if dx and dy and not corner_cutting and kind[y, nx] == OBSTACLE and kind[ny, x] == OBSTACLE:
             continue
         out.append((nx, ny))
     return out

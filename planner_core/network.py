@@ -15,7 +15,7 @@ Example
 >>> grid = GridMap.from_rows(["....", ".##.", "...."])
 >>> net = Network(grid, goal=(3, 2), start=(0, 0))
 >>> net.plan_path().path
-[(0, 0), (1, 0), (2, 0), (3, 0), (3, 1), (3, 2)]
+[(0, 0), (0, 1), (1, 2), (2, 2), (3, 2)]
 """
 
 from __future__ import annotations
@@ -71,9 +71,10 @@ _NO_CELLS = np.empty(0, np.int64)
 _BLANK_SCAN = 64  # cells of the map per seed: see Network._seeds
 # Written into every state. Bumped when the fixed point a landscape converges to can
 # change for the same inputs. 2: a long connection needs its whole rectangle free, and
-# the log domain runs where the linear form cannot hold the activity. A state from
+# the log domain runs where the linear form cannot hold the activity. 3: a diagonal is
+# cut only between two blocked orthogonal cells (docs/decisions/0004). A state from
 # another solver is re-settled from its landscape on the next converge.
-_SOLVER = 2
+_SOLVER = 3
 
 
 @dataclass(frozen=True)
@@ -930,8 +931,8 @@ class Network:
     def _unreachable_reason(self, start: Cell) -> str:
         if self._depth is None or self._params.safety_mode != "hard":
             return "no free route connects the start to the goal"
-        # Without corner cutting a diagonal needs both orthogonal cells free, so routes are
-        # exactly the 4-connected ones.
+        # Without corner cutting a diagonal needs one of its orthogonal cells free, which
+        # joins the same two cells in two straight steps: routes are the 4-connected ones.
         cc = self._params.corner_cutting
         structure = np.ones((3, 3), bool) if cc else ndimage.generate_binary_structure(2, 1)
         label, _ = ndimage.label(~self._real, structure=structure)

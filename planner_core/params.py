@@ -64,8 +64,9 @@ class Params:
         Margin in metres (Nav2's names), Euclidean distance between cell centres; needs a map
         resolution. The margin band is the union of the cell and metre margins.
     corner_cutting : bool
-        Allow a diagonal step or connection past a blocked orthogonal cell (the paper's
-        literal weights). Off by default.
+        Allow a diagonal step or connection between two blocked orthogonal cells (the
+        paper's literal weights). Off by default: a diagonal then needs one of its two
+        orthogonal cells free.
     move_rule : {"activity", "weighted"}
         How the command location is picked among the better neighbours. ``"activity"`` is
         eq. (5): the neighbour with the highest activity ``x_j``. ``"weighted"`` picks the

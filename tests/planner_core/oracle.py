@@ -32,7 +32,8 @@ def step_allowed(blocked: NDArray[np.bool_], a: Cell, b: Cell, *, corner_cutting
     if not (0 <= bx < w and 0 <= by < h) or blocked[by, bx]:
         return False
     if dx and dy and not corner_cutting:
-        return not (blocked[ay, bx] or blocked[by, ax])
+        # corner cutting: a diagonal step between two blocked orthogonal cells (issue 2)
+        return not (blocked[ay, bx] and blocked[by, ax])
     return True
 
 
@@ -41,8 +42,8 @@ def octile_dijkstra(
 ) -> NDArray[np.float64]:
     """Octile distance of every cell to ``goal`` (inf where unreachable), shape (h, w).
 
-    Straight step 1, diagonal sqrt(2); without corner cutting a diagonal step needs both
-    orthogonal cells free, with it only the target cell. Moves are symmetric, so the
+    Straight step 1, diagonal sqrt(2); without corner cutting a diagonal step needs one
+    of its orthogonal cells free, with it only the target cell. Moves are symmetric, so the
     distance to the goal equals the distance from it.
     """
     h, w = blocked.shape
@@ -84,7 +85,7 @@ def csgraph_octile(
         nxc, nyc = np.clip(nx, 0, w - 1), np.clip(ny, 0, h - 1)
         ok &= free[nyc, nxc]
         if dx and dy and not corner_cutting:
-            ok &= free[ys, nxc] & free[nyc, xs]
+            ok &= free[ys, nxc] | free[nyc, xs]
         rows.append(idx[ok])
         cols.append(idx[nyc[ok], nxc[ok]])
         vals.append(np.full(int(ok.sum()), SQRT2 if dx and dy else 1.0))
@@ -179,8 +180,8 @@ def neighbour_table(
 ) -> list[list[tuple[int, float]]]:
     """For each cell index, its connected 8-neighbours with their distance.
 
-    A diagonal connection is cut (without corner cutting) when either orthogonal cell is an
-    obstacle, as a vehicle's diagonal step is.
+    A diagonal connection is cut (without corner cutting) when both orthogonal cells are
+    obstacles, as a vehicle's diagonal step is.
     """
     h, w = blocked.shape
     table: list[list[tuple[int, float]]] = [[] for _ in range(h * w)]
@@ -190,7 +191,7 @@ def neighbour_table(
                 nx, ny = x + dx, y + dy
                 if not (0 <= nx < w and 0 <= ny < h):
                     continue
-                if dx and dy and not corner_cutting and (blocked[y, nx] or blocked[ny, x]):
+                if dx and dy and not corner_cutting and blocked[y, nx] and blocked[ny, x]:
                     continue
                 table[y * w + x].append((ny * w + nx, SQRT2 if dx and dy else 1.0))
     return table

@@ -125,16 +125,17 @@ def test_plan_options(tmp_path: Path) -> None:
 def test_move_rule_weighted_takes_the_shorter_route(tmp_path: Path) -> None:
     # The map of test_the_weighted_rule_takes_the_straight_route_where_eq5_steps_aside.
     path = tmp_path / "aside.txt"
-    path.write_text(".....\n.###.\n..#..\n....#\n.....\n#....\n.#...\n....#\n", "utf-8")
-    base = ("plan", str(path), "--start", "3,7", "--goal", "2,0", "--json")
+    rows = ["............#.#..", "..#..#....##..#.#", "..#..#.....##....", "..............##."]
+    path.write_text("\n".join(rows) + "\n", "utf-8")
+    base = ("plan", str(path), "--start", "16,0", "--goal", "0,1", "--json")
     with ThreadPoolExecutor(max_workers=2) as pool:
         eq5, weighted = pool.map(
             lambda extra: run(*base, *extra, cwd=tmp_path), ([], ["--move-rule", "weighted"])
         )
     assert eq5.returncode == weighted.returncode == 0, (eq5.stderr, weighted.stderr)
-    assert json.loads(eq5.stdout)["length"] == pytest.approx(6 + 3 * 2**0.5)
+    assert json.loads(eq5.stdout)["length"] == pytest.approx(9 + 7 * 2**0.5)
     doc = json.loads(weighted.stdout)
-    assert doc["length"] == 10 and doc["path"][1] == [3, 6]
+    assert doc["length"] == pytest.approx(11 + 5 * 2**0.5) and [10, 3] in doc["path"]
 
 
 def test_plan_unreachable_is_not_an_error(tmp_path: Path) -> None:
@@ -156,7 +157,7 @@ def test_plan_human_output_draws_the_path(tmp_path: Path) -> None:
     assert "status: arrived" in proc.stdout
     drawing = lines[-len(ROWS) :]
     assert drawing[0][3] == "S" and drawing[4][3] == "G"
-    assert sum(row.count("*") for row in drawing) >= 4
+    assert sum(row.count("*") for row in drawing) >= 3  # round the wall's end
     for row, original in zip(drawing, ROWS, strict=True):
         for ch, orig in zip(row, original, strict=True):
             assert (ch == "#") == (orig == "#")

@@ -26,8 +26,8 @@ from planner_core.navigation import choose_move
 # ranks them by w_ij x_j and avoids that. And eq. (1) sums activity over all paths, so where
 # many near-shortest routes crowd together they can outweigh one shortest route, whatever the
 # rule. Over 300 seeded maps (test_length_ratio_distribution_over_300_seeded_maps): eq. (5)
-# 96.7% exactly optimal, p99 1.021, max 1.0243; weighted 99.3%, p99 1.000, max 1.0243.
-RATIO_BOUND = 1.03
+# 98.2% exactly optimal, p99 1.012, max 1.0458; weighted 99.6%, p99 1.000, max 1.0195.
+RATIO_BOUND = 1.05
 
 
 def _plan(blocked, start, goal, **params):
@@ -94,11 +94,11 @@ def _ratio_distribution(n_maps: int, seed: int, move_rule: str):
 
 
 # Per rule: the least share of exactly optimal paths, the largest p99 and the most paths
-# beyond the issue's 1.5% over the 300 maps, with a little room (measured: 0.9668 / 1.0213 /
-# 4 of 271, and 0.9926 / 1.0000 / 1).
+# beyond the issue's 1.5% over the 300 maps, with a little room (measured: 0.9815 / 1.0123 /
+# 3 of 271, and 0.9963 / 1.0000 / 1).
 @pytest.mark.parametrize(
     ("move_rule", "min_exact", "max_p99", "max_over"),
-    [("activity", 0.96, 1.025, 5), ("weighted", 0.99, 1.0, 1)],
+    [("activity", 0.975, 1.015, 4), ("weighted", 0.99, 1.0, 1)],
 )
 def test_length_ratio_distribution_over_300_seeded_maps(move_rule, min_exact, max_p99, max_over):
     ratios, unreachable, worst = _ratio_distribution(300, seed=1, move_rule=move_rule)
@@ -121,32 +121,30 @@ def test_length_ratio_distribution_over_300_seeded_maps(move_rule, min_exact, ma
 
 
 def test_the_weighted_rule_takes_the_straight_route_where_eq5_steps_aside():
-    """A crop of map 248 of the distribution above: the start (3, 7) has a straight and a
-    diagonal neighbour ahead, the diagonal (2, 6) a little more active. Eq. (5) takes it and
-    goes round the wall on the left (6 straight + 3 diagonal, 10.243); ranked by w_ij x_j
-    the straight neighbour wins and the vehicle goes up the right side, 10 straight steps."""
+    """A crop of the worst map of the distribution above (seed 1): at (11, 3) the vehicle
+    has a straight and a diagonal neighbour ahead, the diagonal (10, 2) a little more
+    active. Eq. (5) takes it and goes over the top row (18.899, 4.6% longer); ranked by
+    w_ij x_j the straight neighbour wins and the vehicle keeps to the bottom row, the
+    optimum (18.071)."""
     rows = [
-        ".....",
-        ".###.",
-        "..#..",
-        "....#",
-        ".....",
-        "#....",
-        ".#...",
-        "....#",
+        "............#.#..",
+        "..#..#....##..#.#",
+        "..#..#.....##....",
+        "..............##.",
     ]
     blocked = GridMap.from_rows(rows).blocked
-    start, goal = (3, 7), (2, 0)
+    start, goal = (16, 0), (0, 1)
     net, eq5 = _plan(blocked, start, goal)
     L = net.activity()
-    assert L[6, 2] > L[6, 3]  # the diagonal neighbour is ahead, by less than gamma
-    assert L[6, 2] - L[6, 3] < net.params.gamma
-    assert eq5.path[1] == (2, 6)
-    assert eq5.length == pytest.approx(6 + 3 * np.sqrt(2), rel=1e-12)
+    assert 0 < L[2, 10] - L[3, 10] < net.params.gamma  # ahead, by less than gamma
+    at = eq5.path.index((11, 3))
+    assert eq5.path[at + 1] == (10, 2) and (8, 0) in eq5.path
+    assert eq5.length == pytest.approx(9 + 7 * np.sqrt(2), rel=1e-12)
     _, weighted = _plan(blocked, start, goal, move_rule="weighted")
     check_path(blocked, weighted.path, start, goal)
-    assert weighted.path[1] == (3, 6)
-    assert weighted.length == pytest.approx(octile_dijkstra(blocked, goal)[7, 3]) == 10
+    assert weighted.path[weighted.path.index((11, 3)) + 1] == (10, 3)
+    assert weighted.length == pytest.approx(octile_dijkstra(blocked, goal)[0, 16])
+    assert weighted.length == pytest.approx(11 + 5 * np.sqrt(2), rel=1e-12)
 
 
 def test_on_an_open_field_the_weighted_rule_climbs_a_staircase_unless_turns_are_tolerated():
@@ -187,7 +185,7 @@ def test_each_move_is_the_best_neighbour_under_its_rule(move_rule, model):
                     nx, ny = x + dx, y + dy
                     if (dx, dy) == (0, 0) or not (0 <= nx < w and 0 <= ny < h):
                         continue
-                    if blocked[ny, nx] or (dx and dy and (blocked[y, nx] or blocked[ny, x])):
+                    if blocked[ny, nx] or (dx and dy and blocked[y, nx] and blocked[ny, x]):
                         continue
                     if L[ny, nx] > L[y, x]:
                         weight = params.weight(math.hypot(dx, dy))
@@ -198,28 +196,34 @@ def test_each_move_is_the_best_neighbour_under_its_rule(move_rule, model):
 
 
 def test_ratio_bound_on_small_map():
-    """A crop of the worst map of the distribution above (seed 1, map 0).
+    """A crop of map 11 of the distribution above (seed 1), where both rules go over 1.5%.
 
-    The optimum is 10 straight steps (down 3, right 7 along the free row y=4). The roll-out
-    goes over the top: 6 straight + 3 diagonal = 10.243 (2.4% longer). Eq. (1) sums the
-    activity over all paths, so a region with many near-shortest routes outweighs a single
-    shortest one; 1.015 (~ sqrt(2) / (1 + gamma / (ln(1/beta) + gamma))) only bounds the
-    single best path.
+    The optimum is 1 straight step, 1 diagonal and 10 straight steps up the right-hand
+    column x=3 (11 + sqrt(2)). The roll-out goes up the open left side instead: 7 straight
+    + 4 diagonal = 12.657 (2.0% longer). Eq. (1) sums the activity over all paths, so a
+    region with many near-shortest routes outweighs a single shortest one; 1.015
+    (~ sqrt(2) / (1 + gamma / (ln(1/beta) + gamma))) only bounds the single best path.
     """
     rows = [
-        ".....#..",
-        ".#.....#",
-        ".#..#...",
-        ".#...#..",
-        "........",
-        "...#....",
+        "....",
+        "....",
+        "..#.",
+        "....",
+        "....",
+        "....",
+        "....",
+        "..#.",
+        "....",
+        ".#..",
+        "..#.",
+        "....",
     ]
     blocked = GridMap.from_rows(rows).blocked
     for move_rule in ("activity", "weighted"):
-        ratio = _check_against_oracle(blocked, (0, 1), (7, 4), move_rule=move_rule)
+        ratio = _check_against_oracle(blocked, (1, 11), (3, 0), move_rule=move_rule)
         assert ratio is not None
         # The known excess of the summed-activity model on this map, pinned so a change shows.
-        assert ratio == pytest.approx((6 + 3 * np.sqrt(2)) / 10, rel=1e-9)
+        assert ratio == pytest.approx((7 + 4 * np.sqrt(2)) / (11 + np.sqrt(2)), rel=1e-9)
 
 
 def test_unreachable_returns_start_only():
@@ -321,8 +325,8 @@ def test_large_random_600x600():
 @pytest.mark.slow
 def test_4096_map_converges_without_underflow_and_takes_the_shortest_way():
     # Issue 2, item 2: the state works on 4096x4096 maps. A wall across the middle with
-    # one gap, which a path must enter and leave straight (no corner cutting): the
-    # optimum is the octile distance to the cell before the gap, 2, and from the cell after.
+    # one gap, which a path may enter and leave diagonally (each such step passes one
+    # blocked cell, not two): the optimum is the octile distance to the gap and from it.
     n = 4096
     blocked = np.zeros((n, n), dtype=bool)
     yw, xg = n // 2, n // 4
@@ -334,7 +338,7 @@ def test_4096_map_converges_without_underflow_and_takes_the_shortest_way():
         dx, dy = abs(a[0] - b[0]), abs(a[1] - b[1])
         return max(dx, dy) - min(dx, dy) + math.sqrt(2) * min(dx, dy)
 
-    opt = octile(start, (xg, yw - 1)) + 2 + octile((xg, yw + 1), goal)
+    opt = octile(start, (xg, yw)) + octile((xg, yw), goal)
     net = Network(GridMap.from_array(blocked), goal, start)
     res = net.plan_path()
     assert res.status == Status.ARRIVED, res.reason
@@ -485,29 +489,33 @@ def test_a_long_connection_needs_its_rectangle_free(params):
     """Regression (ninth round of docs/decisions/0001-numerics.md).
 
     From (2, 2) the goal (1, 4) is a knight's move away. The cells the connection's segment
-    crosses, (2, 3) and (1, 3), are free, but neither diagonal step towards the goal is
-    allowed past the blocked corners (1, 2) and (2, 4). When the segment's cells were all
-    a connection needed, flat weights made the start more active than (2, 3), the only
-    neighbour it can move to, and the roll-out stopped where it began (deadlock). Now the
-    whole rectangle must be free, and the vehicle takes the 3-step route.
+    crosses, (2, 3) and (1, 3), are free; (1, 2) and (2, 4) in its rectangle are blocked.
+    Under the corner rule of the time (a diagonal needed both orthogonal cells free) no
+    two moves joined the ends, and when the segment's cells were all a connection needed,
+    flat weights made the start more active than (2, 3), the only neighbour it could move
+    to: the roll-out stopped where it began. The connection now needs its whole
+    rectangle, so it is cut here, and the vehicle steps diagonally beside (1, 2).
     """
     grid = GridMap.from_rows([".....", "#....", ".#..#", "...#.", "..##."])
     res = Network(grid, (1, 4), (2, 2), Params(**params)).plan_path()
-    assert res.status == Status.ARRIVED and res.path == [(2, 2), (2, 3), (1, 3), (1, 4)]
+    assert res.status == Status.ARRIVED and res.path == [(2, 2), (1, 3), (1, 4)]
 
 
 def test_flat_long_weights_can_still_strand_the_vehicle():
     """The limit that remains (ninth round of docs/decisions/0001-numerics.md): with the
-    shunting model's weights mu / d over 20 neighbours, (1, 2) in the open gathers more
-    activity than (1, 1) in the gap, though (1, 1) is a step nearer the goal. The vehicle
-    stops there, and the reason says why. The 8-neighbour model takes the gap."""
-    grid = GridMap.from_rows([".....", "#.#..", "....#", "....."])
-    wide = Network(grid, (3, 0), (1, 3), Params(model="shunting", radius=2.3, mu=0.5))
+    shunting model's weights mu / d over the neighbours within radius 3 (default mu),
+    (4, 1) gathers more activity over long connections than every neighbour it can step
+    to. The vehicle stops there, and the reason says why. The 8-neighbour model arrives.
+    (Found in a search of 3,000 small random maps, 2 such; none in 180 maps of 8-40 cells.)"""
+    rows = ["..#....###", ".....##...", "..##..#...", "...#...#..", "......#...", ".#...##..."]
+    grid = GridMap.from_rows(rows)
+    wide = Network(grid, (1, 4), (5, 0), Params(model="shunting", radius=3.0))
     res = wide.plan_path()
-    assert res.status == Status.DEADLOCK and res.path == [(1, 3), (1, 2)]
+    assert res.status == Status.DEADLOCK and res.path == [(5, 0), (4, 1)]
     assert "longer than one step" in (res.reason or "")
     L = wide.activity()
-    assert L[2, 1] > L[1, 1]
-    assert Network(grid, (3, 0), (1, 3), Params(model="shunting")).plan_path().status == (
+    steps = [(3, 0), (4, 0), (5, 0), (3, 1), (5, 1), (4, 2), (5, 2)]  # (3, 2) is blocked
+    assert all(L[1, 4] > L[y, x] for x, y in steps)
+    assert Network(grid, (1, 4), (5, 0), Params(model="shunting")).plan_path().status == (
         Status.ARRIVED
     )

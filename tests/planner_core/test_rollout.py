@@ -74,7 +74,8 @@ def test_plan_path_equals_the_python_rollout(seed, corner_cutting, turn_toleranc
 
 def test_a_path_longer_than_the_first_buffer_comes_back_whole():
     # The kernel starts with room for 4 (W + H) cells and doubles it as the path grows. One
-    # corridor winding through 20 rows of 40 cells: 819 cells against the first 316.
+    # corridor winding through 20 rows of 40 cells: 781 cells against the first 316 (819
+    # free, less the two corner cells that the diagonals skip at each of 19 turns).
     rows, width = 20, 40
     blocked = serpentine(rows, width)
     start, goal = (0, 0), (0 if rows % 2 == 0 else width - 1, 2 * rows - 2)  # the far end
@@ -82,7 +83,8 @@ def test_a_path_longer_than_the_first_buffer_comes_back_whole():
     net.converge()
     result = net.plan_path()
     assert result.status == "arrived"
-    assert len(result.path) == int((~blocked).sum()) == 819 > 4 * (width + 2 * rows - 1)
+    assert int((~blocked).sum()) == 819
+    assert len(result.path) == 819 - 2 * (rows - 1) > 4 * (width + 2 * rows - 1)
     assert result.path == _python_rollout(net, start)
 
 

@@ -217,13 +217,18 @@ def test_soft_margin_keeps_to_the_middle_of_a_wide_corridor():
     assert not net.blocked_now()[~grid.blocked].any()
 
 
-def test_corner_cutting_allows_diagonal_past_blocked_corner():
-    grid = GridMap.from_rows([".#", ".."])
-    strict = Network(grid, (1, 1), (0, 0)).plan_path()
-    assert strict.path == [(0, 0), (0, 1), (1, 1)] and strict.length == 2
-    cut = Network(grid, (1, 1), (0, 0), Params(corner_cutting=True)).plan_path()
-    assert cut.path == [(0, 0), (1, 1)]
-    assert cut.length == pytest.approx(math.sqrt(2))
+def test_corner_cutting_is_a_diagonal_between_two_blocked_cells():
+    # Issue 2's definition: off by default, a diagonal step needs one orthogonal cell free.
+    beside = GridMap.from_rows([".#", ".."])
+    for params in (Params(), Params(corner_cutting=True)):
+        res = Network(beside, (1, 1), (0, 0), params).plan_path()
+        assert res.path == [(0, 0), (1, 1)]
+        assert res.length == pytest.approx(math.sqrt(2))
+    between = GridMap.from_rows([".#.", "#..", "..."])
+    res = Network(between, (2, 2), (0, 0)).plan_path()
+    assert res.status == Status.UNREACHABLE and res.path == [(0, 0)]
+    cut = Network(between, (2, 2), (0, 0), Params(corner_cutting=True)).plan_path()
+    assert cut.path == [(0, 0), (1, 1), (2, 2)]
     # And on random maps the corner-cutting plan is never longer than the oracle allows.
     rng = np.random.default_rng(3)
     for _ in range(10):

@@ -215,6 +215,8 @@ def test_a_state_from_another_solver_is_settled_again():
     arrays["L"][0, 2] += 5.0
     same = Network.from_bytes(_state.pack(header, arrays))
     assert same.converged  # the same solver trusts its own state
+    header["solver"] = 2  # before the corner rule changed (docs/decisions/0004)
+    assert not Network.from_bytes(_state.pack(header, arrays)).converged
     del header["solver"]
     old = Network.from_bytes(_state.pack(header, arrays))
     assert not old.converged

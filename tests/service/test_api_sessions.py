@@ -138,17 +138,18 @@ def test_a_one_pass_cap_converges_over_requests(api: PlannerClient) -> None:
 
 def test_move_rule_weighted(api: PlannerClient) -> None:
     # Eq. (5) steps aside to a diagonal neighbour that is a little more active and goes the
-    # long way round; ranked by w_ij x_j the vehicle goes straight up (10 straight steps).
-    rows = [".....", ".###.", "..#..", "....#", ".....", "#....", ".#...", "....#"]
-    eq5 = api.create_session(map={"rows": rows}, start=[3, 7], goal=[2, 0])
+    # long way round, over the top row; ranked by w_ij x_j the vehicle keeps to the bottom
+    # row, the optimum (the map of the library's test of the same name).
+    rows = ["............#.#..", "..#..#....##..#.#", "..#..#.....##....", "..............##."]
+    eq5 = api.create_session(map={"rows": rows}, start=[16, 0], goal=[0, 1])
     assert eq5["params"]["move_rule"] == "activity"
-    assert api.path(eq5["id"])["length"] == pytest.approx(6 + 3 * 2**0.5)
-    s = api.create_session(map={"rows": rows}, start=[3, 7], goal=[2, 0],
+    assert api.path(eq5["id"])["length"] == pytest.approx(9 + 7 * 2**0.5)
+    s = api.create_session(map={"rows": rows}, start=[16, 0], goal=[0, 1],
                            params={"move_rule": "weighted"})  # fmt: skip
     assert s["params"]["move_rule"] == "weighted"
     path = api.path(s["id"])
-    assert path["length"] == 10 and path["path"][1] == [3, 6]
-    assert api.step(s["id"])["position"] == [3, 6]
+    assert path["length"] == pytest.approx(11 + 5 * 2**0.5) and [10, 3] in path["path"]
+    assert api.step(s["id"])["position"] == path["path"][1]
 
 
 def test_real_time_mode(api: PlannerClient) -> None:
