@@ -141,7 +141,11 @@ class ParamsIn(_In):
     safety_mode: Literal["hard", "soft"] | None = None
     robot_radius: Annotated[float, Field(ge=0, le=1e6)] | None = None
     inflation_radius: Annotated[float, Field(ge=0, le=1e6)] | None = None
-    corner_cutting: bool | None = None
+    corner_cutting: bool | None = Field(
+        default=None,
+        description="allow a diagonal step between two blocked orthogonal cells (the "
+        "paper's literal weights); by default a diagonal needs one of them free",
+    )
     move_rule: Literal["activity", "weighted"] | None = Field(
         default=None,
         description="next cell: the neighbour with the highest activity (eq. (5), the "
