@@ -49,9 +49,10 @@ class Margin:
 
     @classmethod
     def from_params(cls, params: Params, resolution: float | None) -> Margin:
-        metres = max(params.robot_radius or 0.0, params.inflation_radius or 0.0)
+        robot, inflation = params.robot_radius or 0.0, params.inflation_radius or 0.0
+        metres = max(robot, inflation)
         if metres > 0 and resolution is None:
-            name = "robot_radius" if params.robot_radius else "inflation_radius"
+            name = "robot_radius" if robot >= inflation else "inflation_radius"  # the wider
             raise InvalidParameterError(
                 f"{name}={metres} is in metres but the map has no resolution",
                 field=name,

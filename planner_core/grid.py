@@ -267,7 +267,9 @@ class GridMap:
     def _init(self, owned: NDArray[np.bool_], resolution: float | None, origin: Origin) -> None:
         """Set the state from an array nobody else holds (made read-only here)."""
         owned.setflags(write=False)
-        object.__setattr__(self, "_blocked", owned)
+        # Handed out as a view: numpy lets the owner of the data be made writeable again,
+        # a view of a read-only owner not.
+        object.__setattr__(self, "_blocked", owned.view())
         object.__setattr__(self, "_resolution", resolution)
         object.__setattr__(self, "_origin", origin)
         object.__setattr__(self, "_digest", None)
@@ -1115,7 +1117,7 @@ def _parse_cells(
 
 def _occupancy_values(data: object, n: int) -> NDArray[np.int64]:
     """Validate OccupancyGrid ``data`` (n integers in -1..100) and return it as int64."""
-    if data is None or isinstance(data, str | Mapping):
+    if data is None or isinstance(data, str | bytes | bytearray | Mapping):
         _bad(
             f"data must be a list of {n} integers, got {type(data).__name__}",
             "data",

@@ -407,6 +407,8 @@ class Network:
         if max_iterations is not None:
             _check_count(max_iterations, "max_iterations", 0)
         cap = self._params.max_iterations if max_iterations is None else int(max_iterations)
+        if cap == 0:  # the solver's first call always makes a pass
+            return ConvergeResult(0, self.converged, time.perf_counter() - t0, 0)
         if self._pending or self._refine:
             self._drop_lost_source()
         # The refine list keeps its pass order (the kernel skips repeats): sorting it by

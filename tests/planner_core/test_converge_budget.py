@@ -56,6 +56,17 @@ def test_a_pass_cap_is_honoured_without_chunking():
     assert net.converge().converged
 
 
+def test_a_cap_of_zero_passes_makes_none():
+    # Regression: the solver's first call made its ordered pass whatever the cap.
+    grid = _random_map(40, seed=5)
+    net = Network(grid, goal=(39, 39), start=(0, 0))
+    before = net.activity()
+    res = net.converge(max_iterations=0)
+    assert (res.iterations, res.converged, res.updates) == (0, False, 0)
+    np.testing.assert_array_equal(net.activity(), before)
+    assert net.converge().converged
+
+
 @pytest.mark.parametrize("model", ["discrete", "shunting"])
 def test_a_one_pass_cap_still_makes_progress_on_every_call(model):
     # Regression: a call resumed with only cells to refine counted the ordered pass it did

@@ -540,6 +540,14 @@ ERROR_CASES: list[Any] = [
         id="data-length",
     ),
     pytest.param(
+        # Regression: bytes became a 0-d array ("got shape ()").
+        lambda: GridMap.from_occupancy_grid({"info": {"width": 2, "height": 1}, "data": b"\0\0"}),
+        InvalidMapError,
+        "data",
+        "bytes",
+        id="data-bytes",
+    ),
+    pytest.param(
         lambda: GridMap.from_occupancy_grid({"info": {"width": 2, "height": 1}, "data": [0, 101]}),
         InvalidMapError,
         "data[1]",
@@ -971,6 +979,10 @@ def test_immutable_and_copyable() -> None:
     back = pickle.loads(pickle.dumps(g))
     assert back == g and back.digest == g.digest
     assert not back.blocked.flags.writeable
+    # Regression: the array handed out owned its data, so numpy let it be made writeable.
+    for m in (g, back, GridMap.from_array(np.zeros((2, 2), dtype=bool))):
+        with pytest.raises(ValueError, match="WRITEABLE"):
+            m.blocked.setflags(write=True)
 
 
 # ---------------------------------------------------------------- round trip property

@@ -247,6 +247,11 @@ def test_metre_margin_needs_a_resolution():
     with pytest.raises(InvalidParameterError) as exc:
         Network(grid, goal, start, Params(robot_radius=0.5))
     assert exc.value.field == "robot_radius"
+    # Regression: the error named robot_radius with the inflation radius's value.
+    with pytest.raises(InvalidParameterError) as exc:
+        Network(grid, goal, start, Params(robot_radius=0.1, inflation_radius=0.25))
+    assert (exc.value.field, exc.value.value) == ("inflation_radius", 0.25)
+    assert "inflation_radius=0.25" in str(exc.value)
     # With a 0.25 m resolution, robot_radius 0.5 m = 2 cells (Euclidean).
     metric = GridMap.from_array(grid.blocked, resolution=0.25)
     net = Network(metric, goal, start, Params(robot_radius=0.5))
