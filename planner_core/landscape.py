@@ -58,8 +58,8 @@ class Connections:
         ``log w`` of each connection (eq. (2), or ``log(mu / d)`` for the shunting model).
     mid_ptr : ndarray of int64, shape (K + 1,)
         Connection ``k`` is cut when any of the cells ``mid_dx/mid_dy[mid_ptr[k]:mid_ptr[k+1]]``
-        (offsets from the same neuron) is an obstacle, a diagonal step when both of its
-        (two orthogonal cells) are: this is the corner-cutting rule.
+        (offsets from the same neuron) is an obstacle; a diagonal step, whose cells are its
+        two orthogonal cells, only when both are. This is the corner-cutting rule.
     mid_dx, mid_dy : ndarray of int64
     """
 
