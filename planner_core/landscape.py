@@ -197,14 +197,10 @@ def _lateral(L: FloatGrid, kind: KindGrid, conn: Connections) -> FloatGrid:
     for k in range(len(conn)):
         dx, dy = int(conn.dx[k]), int(conn.dy[k])
         term = Lp[pad + dy : pad + dy + h, pad + dx : pad + dx + w] + conn.log_w[k]
-        mids = [
-            blocked[pad + my : pad + my + h, pad + mx : pad + mx + w]
-            for mx, my in zip(
-                conn.mid_dx[conn.mid_ptr[k] : conn.mid_ptr[k + 1]].tolist(),
-                conn.mid_dy[conn.mid_ptr[k] : conn.mid_ptr[k + 1]].tolist(),
-                strict=True,
-            )
-        ]
+        mids = []
+        for m in range(int(conn.mid_ptr[k]), int(conn.mid_ptr[k + 1])):
+            mx, my = int(conn.mid_dx[m]), int(conn.mid_dy[m])
+            mids.append(blocked[pad + my : pad + my + h, pad + mx : pad + mx + w])
         if mids:
             # a diagonal step is cut between two blocked cells, a longer connection by any
             rule = np.logical_and if abs(dx) == abs(dy) == 1 else np.logical_or
