@@ -265,11 +265,11 @@ class GridMap:
         self._init(arr, _check_resolution(resolution), _check_origin(origin))
 
     def _init(self, owned: NDArray[np.bool_], resolution: float | None, origin: Origin) -> None:
-        """Set the state from an array nobody else holds (made read-only here)."""
-        owned.setflags(write=False)
-        # Handed out as a view: numpy lets the owner of the data be made writeable again,
-        # a view of a read-only owner not.
-        object.__setattr__(self, "_blocked", owned.view())
+        """Set the state from a boolean array (copied into read-only memory)."""
+        # Held in an immutable bytes object: numpy lets an array that owns its data be made
+        # writeable again (through ``blocked.base`` too), an array over bytes never.
+        frozen = np.frombuffer(owned.tobytes(), dtype=np.bool_).reshape(owned.shape)
+        object.__setattr__(self, "_blocked", frozen)
         object.__setattr__(self, "_resolution", resolution)
         object.__setattr__(self, "_origin", origin)
         object.__setattr__(self, "_digest", None)
@@ -408,8 +408,8 @@ class GridMap:
         Raises
         ------
         InvalidMapError
-            ``field="width"``/``"height"`` (not a positive int), ``"obstacles[i]"`` (not an
-            integer pair, or outside the map).
+            ``field="width"``/``"height"`` (not a positive int), ``"obstacles"`` (not a list),
+            ``"obstacles[i]"`` (not an integer pair, or outside the map).
         MapTooLargeError
             ``field="cells"``.
         """
@@ -705,17 +705,10 @@ class GridMap:
         if "rows" in obj:
             return cls.from_rows(obj["rows"], resolution=res, origin=org, max_cells=max_cells)
         if "width" in obj and "height" in obj:
-            obstacles = obj.get("obstacles", [])
-            if isinstance(obstacles, str | bytes | Mapping) or not isinstance(obstacles, Iterable):
-                _bad(
-                    f"obstacles must be a list of [x, y] cells, got {shown(obstacles)}",
-                    "obstacles",
-                    obstacles,
-                )
             return cls.from_cells(
                 obj["width"],
                 obj["height"],
-                obstacles,
+                obj.get("obstacles", []),
                 resolution=res,
                 origin=org,
                 max_cells=max_cells,
@@ -1071,6 +1064,8 @@ def _parse_cells(
     cells: Iterable[tuple[int, int]], width: int, height: int, field: str
 ) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
     """Validate ``(x, y)`` cells inside a ``width`` x ``height`` map; return (xs, ys)."""
+    if isinstance(cells, str | bytes | Mapping) or not isinstance(cells, Iterable):
+        _bad(f"{field} must be a list of [x, y] cells, got {shown(cells)}", field, cells)
     items = list(cells)
     if not items:
         empty = np.zeros(0, dtype=np.intp)

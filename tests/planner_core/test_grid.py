@@ -70,6 +70,11 @@ def test_from_cells_and_to_dict() -> None:
     assert GridMap.from_cells(2, 2, []).n_blocked == 0
     assert GridMap.from_cells(2, 2, iter([[np.int64(1), np.int32(1)]])).is_blocked((1, 1))
     assert GridMap.from_cells(2, 2, np.array([[0, 1]])).is_blocked((0, 1))
+    # Regression: a cell list that is not a list raised a bare TypeError.
+    for bad in (None, 5, "01", {"x": 1}):
+        with pytest.raises(InvalidMapError, match="obstacles must be a list") as exc:
+            GridMap.from_cells(2, 2, bad)  # type: ignore[arg-type]
+        assert exc.value.field == "obstacles"
 
 
 @pytest.mark.parametrize(
@@ -979,10 +984,14 @@ def test_immutable_and_copyable() -> None:
     back = pickle.loads(pickle.dumps(g))
     assert back == g and back.digest == g.digest
     assert not back.blocked.flags.writeable
-    # Regression: the array handed out owned its data, so numpy let it be made writeable.
+    # Regression: the array handed out owned its data, so numpy let it be made writeable;
+    # then it was a view, and its base (the owner) could be.
     for m in (g, back, GridMap.from_array(np.zeros((2, 2), dtype=bool))):
-        with pytest.raises(ValueError, match="WRITEABLE"):
-            m.blocked.setflags(write=True)
+        arr = m.blocked
+        while isinstance(arr, np.ndarray):
+            with pytest.raises(ValueError, match="WRITEABLE"):
+                arr.setflags(write=True)
+            arr = arr.base
 
 
 # ---------------------------------------------------------------- round trip property
