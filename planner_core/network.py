@@ -651,15 +651,33 @@ class Network:
         Raises
         ------
         StateFormatError
-            Corrupt data, an unknown format version, or a ``grid`` that is not the map the
-            state was made on.
+            Corrupt data, an unknown format version, values no network can hold (a goal
+            off the map, NaN activity, ...; ``field`` names the part), or a ``grid`` that is
+            not the map the state was made on.
         StaleStateError
             A state from an earlier version whose parameters are no longer accepted.
         """
         header, arrays = _state.unpack(data)
         try:
             meta = header["map"]
-            h, w = int(meta["height"]), int(meta["width"])
+            h, w = meta["height"], meta["width"]
+            if not (is_int(h) and is_int(w) and h > 0 and w > 0):
+                raise StateFormatError(
+                    f"map size {shown([w, h])} is not two positive integers",
+                    field="map", value=[w, h],
+                )  # fmt: skip
+            # Sizes come from the arrays the state holds, so a header cannot make the
+            # unpacking below allocate more than they do.
+            L = arrays["L"]
+            if L.shape != (h, w):
+                raise StateFormatError("activity has the wrong shape", field="L", value=L.shape)
+            if np.isnan(L).any() or np.isposinf(L).any():
+                raise StateFormatError("activity holds NaN or +inf", field="L", value=None)
+            for name in ("visited", "blocked"):
+                if name in arrays and arrays[name].shape != ((h * w + 7) // 8,):
+                    raise StateFormatError(
+                        f"{name} has the wrong size", field=name, value=arrays[name].shape
+                    )
             if grid is None:
                 if "blocked" not in arrays:
                     raise StateFormatError(
@@ -689,17 +707,32 @@ class Network:
             pos = header["position"]
             net = cls(grid, tuple(header["goal"]), None if pos is None else tuple(pos), params)
             for oid, cells, expires_at in header["obstacles"]:
+                if not (expires_at is None or is_number(expires_at) and expires_at == expires_at):
+                    raise StateFormatError(
+                        f"obstacle {shown(oid)} expires at {shown(expires_at)}, not a time",
+                        field="obstacles", value=expires_at,
+                    )  # fmt: skip
                 net._obstacles_changed(
                     net._obstacles.put(oid, [tuple(c) for c in cells], expires_at)
                 )
-            L = arrays["L"]
-            if L.shape != (h, w):
-                raise StateFormatError("activity has the wrong shape", field="L", value=L.shape)
             net._L = L.astype(np.float64)
             net._visited = np.unpackbits(arrays["visited"], count=h * w).astype(bool).reshape(h, w)
             heading = header["heading"]
-            net._heading = None if heading is None else (int(heading[0]), int(heading[1]))
-            net._iteration = int(header["iteration"])
+            if heading is not None:
+                step = int_pair(heading)
+                if step is None or step == (0, 0) or max(abs(step[0]), abs(step[1])) > 1:
+                    raise StateFormatError(
+                        f"heading {shown(heading)} is not a step to a neighbour",
+                        field="heading", value=heading,
+                    )  # fmt: skip
+                net._heading = step
+            iteration = header["iteration"]
+            if not (is_int(iteration) and iteration >= 0):
+                raise StateFormatError(
+                    f"iteration {shown(iteration)} is not a count",
+                    field="iteration", value=iteration,
+                )  # fmt: skip
+            net._iteration = int(iteration)
             # The cell the landscape was built from. States from before session 13 do not
             # name it: their next moved goal is found by the solver's phase 0 instead, to
             # the same landscape.
@@ -725,9 +758,13 @@ class Network:
                 # Converged by another solver: every lit cell is checked again (its
                 # neighbours too), so the next converge settles on this solver's point.
                 net._pending.append(np.flatnonzero(np.isfinite(net._L.reshape(-1))))
-        except (KeyError, TypeError, ValueError, IndexError) as exc:
-            if isinstance(exc, PlannerError):
-                raise
+        except StateFormatError:
+            raise
+        except PlannerError as exc:  # a value the constructors refuse: a goal off the map...
+            raise StateFormatError(
+                f"corrupt network state: {exc.message}", field=exc.field, value=exc.value
+            ) from None
+        except (KeyError, TypeError, ValueError, IndexError, OverflowError) as exc:
             raise StateFormatError(
                 f"corrupt network state: {exc!r}", field="state", value=None
             ) from None

@@ -19,7 +19,6 @@ from planner_core import (
     GridMap,
     Network,
     Params,
-    PlannerError,
     StaleStateError,
     StateFormatError,
     _state,
@@ -145,14 +144,61 @@ def test_well_formed_but_inconsistent_states_are_rejected():
                  lambda h, b: (h, b[:-3])):  # fmt: skip
         with pytest.raises(StateFormatError):
             Network.from_bytes(_rewrite(data, edit))
-    # Semantically impossible values must at least be refused with a planner error.
+    # Semantically impossible values are refused as corrupt state too.
     for edit in (lambda h, b: ({**h, "goal": [99, 99]}, b),
                  lambda h, b: ({**h, "obstacles": [["x", [[99, 0]], None]]}, b),
                  lambda h, b: ({**h, "source": [99, 0]}, b),
                  lambda h, b: ({**h, "source": "here"}, b),
                  lambda h, b: ({**h, "params": {**h["params"], "beta": -1}}, b)):  # fmt: skip
-        with pytest.raises(PlannerError):
+        with pytest.raises(StateFormatError):
             Network.from_bytes(_rewrite(data, edit))
+
+
+def test_a_header_that_passes_the_checksum_is_still_checked():
+    # Regression (an audit): the checksum guards against damage, not against a state
+    # written wrong. A huge map size made the restore allocate 931 GiB, an infinite
+    # iteration raised OverflowError, a string expiry failed at the next step, and NaN
+    # activity was restored as converged.
+    _, data = _sample_state()
+    meta = _state.split(data)[0]["map"]
+
+    def header(**kw):
+        return lambda h, b: ({**h, **kw}, b)
+
+    def obstacle(expiry):
+        return lambda h, b: ({**h, "obstacles": [[*h["obstacles"][0][:2], expiry]]}, b)
+
+    cases = [
+        ("L", header(map={**meta, "width": 10**6, "height": 10**6})),  # not what L holds
+        ("L", header(map={**meta, "width": 3})),
+        ("map", header(map={**meta, "width": 0})),
+        ("map", header(map={**meta, "width": "6"})),
+        ("iteration", header(iteration=float("inf"))),
+        ("heading", header(heading=[5, 5])),
+        ("obstacles", obstacle("x")),
+    ]
+    for field, edit in cases:
+        with pytest.raises(StateFormatError) as info:
+            Network.from_bytes(_rewrite(data, edit))
+        assert info.value.field == field, (field, info.value)
+    for edit in (header(iteration=-1), header(iteration=True), header(heading=[0, 0]),
+                 obstacle(float("nan"))):  # fmt: skip
+        with pytest.raises(StateFormatError):
+            Network.from_bytes(_rewrite(data, edit))
+    for bad in (np.nan, np.inf):
+        head, arrays = _state.unpack(data)
+        arrays["L"] = arrays["L"].copy()
+        arrays["L"][0, 0] = bad
+        with pytest.raises(StateFormatError) as info:
+            Network.from_bytes(_state.pack(head, arrays))
+        assert info.value.field == "L"
+    # A goal off the map is named as the constructor names it, as corrupt state.
+    with pytest.raises(StateFormatError) as info:
+        Network.from_bytes(_rewrite(data, header(goal=[99, 99])))
+    assert info.value.field == "goal"
+    # What a restore may hold: no expiry, never expiring, no heading.
+    for edit in (obstacle(None), obstacle(float("inf")), header(heading=None)):
+        Network.from_bytes(_rewrite(data, edit))
 
 
 def test_out_of_range_pending_cells_are_rejected_not_crashing():
