@@ -135,10 +135,12 @@ def escape_path(
     """Shortest 8-connected way from ``start`` out of the band, through free cells.
 
     ``depth`` is the band depth (> 0 inside the margin band) and ``blocked`` the real
-    obstacles, both shape (h, w). The search visits at most ``limit`` cells. Returns the
-    band cells of that way (``start`` first), ``[]`` when ``start`` is not in the band,
-    and ``[start]`` when the search finds no cell outside the band: the margin then walls
-    the cell in, which the plan reports.
+    obstacles, both shape (h, w). A ``start`` that an obstacle covers (a car on the
+    vehicle's cell) is searched from as well: the band around that obstacle surrounds it.
+    The search visits at most ``limit`` cells. Returns the cells of that way (``start``
+    first), ``[]`` when ``start`` is neither in the band nor blocked, and ``[start]`` when
+    the search finds no cell outside the band: the margin then walls the cell in, which
+    the plan reports.
     """
     sx, sy = start
 
@@ -149,7 +151,7 @@ def escape_path(
     def corner(x: int, y: int) -> bool:
         return bool(blocked[y, x] or depth[y, x] > 0)
 
-    if not in_band(sx, sy):
+    if not (in_band(sx, sy) or blocked[sy, sx]):
         return []
     h, w = blocked.shape
     parent: dict[Cell, Cell | None] = {start: None}

@@ -117,6 +117,22 @@ def test_vehicle_starting_inside_margin_leaves_and_arrives():
     assert net.position == goal and left
 
 
+@pytest.mark.parametrize("model", ["discrete", "shunting"])
+def test_vehicle_under_a_moving_obstacle_still_leaves_in_hard_mode(model):
+    # Regression (an audit): a car driven onto the vehicle's cell made the band around the
+    # car wall the vehicle in, and the plan said no free route joined start and goal.
+    # Without a margin, or in soft mode, the vehicle drove off; the way out of the band is
+    # now found from a covered cell too.
+    grid = GridMap.from_rows(["........"] * 5)
+    net = Network(grid, (7, 4), (3, 2), Params(model=model, safety_margin=1))
+    net.upsert_obstacle("car", [(3, 2)], now=0.0)
+    res = net.plan_path(now=0.0)
+    assert res.status == Status.ARRIVED, res.reason
+    (r,) = net.advance(1, now=0.0)
+    assert r.status == Status.MOVING and r.position != (3, 2)
+    assert not net.blocked_now()[r.position[1], r.position[0]]
+
+
 def door_map(door: int) -> tuple[GridMap, tuple[int, int], tuple[int, int]]:
     """A 20x12 room split by a wall at y = 6 with one door ``door`` cells wide."""
     b = np.zeros((12, 20), dtype=bool)
