@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from typing import Any, TypeAlias, TypeGuard, cast
 
 import numpy as np
@@ -35,7 +36,9 @@ def is_finite(value: object) -> TypeGuard[Number]:
 
 def int_pair(value: object) -> tuple[int, int] | None:
     """``value`` as an (x, y) pair of integers (integral floats count, bools do not), or
-    None when it is not one."""
+    None when it is not one. A set or a mapping is none: its order is not x, y."""
+    if isinstance(value, set | frozenset | Mapping):
+        return None
     try:
         cx, cy = cast(tuple[Any, Any], value)
         if isinstance(cx, bool) or isinstance(cy, bool) or int(cx) != cx or int(cy) != cy:

@@ -475,7 +475,9 @@ class Network:
             One per move attempted; ``command`` is ``L_n`` (the current cell when waiting).
         """
         if self._position is None:
-            raise PlannerError("the network has no vehicle position", field="start", value=None)
+            raise InvalidParameterError(
+                "the network has no vehicle position", field="start", value=None
+            )
         _check_count(moves, "moves", 1)
         if iterations is not None:
             _check_count(iterations, "iterations", 0)
@@ -554,7 +556,9 @@ class Network:
         conv = self._converge(None, budget)
         if start is None:
             if self._position is None:
-                raise PlannerError("no start and no vehicle position", field="start", value=None)
+                raise InvalidParameterError(
+                    "no start and no vehicle position", field="start", value=None
+                )
             start = self._position
         else:
             start = self._check_cell(
@@ -712,9 +716,8 @@ class Network:
                         f"obstacle {shown(oid)} expires at {shown(expires_at)}, not a time",
                         field="obstacles", value=expires_at,
                     )  # fmt: skip
-                net._obstacles_changed(
-                    net._obstacles.put(oid, [tuple(c) for c in cells], expires_at)
-                )
+                expiry = None if expires_at is None else float(expires_at)
+                net._obstacles_changed(net._obstacles.put(oid, [tuple(c) for c in cells], expiry))
             net._L = L.astype(np.float64)
             net._visited = np.unpackbits(arrays["visited"], count=h * w).astype(bool).reshape(h, w)
             heading = header["heading"]
@@ -1009,7 +1012,7 @@ def _ordered(parts: list[NDArray[np.int64]]) -> NDArray[np.int64]:
 
 def _check_count(value: object, field: str, minimum: int) -> None:
     if not is_int(value) or not minimum <= value <= MAX_COUNT:  # the kernels take int64
-        raise PlannerError(
+        raise InvalidParameterError(
             f"{field}={shown(value)} must be an integer in {minimum}..{MAX_COUNT}",
             field=field, value=value,
         )  # fmt: skip
@@ -1020,7 +1023,7 @@ def _check_budget(value: object) -> float | None:
     if value is None:
         return None
     if not is_number(value) or not value >= 0:  # NaN too
-        raise PlannerError(
+        raise InvalidParameterError(
             f"time_budget={shown(value)} must be a number of seconds >= 0",
             field="time_budget", value=value,
         )  # fmt: skip
@@ -1036,5 +1039,7 @@ def _now(now: object) -> float:
     except OverflowError:  # an int beyond 1.8e308
         t = math.nan
     if math.isnan(t):
-        raise PlannerError(f"now={shown(now)} must be a time in seconds", field="now", value=now)
+        raise InvalidParameterError(
+            f"now={shown(now)} must be a time in seconds", field="now", value=now
+        )
     return t

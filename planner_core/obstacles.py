@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._values import int_pair, is_finite
+from ._values import int_pair, is_finite, is_number
 from .errors import InvalidParameterError, OutOfBoundsError, shown
 
 __all__ = ["DynamicObstacle", "ObstacleSet"]
@@ -56,6 +56,10 @@ class ObstacleSet(Mapping[str, DynamicObstacle]):
         return len(self._items)
 
     def _cells(self, cells: Iterable[object]) -> tuple[Cell, ...]:
+        if isinstance(cells, str | bytes | Mapping) or not isinstance(cells, Iterable):
+            raise InvalidParameterError(
+                f"cells={shown(cells)} must be a list of (x, y) cells", field="cells", value=cells
+            )
         out: list[Cell] = []
         for i, c in enumerate(cells):
             pair = int_pair(c)
@@ -96,7 +100,7 @@ class ObstacleSet(Mapping[str, DynamicObstacle]):
     ) -> list[Cell]:
         """Set obstacle ``oid`` to cover ``cells``; returns cells whose blocked state changed."""
         _check_id(oid)
-        if ttl is not None and not (isinstance(ttl, (int, float)) and ttl > 0):
+        if ttl is not None and not (is_number(ttl) and ttl > 0):  # a bool is no time
             raise InvalidParameterError(
                 f"ttl={shown(ttl)} must be a number of seconds > 0", field="ttl", value=ttl
             )

@@ -58,7 +58,7 @@ def _net() -> Network:
 @pytest.mark.parametrize("k", [-1, 2.5, "3", None, True])
 def test_step_counts_must_be_integers(k: Any) -> None:
     # Regression: step(2.5) ran 3 iterations and step("3") raised a bare TypeError.
-    with pytest.raises(PlannerError) as info:
+    with pytest.raises(InvalidParameterError) as info:
         _net().step(k)
     assert info.value.field == "iterations"
 
@@ -74,7 +74,7 @@ def test_step_counts_must_be_integers(k: Any) -> None:
     ],
 )
 def test_advance_counts_must_be_integers(kwargs: dict[str, Any], field: str) -> None:
-    with pytest.raises(PlannerError) as info:
+    with pytest.raises(InvalidParameterError) as info:
         _net().advance(**kwargs)
     assert info.value.field == field
 
@@ -84,9 +84,41 @@ def test_advance_counts_must_be_integers(kwargs: dict[str, Any], field: str) -> 
 def test_time_budgets_must_be_seconds(budget: Any, call: str) -> None:
     # Regression: converge(time_budget=nan) raised a bare ValueError (and inf an
     # OverflowError, "1" a TypeError) once there was work to do.
-    with pytest.raises(PlannerError) as info:
+    with pytest.raises(InvalidParameterError) as info:
         getattr(_net(), call)(time_budget=budget)
     assert info.value.field == "time_budget"
+
+
+
+def test_input_errors_are_value_errors() -> None:
+    # Regression (an audit): counts, budgets and clocks raised a bare PlannerError, not a
+    # ValueError as every other input error; a bool was taken as a TTL of one second (or
+    # never expired), cells=None raised TypeError, and a set was read as a cell.
+    net = _net()
+    for call in (
+        lambda: net.step(-1),
+        lambda: net.converge(time_budget=-1.0),
+        lambda: net.step(1, now="noon"),
+        lambda: Network(GridMap.from_rows(["..."]), (2, 0)).advance(1),
+        lambda: Network(GridMap.from_rows(["..."]), (2, 0)).plan_path(),
+    ):
+        with pytest.raises(InvalidParameterError) as info:
+            call()
+        assert isinstance(info.value, ValueError)
+    for ttl in (True, False):
+        with pytest.raises(InvalidParameterError) as info:
+            net.upsert_obstacle("car", [(2, 0)], ttl=ttl)
+        assert info.value.field == "ttl"
+    for cells in (None, 5, "20"):
+        with pytest.raises(InvalidParameterError) as info:
+            net.upsert_obstacle("car", cells)  # type: ignore[arg-type]
+        assert info.value.field == "cells"
+    with pytest.raises(ValueError) as info:
+        net.upsert_obstacle("car", [{2, 0}])
+    assert info.value.field == "cells[0]"  # type: ignore[attr-defined]
+    with pytest.raises(ValueError):
+        net.set_goal({3, 0})  # type: ignore[arg-type]
+    assert not net.obstacles
 
 
 def test_an_infinite_time_budget_is_no_budget() -> None:
@@ -98,14 +130,14 @@ def test_an_infinite_time_budget_is_no_budget() -> None:
 @pytest.mark.parametrize("length", [0, -3, 2.5, "9", True])
 def test_path_lengths_must_be_positive_integers(length: Any) -> None:
     # Regression: max_length=0 returned the start alone as a "deadlock".
-    with pytest.raises(PlannerError) as info:
+    with pytest.raises(InvalidParameterError) as info:
         _net().plan_path(max_length=length)
     assert info.value.field == "max_length"
 
 
 @pytest.mark.parametrize("cap", [-1, 1.5, "10"])
 def test_converge_cap_must_be_an_integer(cap: Any) -> None:
-    with pytest.raises(PlannerError) as info:
+    with pytest.raises(InvalidParameterError) as info:
         _net().converge(max_iterations=cap)
     assert info.value.field == "max_iterations"
 
