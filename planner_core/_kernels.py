@@ -927,8 +927,10 @@ def _phase1_lin(
     accumulates along paths (7e-2 in L after this pass on the 1024² converge). So each
     rise is also added into the neighbours already popped (:func:`_add_lin`), exactly as
     the linear update would add it: 6.5e-4 after the pass, one full refinement pass fewer
-    (3.41M -> 3.05M updates). Those neighbours' own neighbours are not told, so the caller
-    refines every placed cell afterwards.
+    (3.41M -> 3.05M updates). And so is its echo, what that neighbour's rise feeds back
+    into the cell: 5e-5 after the pass, 2.67M updates (0.96 of the time). The neighbours'
+    other neighbours are not told (that cost 1.4 times the time for 2.54M updates), so the
+    caller refines every placed cell afterwards.
     """
     cc = consts[8] > 0.0
     beta = math.exp(consts[1])
@@ -967,7 +969,10 @@ def _phase1_lin(
             g = pf[rq]
             if g & P_DONE:
                 bw = beta * lw[q]
-                pf[rq] = g | _add_lin(rq, g, m[q], k[q], bw, m_old, k_old, m_new, k_new, pm, pk)
+                added = _add_lin(rq, g, m[q], k[q], bw, m_old, k_old, m_new, k_new, pm, pk)
+                pf[rq] = g | added
+                if added:  # and its echo: what rq's rise adds back into this cell
+                    _add_lin(p, pf[p], pm[p], pk[p], bw, m[q], k[q], pm[rq], pk[rq], pm, pk)
             else:
                 if pos[rq] < 0:
                     # First in the heap: its pop will read the map rows around it

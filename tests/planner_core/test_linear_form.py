@@ -197,6 +197,26 @@ def test_the_refinement_stops_when_no_cell_is_left_to_recompute(seed):
     _assert_clean(ws)
 
 
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_the_ordered_pass_adds_the_echo_of_each_rise(seed):
+    # A popped cell's rise, added into a popped neighbour, raises what that neighbour feeds
+    # back into the cell: (beta w)^2 ~ 2.5e-7 of it, which the pass missed and passed on
+    # down every path. Without that echo the ordered pass alone left 8e-5 in L on these
+    # maps (5e-4 on the 1024² converge, and one refinement pass more); with it, 1e-5.
+    n = 160
+    blocked = np.random.default_rng(seed).random((n, n)) < 0.2
+    blocked[0, 0] = blocked[-1, -1] = False
+    grid = GridMap.from_array(blocked)
+    full = Network(grid, (n - 1, n - 1), (0, 0))
+    full.converge()
+    one = Network(grid, (n - 1, n - 1), (0, 0))
+    assert not one.converge(max_iterations=1).converged
+    ref, L = full.activity(), one.activity()
+    lit = np.isfinite(ref)
+    assert np.array_equal(lit, np.isfinite(L))
+    assert np.abs(L[lit] - ref[lit]).max() < 2e-5
+
+
 @numba.njit
 def _round_trip(v):
     out = np.empty_like(v)
