@@ -9,8 +9,9 @@ free cells (maps where they are not connected are skipped). The optimum is
 ``scipy.sparse.csgraph.dijkstra`` on the 8-connected graph without corner cutting, the
 planner's moves. Prints one markdown table: for each configuration the share of paths of
 exactly optimal octile length, the 99th percentile and the worst length ratio, how many
-paths are more than 1.5% longer, and the mean number of turns
-(``docs/decisions/0003-move-rule.md`` quotes it).
+paths are more than 1.5% longer, the mean number of turns, and how many plans did not
+arrive (``docs/decisions/0003-move-rule.md`` quotes it). The ratios are over the paths
+that arrived.
 """
 
 from __future__ import annotations
@@ -32,12 +33,15 @@ from planner_core import GridMap, Network, Params  # noqa: E402
 
 # gamma = ln(1/beta) / sqrt(2) prices a diagonal step at exactly sqrt(2) straight ones.
 SQRT2_GAMMA = math.log(100.0) / math.sqrt(2.0)
+# (model, move rule, gamma (the discrete model's), turn_tolerance)
 CONFIGS = [
-    ("activity", 3.0, 1e-6),
-    ("weighted", 3.0, 1e-6),
-    ("weighted", 3.0, 0.25),
-    ("activity", SQRT2_GAMMA, 1e-6),
-    ("weighted", SQRT2_GAMMA, 1e-6),
+    ("discrete", "activity", 3.0, 1e-6),
+    ("discrete", "weighted", 3.0, 1e-6),
+    ("discrete", "weighted", 3.0, 0.25),
+    ("discrete", "activity", SQRT2_GAMMA, 1e-6),
+    ("discrete", "weighted", SQRT2_GAMMA, 1e-6),
+    ("shunting", "activity", 3.0, 1e-6),
+    ("shunting", "weighted", 3.0, 1e-6),
 ]
 
 
@@ -63,24 +67,29 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     ratios: dict[int, list[float]] = {k: [] for k in range(len(CONFIGS))}
     turns: dict[int, list[int]] = {k: [] for k in range(len(CONFIGS))}
+    failed = dict.fromkeys(range(len(CONFIGS)), 0)
+    connected = 0
     for blocked, start, goal, optimum in maps(args.maps, args.seed):
+        connected += 1
         grid = GridMap.from_array(blocked)
-        for k, (rule, gamma, tt) in enumerate(CONFIGS):
-            params = Params(move_rule=rule, gamma=gamma, turn_tolerance=tt)
+        for k, (model, rule, gamma, tt) in enumerate(CONFIGS):
+            params = Params(model=model, move_rule=rule, gamma=gamma, turn_tolerance=tt)
             res = Network(grid, goal, start, params).plan_path()
             if res.status != "arrived":
-                raise SystemExit(f"{CONFIGS[k]}: {res.status} on a connected map ({res.reason})")
+                failed[k] += 1  # a deadlock: the goal is connected
+                continue
             ratios[k].append(res.length / optimum)
             turns[k].append(res.turns)
-    print(f"{len(ratios[0])} connected maps of {args.maps} drawn (seed {args.seed})\n")
-    print("| move rule | gamma | turn_tolerance | exactly optimal | p99 | worst "
-          "| > 1.5% longer | mean turns |")  # fmt: skip
-    print("|---|---|---|---|---|---|---|---|")
-    for k, (rule, gamma, tt) in enumerate(CONFIGS):
+    print(f"{connected} connected maps of {args.maps} drawn (seed {args.seed})\n")
+    print("| model | move rule | gamma | turn_tolerance | exactly optimal | p99 | worst "
+          "| > 1.5% longer | mean turns | did not arrive |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for k, (model, rule, gamma, tt) in enumerate(CONFIGS):
         r = np.array(ratios[k])
-        print(f"| {rule} | {gamma:.3f} | {tt:g} | {np.mean(r <= 1 + 1e-9):.1%} "
+        g = f"{gamma:.3f}" if model == "discrete" else "—"
+        print(f"| {model} | {rule} | {g} | {tt:g} | {np.mean(r <= 1 + 1e-9):.1%} "
               f"| {np.percentile(r, 99):.4f} | {r.max():.4f} | {int(np.sum(r > 1.015))} "
-              f"| {np.mean(turns[k]):.2f} |")  # fmt: skip
+              f"| {np.mean(turns[k]):.2f} | {failed[k]} |")  # fmt: skip
     return 0
 
 

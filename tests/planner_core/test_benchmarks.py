@@ -39,8 +39,9 @@ def test_converge_benchmarks_run(script):
 
 def test_path_quality_prints_its_table():
     out = _run("path_quality.py", "--maps", "30", "--seed", "1")
-    assert "| move rule | gamma |" in out
-    assert out.count("| weighted |") == 3 and out.count("| activity |") == 2
+    assert "| model | move rule | gamma |" in out
+    assert out.count("| discrete | weighted |") == 3 and out.count("| discrete | activity |") == 2
+    assert out.count("| shunting |") == 2
 
 
 def test_bench_models_prints_its_table():

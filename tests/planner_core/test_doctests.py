@@ -5,6 +5,8 @@ from __future__ import annotations
 import doctest
 import importlib
 import pkgutil
+import re
+from pathlib import Path
 
 import pytest
 
@@ -22,3 +24,18 @@ MODULES = sorted(
 def test_docstring_examples(name: str) -> None:
     result = doctest.testmod(importlib.import_module(name), optionflags=doctest.ELLIPSIS)
     assert result.failed == 0
+
+
+def test_the_readme_example_runs_and_prints_what_it_says(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    # Regression (an audit): the README's first example returned `unreachable`, its margin
+    # closing every route of that small map, so it showed no planning at all.
+    readme = (Path(__file__).resolve().parents[2] / "README.md").read_text()
+    block = re.search(r"```python\n(.*?)```", readme, re.S)
+    assert block is not None
+    exec(compile(block.group(1), "README.md", "exec"), {})
+    lines = capsys.readouterr().out.splitlines()
+    status, length, clearance = lines[0].split()
+    assert (status, round(float(length), 2), float(clearance)) == ("arrived", 13.41, 2.0)
+    assert lines[1:] == ["(1, 1) moving", "(1, 2) moving", "(1, 3) moving"]
