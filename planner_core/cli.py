@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 from collections.abc import Sequence
 from typing import IO, Any, NoReturn
@@ -49,12 +50,22 @@ class _InputError(Exception):
     """Bad input found after parsing; its message is printed as the one error line."""
 
 
+_INTEGER = re.compile(r"\s*[+-]?[0-9]+\s*", re.ASCII)
+
+
+def _int(text: str) -> int:
+    """An integer in ASCII digits: ``int()`` also takes other scripts' digits and ``_``."""
+    if not _INTEGER.fullmatch(text):
+        raise ValueError(text)
+    return int(text)
+
+
 def _cell(text: str) -> Cell:
     parts = text.split(",")
     try:
         if len(parts) != 2:
             raise ValueError
-        return int(parts[0]), int(parts[1])
+        return _int(parts[0]), _int(parts[1])
     except ValueError:
         raise argparse.ArgumentTypeError(
             f"expected X,Y (two integers separated by a comma), got {text!r}"
@@ -63,7 +74,7 @@ def _cell(text: str) -> Cell:
 
 def _margin(text: str) -> int:
     try:
-        value = int(text)
+        value = _int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(
             f"expected an integer number of cells, got {text!r}"

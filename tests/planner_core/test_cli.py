@@ -179,6 +179,11 @@ BAD_CASES = [
     ("start-syntax", ["plan", "map.txt", "--start", "1;2", "--goal", "1,0"], "--start"),
     ("goal-syntax", ["plan", "map.txt", "--start", "0,0", "--goal", "1,2,3"], "--goal"),
     ("goal-float", ["plan", "map.txt", "--start", "0,0", "--goal", "1.5,2"], "--goal"),
+    # Regression: int() read other scripts' digits ("\u0661" is Arabic-Indic 1) and "1_0".
+    ("start-digits", ["plan", "map.txt", "--start", "\u0661,0", "--goal", "1,0"], "--start"),
+    ("goal-underscore", ["plan", "map.txt", "--start", "0,0", "--goal", "1_0,0"], "--goal"),
+    ("margin-digits", ["plan", "map.txt", "--start", "0,0", "--goal", "1,0",
+                       "--safety-margin", "\u0661"], "--safety-margin"),
     # Regression: argparse took "-1,2" for an option ("expected one argument").
     ("goal-negative", ["plan", "map.txt", "--start", "0,0", "--goal", "-1,2"], "goal"),
     ("no-goal", ["plan", "map.txt", "--start", "0,0"], "--goal"),
