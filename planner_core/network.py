@@ -711,7 +711,7 @@ class Network:
             pos = header["position"]
             net = cls(grid, tuple(header["goal"]), None if pos is None else tuple(pos), params)
             for oid, cells, expires_at in header["obstacles"]:
-                if not (expires_at is None or is_number(expires_at) and expires_at == expires_at):
+                if not (expires_at is None or is_number(expires_at) and not math.isnan(expires_at)):
                     raise StateFormatError(
                         f"obstacle {shown(oid)} expires at {shown(expires_at)}, not a time",
                         field="obstacles", value=expires_at,
