@@ -27,7 +27,7 @@ __all__ = [
     "get_tenant",
 ]
 
-_VERSION = r'^\s*(?:W/)?"?(\d{1,18})"?\s*$'
+_VERSION = r'^\s*(?:\*|(?:W/)?"?(\d{1,18})"?)\s*$'  # a version, or * (any)
 _ETAG = re.compile(_VERSION)
 
 

@@ -73,6 +73,10 @@ class MapInUse(ServiceError):
     status, code, title = 409, "MapInUse", "Map is used by sessions"
 
 
+class MapNotShared(ServiceError):
+    status, code, title = 409, "MapNotShared", "Map is another session's inline map"
+
+
 class VersionConflict(ServiceError):
     status, code, title = 409, "VersionConflict", "Version conflict"
 
@@ -217,14 +221,23 @@ def problem_response(exc: BaseException, headers: dict[str, str] | None = None) 
     return JSONResponse(body, status_code=body["status"], media_type=PROBLEM_JSON, headers=headers)
 
 
+_METHODS = ("DELETE", "GET", "HEAD", "OPTIONS", "PATCH", "POST", "PUT")
+
+
 def _allowed(request: Request) -> str:
-    """Every method some route serves at this path (starlette names only the first route's)."""
-    methods: set[str] = set()
-    for route in request.app.routes:
-        match, _ = route.matches({**request.scope, "method": "\x00"})
-        if match != Match.NONE:
-            methods |= set(getattr(route, "methods", None) or ())
-    return ", ".join(sorted(methods))
+    """Every method some route serves at this path (starlette names only the first route's).
+
+    Asked of the routes method by method: FastAPI wraps an included router in one route
+    object, which answers for its routes' methods but does not list them.
+    """
+    return ", ".join(
+        m
+        for m in _METHODS
+        if any(
+            route.matches({**request.scope, "method": m})[0] == Match.FULL
+            for route in request.app.routes
+        )
+    )
 
 
 async def _handle(request: Request, exc: Exception) -> JSONResponse:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, model_validator
 
 __all__ = [
     "Activity",
@@ -76,7 +76,7 @@ class OccupancyGridMap(_MapCommon):
     """A nav_msgs/OccupancyGrid-shaped map: ``info`` (width, height, resolution, origin), data."""
 
     info: dict[str, Any]
-    data: list[Annotated[int, Field(ge=-128, le=255)]]
+    data: list[Annotated[int, Field(ge=-1, le=100)]]  # -1 unknown, else occupancy %
     unknown_blocked: bool = True
     occupied_threshold: Annotated[int, Field(ge=0, le=100)] = 65
 
@@ -95,7 +95,41 @@ class RosMap(_MapCommon):
     unknown_blocked: bool = True
 
 
-MapIn = RowsMap | CellsMap | OccupancyGridMap | RosMap
+def _map_kind(v: Any) -> str | None:
+    """Which map variant a body is, by the key only that variant has: its errors are then
+    the ones reported (tried as a plain union, every variant's errors came back, and the
+    first named a field the client never meant to send)."""
+    if isinstance(v, BaseModel):
+        return type(v).__name__
+    if not isinstance(v, dict):
+        return None
+    for key, kind in (
+        ("rows", "RowsMap"),
+        ("image_data", "RosMap"),
+        ("info", "OccupancyGridMap"),
+        ("data", "OccupancyGridMap"),
+        ("width", "CellsMap"),
+        ("height", "CellsMap"),
+    ):
+        if key in v:
+            return kind
+    return None
+
+
+MapIn = Annotated[
+    Annotated[RowsMap, Tag("RowsMap")]
+    | Annotated[CellsMap, Tag("CellsMap")]
+    | Annotated[OccupancyGridMap, Tag("OccupancyGridMap")]
+    | Annotated[RosMap, Tag("RosMap")],
+    Discriminator(
+        _map_kind,
+        custom_error_type="map_kind",
+        custom_error_message=(
+            "a map needs rows, width and height, info and data (an OccupancyGrid), or "
+            "image_data (a ROS map_server image)"
+        ),
+    ),
+]
 
 
 class Pose(BaseModel):
@@ -292,8 +326,13 @@ class Problem(BaseModel):
 # --- WebSocket ------------------------------------------------------------------------------
 
 
+# Bounded like the ids above, so a lone surrogate (which JSON can spell) is refused too: the
+# reply that echoes it could not be encoded.
+MessageId = Annotated[str, Field(max_length=128)]
+
+
 class _Msg(_In):
-    id: str | int | None = Field(default=None, description="echoed in the reply")
+    id: MessageId | int | None = Field(default=None, description="echoed in the reply")
 
 
 class WsObstacles(_Msg, ObstacleUpdate):

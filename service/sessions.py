@@ -24,6 +24,7 @@ from planner_core.errors import (
     InvalidMapError,
     NoPathError,
     OutOfBoundsError,
+    shown,
 )
 from planner_core.grid import GridMap
 from planner_core.network import Network
@@ -31,7 +32,14 @@ from planner_core.params import Params
 
 from . import logs
 from . import schemas as s
-from .errors import PlannerInputError, TooBig, TooManySessions, located
+from .errors import (
+    MapNotShared,
+    PlannerInputError,
+    TooBig,
+    TooManySessions,
+    ValidationFailed,
+    located,
+)
 from .metrics import Metrics
 from .settings import Settings
 from .store import MapRecord, SessionState, SessionStore, new_id
@@ -155,6 +163,7 @@ class Planner:
 
     def _out(self, st: SessionState) -> s.SessionOut:
         net = st.network
+        now = time.time()
         g = net.grid
         params: dict[str, Any] = {
             **net.params.to_dict(),
@@ -171,7 +180,10 @@ class Planner:
             iteration=int(net.iteration),
             version=st.version,
             converged=bool(net.converged),
-            obstacles=len(net.obstacles),
+            # expired ones count no more, although only the next step or path removes them
+            obstacles=sum(
+                o.expires_at is None or o.expires_at > now for o in net.obstacles.values()
+            ),
             params=s.ParamsOut.model_validate(params),
             map=s.MapRef(id=st.map_id, width=g.width, height=g.height),
             pose=_pose(g, pos),
@@ -182,6 +194,16 @@ class Planner:
     async def create_session(self, tenant: str, body: s.SessionCreate) -> s.SessionOut:
         with located("body", "params"):
             params = Params.from_dict(body.params.core_dict())
+        ips = body.params.iterations_per_step
+        cap = self.settings.max_iterations_per_request
+        if ips != "converge" and int(ips) > cap:
+            # Every step would then be refused (413): refuse the session instead.
+            msg = f"iterations_per_step={ips} exceeds the limit of {cap} iterations per request"
+            raise ValidationFailed(
+                msg,
+                errors=[{"loc": ["body", "params", "iterations_per_step"], "msg": msg,
+                         "input": shown(ips)}],
+            )  # fmt: skip
         if await self.store.count_sessions() >= self.store.max_sessions:
             await self.store.expire_idle()
         if await self.store.count_sessions() >= self.store.max_sessions:
@@ -192,6 +214,15 @@ class Planner:
         if body.map_id is not None:
             rec: MapRecord | None = await self.store.get_map(tenant, body.map_id)
             assert rec is not None
+            if rec.owner_session is not None:
+                # An inline map lives and expires with its own session: a second session
+                # on it would lose its map when the first ends.
+                msg = (
+                    f"map {body.map_id!r} is session {rec.owner_session!r}'s inline map; "
+                    "upload it with POST /v1/maps to share it between sessions"
+                )
+                where = {"loc": ["body", "map_id"], "msg": msg, "input": shown(body.map_id)}
+                raise MapNotShared(msg, errors=[where])
             grid = rec.grid
         else:
             assert body.map is not None
@@ -205,7 +236,6 @@ class Planner:
         net = await anyio.to_thread.run_sync(build)
         if rec is None:
             rec = await self.store.put_map(tenant, grid, owner_session=sid)
-        ips = body.params.iterations_per_step
         state = SessionState(
             id=sid,
             tenant=tenant,

@@ -37,7 +37,7 @@ def _etag(response: Response, version: int) -> None:
     status_code=201,
     operation_id="create_session",
     summary="Start a session: a map (inline or map_id), start, goal and model parameters",
-    responses=problems(404, 413, 422, 429),
+    responses=problems(404, 409, 413, 422, 429),
 )
 async def create_session(
     body: SessionCreate, planner: PlannerDep, tenant: TenantDep, response: Response

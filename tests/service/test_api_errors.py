@@ -73,6 +73,31 @@ def test_errors_name_the_value_that_was_sent(
     assert shown in body["detail"], body
 
 
+
+@pytest.mark.parametrize(
+    ("body", "loc", "shown"),
+    [
+        ({"info": {"width": 2, "height": 1}, "data": [0, 300]},
+         ["body", "OccupancyGridMap", "data", 1], "300"),
+        ({"info": {"width": 2, "height": 1}, "data": [0, 101]},
+         ["body", "OccupancyGridMap", "data", 1], "101"),
+        ({"width": 0, "height": 3}, ["body", "CellsMap", "width"], "0"),
+        ({"width": 3.0, "height": 3}, ["body", "CellsMap", "width"], "3.0"),
+        ({"rows": "...."}, ["body", "RowsMap", "rows"], "'....'"),
+        ({"image_data": ""}, ["body", "RosMap", "image_data"], "''"),
+        ({"colour": "red"}, ["body"], "colour"),
+    ],
+)  # fmt: skip
+def test_a_map_is_checked_as_the_kind_its_keys_say(
+    client: TestClient, body: dict[str, Any], loc: list[Any], shown: str
+) -> None:
+    # Regression (an audit): checked against every kind of map, a bad OccupancyGrid came
+    # back with eleven errors, the first "body.RowsMap.rows: Field required".
+    problem_ = problem(client.post("/v1/maps", json=body), 422, "ValidationError")
+    assert len(problem_["errors"]) == 1 and problem_["errors"][0]["loc"] == loc, problem_
+    assert shown in problem_["detail"], problem_
+
+
 def test_an_echoed_value_is_bounded(client: TestClient) -> None:
     # A whole map sent with one bad key does not come back in its error.
     big = {"rows": ["." * 500] * 400, "colour": "x" * 100_000}
@@ -173,6 +198,11 @@ def test_version_conflict(client: TestClient) -> None:
     problem(client.post(f"/v1/sessions/{sid}/step", json={}, headers={"If-Match": "abc"}), 422,
             "ValidationError")
     assert client.get(f"/v1/sessions/{sid}").json()["version"] == v + 1
+    # Regression: the header's pattern refused the wildcard before it was read as "any".
+    star = client.post(f"/v1/sessions/{sid}/obstacles", json={"upsert": []},
+                       headers={"If-Match": "*"})
+    assert star.status_code == 200 and star.json()["version"] == v + 2
+    assert client.delete(f"/v1/sessions/{sid}", headers={"If-Match": "*"}).status_code == 204
 
 
 def test_too_big_body(make_client: Callable[..., TestClient]) -> None:
@@ -233,7 +263,11 @@ def test_http_errors_are_problems(client: TestClient) -> None:
     problem(client.get("/v1/nothing"), 404, "NotFound")
     resp = client.patch("/v1/maps")
     problem(resp, 405, "MethodNotAllowed")
-    assert "allow" in resp.headers
+    # Regression: Allow was empty once the routers were included as one route each.
+    assert resp.headers["allow"] == "POST"
+    resp = client.patch("/v1/sessions/abc")
+    problem(resp, 405, "MethodNotAllowed")
+    assert resp.headers["allow"] == "DELETE, GET"
 
 
 def test_websocket_errors_are_problems(client: TestClient) -> None:
@@ -246,7 +280,10 @@ def test_websocket_errors_are_problems(client: TestClient) -> None:
                           ("[" * 100_000 + "]" * 100_000, "ValidationError"),
                           ('{"type": "step", "moves": ' + "9" * 5000 + "}", "ValidationError"),
                           ('{"type": "goal", "goal": [99, 99]}', "GoalOutsideMap"),
-                          ('{"type": "step", "version": 999}', "VersionConflict")]:
+                          ('{"type": "step", "version": 999}', "VersionConflict"),
+                          # Regression: a lone surrogate id ran the step, then its reply
+                          # could not be encoded and the socket dropped without a frame.
+                          ('{"type": "step", "id": "\\ud800"}', "ValidationError")]:
             ws.send_text(bad)
             msg = ws.receive_json()
             assert msg["type"] == "error" and msg["code"] == code, msg

@@ -90,6 +90,33 @@ def test_inline_map_is_freed_with_its_session(api: PlannerClient) -> None:
         api.get_map(s["map"]["id"])
 
 
+
+def test_an_inline_map_is_not_shared_with_another_session(api: PlannerClient) -> None:
+    # Regression (an audit): a second session created on the first one's inline map lost
+    # it when the first was deleted (memory store: the map was gone while in use; Redis:
+    # every call on the second answered MapNotFound, its own delete included).
+    a = api.create_session(map={"rows": SMALL}, start=[0, 0], goal=[7, 4])
+    with pytest.raises(ApiError) as err:
+        api.create_session(map_id=a["map"]["id"], start=[0, 0], goal=[7, 4])
+    assert err.value.status == 409 and err.value.code == "MapNotShared"
+    assert err.value.problem["errors"][0]["loc"] == ["body", "map_id"]
+    shared = api.create_map({"rows": SMALL})["id"]
+    b = api.create_session(map_id=shared, start=[0, 0], goal=[7, 4])
+    api.delete_session(a["id"])
+    assert api.path(b["id"])["status"] in ("moving", "arrived")
+
+
+def test_iterations_per_step_beyond_the_request_limit_is_refused(api: PlannerClient) -> None:
+    # Regression (an audit): the session was created, and then every step answered 413.
+    with pytest.raises(ApiError) as err:
+        api.create_session(
+            map={"rows": SMALL}, start=[0, 0], goal=[7, 4],
+            params={"iterations_per_step": 2**31 - 1},
+        )  # fmt: skip
+    assert err.value.status == 422
+    assert err.value.problem["errors"][0]["loc"] == ["body", "params", "iterations_per_step"]
+
+
 def test_obstacles_replace_cells_and_steer(api: PlannerClient) -> None:
     s = api.create_session(map={"rows": ["......"] * 3}, start=[0, 1], goal=[5, 1])
     out = api.update_obstacles(s["id"], upsert=[{"id": "car-7", "cells": [[2, 1]]},
@@ -110,6 +137,8 @@ def test_obstacle_ttl_expires(api: PlannerClient) -> None:
     import time
 
     time.sleep(0.1)
+    # Regression: the session counted the obstacle until a step or path expired it.
+    assert api.get_session(s["id"])["obstacles"] == 0
     assert [2, 1] in api.path(s["id"])["path"]
     assert api.get_session(s["id"])["obstacles"] == 0
 
