@@ -241,6 +241,12 @@ def _allowed(request: Request) -> str:
 
 
 async def _handle(request: Request, exc: Exception) -> JSONResponse:
+    if isinstance(exc, SessionNotFound | MapNotFound) and exc.errors is None:
+        # Raised deep in a store, which does not know where the id came from: the path.
+        name = "session_id" if isinstance(exc, SessionNotFound) else "map_id"
+        if name in request.path_params:
+            value = core.shown(request.path_params[name])
+            exc.errors = [{"loc": ["path", name], "msg": exc.detail, "input": value}]
     if problem_body(exc)["status"] >= 500:
         log.exception("unhandled error on %s %s", request.method, request.url.path, exc_info=exc)
     if isinstance(exc, StarletteHTTPException) and exc.status_code == 405:

@@ -33,6 +33,7 @@ from planner_core.params import Params
 from . import logs
 from . import schemas as s
 from .errors import (
+    MapNotFound,
     MapNotShared,
     PlannerInputError,
     TooBig,
@@ -86,9 +87,17 @@ def build_grid(m: s.MapIn, *, max_cells: int) -> GridMap:
     try:
         image = base64.b64decode(m.image_data, validate=True)
     except (binascii.Error, ValueError) as exc:
-        raise InvalidMapError("image_data is not valid base64", field="image_data") from exc
+        raise InvalidMapError(
+            "image_data is not valid base64", field="image_data", value=m.image_data
+        ) from exc
     meta = m.model_dump(exclude={"image_data", "unknown_blocked", "resolution", "origin"})
-    return GridMap.from_ros(meta, image, unknown_blocked=m.unknown_blocked, **kw)
+    try:
+        return GridMap.from_ros(meta, image, unknown_blocked=m.unknown_blocked, **kw)
+    except InvalidMapError as exc:
+        if exc.field != "image":
+            raise
+        # The library names the image file; the client sent it as image_data.
+        raise type(exc)(exc.message, field="image_data", value=exc.value) from exc
 
 
 def _pose(grid: GridMap, cell: Cellt) -> s.Pose | None:
@@ -212,7 +221,11 @@ class Planner:
         sid = new_id()
         logs.bind(session_id=sid)  # the access line of POST /v1/sessions names it
         if body.map_id is not None:
-            rec: MapRecord | None = await self.store.get_map(tenant, body.map_id)
+            try:
+                rec: MapRecord | None = await self.store.get_map(tenant, body.map_id)
+            except MapNotFound as exc:
+                where = {"loc": ["body", "map_id"], "msg": exc.detail, "input": shown(body.map_id)}
+                raise MapNotFound(exc.detail, errors=[where]) from None
             assert rec is not None
             if rec.owner_session is not None:
                 # An inline map lives and expires with its own session: a second session

@@ -98,6 +98,27 @@ def test_a_map_is_checked_as_the_kind_its_keys_say(
     assert shown in problem_["detail"], problem_
 
 
+
+def test_unknown_ids_and_images_name_their_field(client: TestClient) -> None:
+    # Regression (an audit): 404s carried no errors[] naming the id, and a bad image
+    # named "image", a field the client had not sent, or showed no value at all.
+    body = problem(client.get("/v1/sessions/nope"), 404, "SessionNotFound")
+    assert body["errors"][0]["loc"] == ["path", "session_id"]
+    assert body["errors"][0]["input"] == "'nope'"
+    body = problem(client.delete("/v1/maps/nope"), 404, "MapNotFound")
+    assert body["errors"][0]["loc"] == ["path", "map_id"]
+    body = problem(session(client, map=None, map_id="nope"), 404, "MapNotFound")
+    assert body["errors"][0]["loc"] == ["body", "map_id"]
+    pgm = base64.b64encode(b"P2\n2 2\n255\n1 2 3\n").decode()
+    body = problem(client.post("/v1/maps", json={"image_data": pgm, "resolution": 0.05}), 422,
+                   "InvalidMap")  # fmt: skip
+    assert body["errors"][0]["loc"] == ["body", "image_data"]
+    body = problem(client.post("/v1/maps", json={"image_data": "!!!", "resolution": 1}), 422,
+                   "InvalidMap")  # fmt: skip
+    assert body["errors"][0]["loc"] == ["body", "image_data"]
+    assert "!!!" in body["errors"][0]["input"]
+
+
 def test_an_echoed_value_is_bounded(client: TestClient) -> None:
     # A whole map sent with one bad key does not come back in its error.
     big = {"rows": ["." * 500] * 400, "colour": "x" * 100_000}
@@ -119,7 +140,7 @@ def test_a_pgm_sample_beyond_int64_is_invalid_map(client: TestClient) -> None:
     image = base64.b64encode(b"P2\n2 1\n255\n" + b"9" * 20 + b" 0\n").decode()
     resp = client.post("/v1/maps", json={"image_data": image, "resolution": 0.05})
     body = problem(resp, 422, "InvalidMap")
-    assert body["errors"][0]["loc"] == ["body", "image"]
+    assert body["errors"][0]["loc"] == ["body", "image_data"]  # the field the image came in
     assert "exceeds maxval 255" in body["detail"]
 
 
