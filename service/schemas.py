@@ -261,9 +261,14 @@ class GoalUpdate(_In):
 
 
 class StepRequest(_In):
-    moves: Annotated[int, Field(ge=1, le=2**31 - 1)] = 1
+    moves: Annotated[int, Field(ge=1, le=2**31 - 1)] = Field(
+        default=1,
+        description="vehicle moves; past PLANNER_MAX_MOVES_PER_REQUEST (10,000) 413 TooBig",
+    )
     iterations: Annotated[int, Field(ge=0, le=2**31 - 1)] | None = Field(
-        default=None, description="model iterations before each move; null = the session's setting"
+        default=None,
+        description="model iterations before each move; null = the session's setting; moves x "
+        "iterations past PLANNER_MAX_ITERATIONS_PER_REQUEST (1,000,000) 413 TooBig",
     )
 
 
