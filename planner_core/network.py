@@ -374,6 +374,26 @@ class Network:
             self._source = self._lit_goal()
         return int(its)
 
+    def _step_within(self, k: int, budget: float, t0: float) -> None:
+        """Up to ``k`` iterations, stopping once ``budget`` seconds from ``t0`` are spent.
+
+        Run in chunks, each sized at the rate of the last to a quarter of what is left, so
+        a large ``k`` on a large map cannot hold the caller past its budget: split
+        anywhere, the iterations are the same as in one call.
+        """
+        done, chunk = 0, 1
+        while done < k:
+            t1 = time.perf_counter()
+            left = budget - (t1 - t0)
+            if left <= 0.0:
+                return
+            n = min(chunk, k - done)
+            if self._step(n) < n:  # stationary
+                return
+            done += n
+            per = max(time.perf_counter() - t1, 1e-9) / n
+            chunk = max(1, min(2 * chunk, int(0.25 * left / per)))
+
     def converge(
         self,
         *,
@@ -467,7 +487,9 @@ class Network:
 
         Before each move the network runs ``iterations`` iterations (the paper's real-time
         mode), or converges when ``iterations`` is None. Stops early on arrival or when the
-        goal is unreachable.
+        goal is unreachable. ``time_budget`` (seconds) bounds the whole call: once spent,
+        a converge returns unconverged, and in the real-time mode the iterations stop and
+        the vehicle moves on the landscape as it is.
 
         Returns
         -------
@@ -501,8 +523,10 @@ class Network:
         if iterations is None:
             left = None if budget is None else max(0.0, budget - (time.perf_counter() - t0))
             self._converge(None, left)
-        else:
+        elif budget is None:
             self._step(iterations)
+        else:
+            self._step_within(iterations, budget, t0)
         p = self._params
         move, deadlock = choose_move(
             self._L, self._kind, pos, self._heading, self._visited,

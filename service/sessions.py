@@ -377,7 +377,8 @@ class Planner:
                     results = net.advance(1, 0, now=now)
                 else:
                     before = net.iteration
-                    results = net.advance(1, iters, now=now)
+                    budget = max(0.0, deadline - time.monotonic())
+                    results = net.advance(1, iters, now=now, time_budget=budget)
                     self.metrics.iterations(int(net.iteration) - int(before))
                     converged = bool(net.converged)
                 for r in results:

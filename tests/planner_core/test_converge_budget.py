@@ -106,3 +106,24 @@ def test_a_spent_budget_stops_inside_the_ordered_pass():
     while not net.converge(time_budget=0.0).converged:
         pass
     _assert_same_as_a_fresh_converge(net)
+
+
+def test_a_time_budget_bounds_the_real_time_iterations_of_advance():
+    # Regression (an audit): advance(1, iterations=k) ran all k iterations whatever its
+    # time_budget, so a service step with a large `iterations` held its session (and a
+    # core) for minutes. Iterations now stop when the budget is spent, and split into
+    # chunks they are the same iterations as in one call (to an ulp or so: the active set
+    # is rebuilt at the start of each chunk).
+    grid = _random_map(300, seed=2)
+    net = Network(grid, goal=(299, 299), start=(0, 0), params=Params(model="shunting"))
+    (r,) = net.advance(1, 10**6, time_budget=0.0)
+    assert r.iteration == 0 and not net.converged
+    net.advance(1, 10**6, time_budget=0.3)
+    assert 0 < net.iteration < 10**6 and not net.converged
+    # Same iterations and move, chunked (a budget that never runs out) or not.
+    a = Network(grid, goal=(299, 299), start=(0, 0))
+    b = Network(grid, goal=(299, 299), start=(0, 0))
+    ra = a.advance(3, 150, time_budget=1e9)
+    rb = b.advance(3, 150)
+    assert ra == rb and a.iteration == b.iteration > 150
+    np.testing.assert_allclose(a.activity(), b.activity(), rtol=1e-14)

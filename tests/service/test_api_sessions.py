@@ -6,7 +6,9 @@ import base64
 import io
 import json
 import struct
+import time
 import zlib
+from collections.abc import Callable
 
 import numpy as np
 import pytest
@@ -134,8 +136,6 @@ def test_obstacles_replace_cells_and_steer(api: PlannerClient) -> None:
 def test_obstacle_ttl_expires(api: PlannerClient) -> None:
     s = api.create_session(map={"rows": ["......"] * 3}, start=[0, 1], goal=[5, 1])
     api.update_obstacles(s["id"], upsert=[{"id": "blip", "cells": [[2, 1]], "ttl_s": 0.05}])
-    import time
-
     time.sleep(0.1)
     # Regression: the session counted the obstacle until a step or path expired it.
     assert api.get_session(s["id"])["obstacles"] == 0
@@ -242,3 +242,22 @@ def test_health_and_metrics(client: TestClient, api: PlannerClient) -> None:
     iterations = next(line for line in text.splitlines()
                       if line.startswith("planner_iterations_total"))
     assert int(iterations.split()[1]) > 0
+
+
+def test_a_step_with_many_iterations_keeps_to_the_request_budget(
+    make_client: Callable[..., TestClient],
+) -> None:
+    # Regression (an audit): a step with `iterations` was not given the request's time
+    # budget, so {"moves": 1, "iterations": 2000} on a large shunting map held its session
+    # locked (and a core busy) for minutes. It now answers unconverged once it is spent.
+    c = make_client(request_time_budget_s=0.3)
+    body = {"map": {"rows": ["." * 400] * 400}, "start": [0, 0], "goal": [399, 399],
+            "params": {"model": "shunting"}}  # fmt: skip
+    sid = c.post("/v1/sessions", json=body).json()["id"]
+    c.post(f"/v1/sessions/{sid}/step", json={"moves": 1, "iterations": 1})  # compiled
+    t0 = time.perf_counter()
+    resp = c.post(f"/v1/sessions/{sid}/step", json={"moves": 1, "iterations": 1_000_000})
+    seconds = time.perf_counter() - t0
+    assert resp.status_code == 200 and resp.json()["converged"] is False
+    assert 1 < resp.json()["iteration"] < 1_000_000
+    assert seconds < 5.0  # 0.3 s of iterating, and the rest of the request
