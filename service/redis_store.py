@@ -10,11 +10,11 @@ Keys (all under ``prefix``, default ``planner:``)::
     lock:{id}              str   the mutation lock: a random token, PX expiry, renewed while held
     ev:{id}                pub/sub channel of the session's events (JSON)
 
-Invariants: a map is stored once, sessions reference it by id; an inline map lives and
-expires with its session. Every change runs under the session lock *and* commits with a
-version compare-and-set in one Lua script, so a holder whose lock expired can never
-overwrite a newer version (it retries); a crashed holder's lock expires within
-``lock_ttl_s``. Idle TTL is Redis key expiry, refreshed on every access. Redis errors
+Invariants: a map is stored once, sessions reference it by id; an inline map (and its
+mapusers set) lives and expires with its session. Every change runs under the session lock
+*and* commits with a version compare-and-set in one Lua script, so a holder whose lock
+expired can never overwrite a newer version (it retries); a crashed holder's lock expires
+within ``lock_ttl_s``. Idle TTL is Redis key expiry, refreshed on every access. Redis errors
 surface as ``StoreUnavailableError`` (503 ``StoreUnavailable``) within the socket timeouts.
 """
 
@@ -277,7 +277,10 @@ redis.call('HSET', KEYS[1], 'touched_at', ARGV[5], unpack(ARGV, 9))
 redis.call('PEXPIRE', KEYS[1], ARGV[3])
 redis.call('ZADD', KEYS[2], ARGV[5], ARGV[4])
 redis.call('SADD', KEYS[4], ARGV[4])
-if ARGV[6] == '1' then redis.call('PEXPIRE', KEYS[3], ARGV[3]) end
+if ARGV[6] == '1' then
+  redis.call('PEXPIRE', KEYS[3], ARGV[3])
+  redis.call('PEXPIRE', KEYS[4], ARGV[3])
+end
 redis.call('PUBLISH', ARGV[7], ARGV[8])
 return 1
 """
@@ -289,7 +292,10 @@ if not f[1] or f[1] ~= ARGV[1] then return false end
 redis.call('HSET', KEYS[1], 'touched_at', ARGV[3])
 redis.call('PEXPIRE', KEYS[1], ARGV[2])
 redis.call('ZADD', KEYS[2], ARGV[3], ARGV[4])
-if f[3] == '1' then redis.call('PEXPIRE', ARGV[5] .. 'map:' .. f[1] .. ':' .. f[2], ARGV[2]) end
+if f[3] == '1' then
+  redis.call('PEXPIRE', ARGV[5] .. 'map:' .. f[1] .. ':' .. f[2], ARGV[2])
+  redis.call('PEXPIRE', ARGV[5] .. 'mapusers:' .. f[1] .. ':' .. f[2], ARGV[2])
+end
 return redis.call('HGETALL', KEYS[1])
 """
 

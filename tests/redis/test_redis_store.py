@@ -195,6 +195,11 @@ def test_map_limit_and_inline_maps(redis_server: RedisServer) -> None:
         st_ = state_on(grid, "t", inline.id)
         st_.id = sid
         await a.add_session(st_)
+        # Regression (an audit): the map's set of users had no expiry, so every inline
+        # session that expired (rather than being deleted) left it in Redis for good.
+        users_ttl = await a.client.pttl(a._k("mapusers", "t", inline.id))
+        map_ttl = await a.client.pttl(a._k("map", "t", inline.id))
+        assert 0 < users_ttl <= a._ttl_ms and abs(users_ttl - map_ttl) < 1000
         with pytest.raises(MapInUse):
             await a.delete_map("t", inline.id)
         await a.delete_session("t", sid)
