@@ -357,9 +357,12 @@ class Planner:
         if body.iterations is not None and body.iterations * body.moves > cap:
             raise TooBig(f"moves x iterations exceeds the limit of {cap} iterations per request")
 
+        # The budget runs from the request's arrival: waiting for the session's lock, or a
+        # store's retry after losing it, spends it too.
+        deadline = time.monotonic() + self.settings.request_time_budget_s
+
         def apply(st: SessionState) -> s.StepOut:
             net = st.network
-            deadline = time.monotonic() + self.settings.request_time_budget_s
             iters = body.iterations if body.iterations is not None else st.iterations_per_step
             if iters is not None and iters * body.moves > cap:
                 raise TooBig(f"moves x iterations exceeds the limit of {cap} per request")
@@ -405,9 +408,10 @@ class Planner:
         )
 
     async def path(self, tenant: str, sid: str) -> s.PathOut:
+        deadline = time.monotonic() + self.settings.request_time_budget_s  # as in step()
+
         def run(st: SessionState) -> s.PathOut | NoPathError:
             net = st.network
-            deadline = time.monotonic() + self.settings.request_time_budget_s
             now = time.time()  # one reading: plan_path would otherwise expire at another
             net.expire(now=now)
             ran, _ = self._converge(net, deadline, self.settings.max_iterations_per_request)

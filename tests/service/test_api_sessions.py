@@ -9,7 +9,9 @@ import struct
 import time
 import zlib
 from collections.abc import Callable
+from typing import Any
 
+import anyio
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
@@ -261,3 +263,27 @@ def test_a_step_with_many_iterations_keeps_to_the_request_budget(
     assert resp.status_code == 200 and resp.json()["converged"] is False
     assert 1 < resp.json()["iteration"] < 1_000_000
     assert seconds < 5.0  # 0.3 s of iterating, and the rest of the request
+
+
+def test_the_request_budget_counts_the_wait_for_the_store(
+    make_client: Callable[..., TestClient],
+) -> None:
+    # Regression (an audit): the budget started when the store ran the change, so a step
+    # retried after its replica lost the session's lock answered after twice the budget.
+    c = make_client(request_time_budget_s=0.2)
+    body = {"map": {"rows": ["." * 300] * 300}, "start": [0, 0], "goal": [299, 299]}
+    sid = c.post("/v1/sessions", json=body).json()["id"]
+    store = c.app.state.planner.store  # type: ignore[attr-defined]
+    mutate = store.mutate
+
+    async def slow(*args: Any, **kwargs: Any) -> Any:
+        await anyio.sleep(0.3)  # the lock's wait, or a retry, spends the whole budget
+        return await mutate(*args, **kwargs)
+
+    store.mutate = slow
+    step = c.post(f"/v1/sessions/{sid}/step", json={}).json()
+    path = c.get(f"/v1/sessions/{sid}/path").json()
+    assert step["converged"] is False and step["status"] == "waiting"
+    assert path["converged"] is False
+    store.mutate = mutate
+    assert c.post(f"/v1/sessions/{sid}/step", json={}).json()["converged"] is True
