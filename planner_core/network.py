@@ -378,8 +378,9 @@ class Network:
         """Up to ``k`` iterations, stopping once ``budget`` seconds from ``t0`` are spent.
 
         Run in chunks, each sized at the rate of the last to a quarter of what is left, so
-        a large ``k`` on a large map cannot hold the caller past its budget: split
-        anywhere, the iterations are the same as in one call.
+        a large ``k`` on a large map cannot hold the caller past its budget. Chunked, the
+        iterations agree with one call to within an ulp or so (each chunk rebuilds the
+        active set from the cells left changing).
         """
         done, chunk = 0, 1
         while done < k:
