@@ -264,11 +264,12 @@ class GridMap:
         arr = _bool_array(blocked, limit)
         self._init(arr, _check_resolution(resolution), _check_origin(origin))
 
-    def _init(self, owned: NDArray[np.bool_], resolution: float | None, origin: Origin) -> None:
-        """Set the state from a boolean array (copied into read-only memory)."""
+    def _init(self, blocked: NDArray[np.bool_], resolution: float | None, origin: Origin) -> None:
+        """Set the state from a boolean array of any layout (copied, in C order, into
+        read-only memory: the caller may keep and change its own)."""
         # Held in an immutable bytes object: numpy lets an array that owns its data be made
         # writeable again (through ``blocked.base`` too), an array over bytes never.
-        frozen = np.frombuffer(owned.tobytes(), dtype=np.bool_).reshape(owned.shape)
+        frozen = np.frombuffer(blocked.tobytes(), dtype=np.bool_).reshape(blocked.shape)
         object.__setattr__(self, "_blocked", frozen)
         object.__setattr__(self, "_resolution", resolution)
         object.__setattr__(self, "_origin", origin)
@@ -279,7 +280,7 @@ class GridMap:
         cls, owned: NDArray[np.bool_], resolution: float | None, origin: Origin
     ) -> GridMap:
         self = cls.__new__(cls)
-        self._init(np.ascontiguousarray(owned, dtype=np.bool_), resolution, origin)
+        self._init(np.asarray(owned, dtype=np.bool_), resolution, origin)
         return self
 
     def __setattr__(self, name: str, value: object) -> None:
@@ -990,7 +991,7 @@ def _rebuild(rows: list[str], resolution: float | None, origin: Origin) -> GridM
 
 
 def _bool_array(blocked: ArrayLike, max_cells: int) -> NDArray[np.bool_]:
-    """Validate a bool-like 2-D array and return a private C-contiguous bool copy."""
+    """Validate a bool-like 2-D array and return it as bool (GridMap copies it)."""
     try:
         arr = np.asarray(blocked)
     except (ValueError, TypeError) as exc:
@@ -1004,7 +1005,7 @@ def _bool_array(blocked: ArrayLike, max_cells: int) -> NDArray[np.bool_]:
         _bad(f"map has no columns: shape {arr.shape}", "width", w)
     _check_size(w, h, max_cells)
     if arr.dtype == np.bool_:
-        return np.array(arr, dtype=np.bool_, order="C", copy=True)
+        return arr
     if arr.dtype.kind not in "iuf":
         _bad(f"blocked must be bool-like, got dtype {arr.dtype}", "blocked", str(arr.dtype))
     ones = arr == 1

@@ -992,6 +992,11 @@ def test_immutable_and_copyable() -> None:
             with pytest.raises(ValueError, match="WRITEABLE"):
                 arr.setflags(write=True)
             arr = arr.base
+    # The map holds its own copy, whatever the layout of the array it was built from.
+    src = np.zeros((4, 3), dtype=bool).T
+    m = GridMap(src)
+    src[0, 0] = True
+    assert not m.blocked[0, 0] and m.blocked.flags.c_contiguous and m.shape == (3, 4)
 
 
 # ---------------------------------------------------------------- round trip property
