@@ -31,6 +31,7 @@ __all__ = [
     "TooBig",
     "TooManyMaps",
     "TooManySessions",
+    "UnsupportedMediaType",
     "ValidationFailed",
     "VersionConflict",
     "install",
@@ -99,6 +100,10 @@ class StoreUnavailable(ServiceError):
 
 class ValidationFailed(ServiceError):
     status, code, title = 422, "ValidationError", "Validation error"
+
+
+class UnsupportedMediaType(ServiceError):
+    status, code, title = 415, "UnsupportedMediaType", "Unsupported media type"
 
 
 # planner_core error class -> (HTTP status, title); the most specific class wins (MRO order).
@@ -240,7 +245,25 @@ def _allowed(request: Request) -> str:
     )
 
 
+def _is_json(content_type: str) -> bool:
+    main, _, sub = content_type.split(";", 1)[0].strip().lower().partition("/")
+    return main == "application" and (sub == "json" or sub.endswith("+json"))
+
+
 async def _handle(request: Request, exc: Exception) -> JSONResponse:
+    if isinstance(exc, RequestValidationError):
+        # FastAPI does not parse a body sent without a JSON Content-Type (curl -d sends a
+        # form type), and the field errors it then reports would blame the body's content.
+        sent = request.headers.get("content-type")
+        if not _is_json(sent or "") and await request.body():
+            exc = UnsupportedMediaType(
+                f"send the body as Content-Type: application/json, got {core.shown(sent)}",
+                errors=[{
+                    "loc": ["header", "content-type"],
+                    "msg": "expected application/json",
+                    "input": core.shown(sent),
+                }],
+            )  # fmt: skip
     if isinstance(exc, SessionNotFound | MapNotFound) and exc.errors is None:
         # Raised deep in a store, which does not know where the id came from: the path.
         name = "session_id" if isinstance(exc, SessionNotFound) else "map_id"

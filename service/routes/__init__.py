@@ -15,6 +15,7 @@ _WHY = {
     410: "the stored session's parameters are no longer accepted by this version "
     "(StaleState): start a new session",
     413: "too big (body, map, iterations)",
+    415: "a body not sent as application/json (UnsupportedMediaType)",
     422: "invalid input (validation, map, start/goal, no path)",
     429: "the key's rate limit (RateLimited, with Retry-After) or a limit of the store reached",
     503: "store unreachable (StoreUnavailable)",

@@ -177,6 +177,25 @@ def test_bad_json_is_validation_error(client: TestClient) -> None:
     problem(resp, 422, "ValidationError")
 
 
+@pytest.mark.parametrize("content_type", [None, "text/plain", "application/x-www-form-urlencoded"])
+def test_a_body_not_sent_as_json_is_unsupported_media_type(
+    client: TestClient, content_type: str | None
+) -> None:
+    # It was a 422 blaming the map ("a map needs rows ..., got b'{"rows": ...}'").
+    headers = {"content-type": content_type} if content_type else {}
+    resp = client.post("/v1/maps", content=b'{"rows": [".."]}', headers=headers)
+    body = problem(resp, 415, "UnsupportedMediaType")
+    assert body["errors"][0]["loc"] == ["header", "content-type"]
+    assert body["errors"][0]["input"] == repr(content_type)
+    sid = session(client).json()["id"]
+    problem(client.post(f"/v1/sessions/{sid}/step", content=b"{}", headers=headers),
+            415, "UnsupportedMediaType")
+    # An empty body is still a step with the defaults, and +json types are JSON.
+    assert client.post(f"/v1/sessions/{sid}/step", headers=headers).status_code == 200
+    merge = {"content-type": "application/merge-patch+json"}
+    assert client.post("/v1/maps", content=b'{"rows": [".."]}', headers=merge).status_code == 201
+
+
 def test_both_or_neither_map(client: TestClient) -> None:
     problem(client.post("/v1/sessions", json={"start": [0, 0], "goal": [1, 1]}), 422,
             "ValidationError")
