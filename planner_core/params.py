@@ -15,7 +15,9 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, Literal
 
-from ._values import is_finite
+import numpy as np
+
+from ._values import is_finite, is_int, is_number
 from .errors import InvalidParameterError, shown
 
 __all__ = ["Params"]
@@ -114,19 +116,17 @@ class Params:
             _bad("safety_mode", self.safety_mode, "must be 'hard' or 'soft'")
         if self.move_rule not in ("activity", "weighted"):
             _bad("move_rule", self.move_rule, "must be 'activity' or 'weighted'")
-        for name in ("gamma", "beta", "A", "B", "D", "mu", "dt", "radius", "tolerance"):
+        # Numbers are held as Python floats and ints whatever the caller passed (numpy
+        # scalars, ints too large for a float): the compiled kernels take only those.
+        for name in ("gamma", "beta", "A", "B", "D", "mu", "dt", "radius", "tolerance", "E"):
             value = getattr(self, name)
-            if name == "mu" and value is None:
+            if value is None and name in ("mu", "E"):
                 continue
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
+            if not is_number(value):
                 _bad(name, value, "must be a number")
             if not is_finite(value) or value <= 0:
                 _bad(name, value, "must be a finite number > 0")
-        if self.E is not None:
-            if isinstance(self.E, bool) or not isinstance(self.E, (int, float)):
-                _bad("E", self.E, "must be a number")
-            if not is_finite(self.E) or self.E <= 0:
-                _bad("E", self.E, "must be a finite number > 0")
+            self._hold(name, float(value))
         if not 1.0 <= self.radius <= MAX_RADIUS:
             _bad("radius", self.radius, f"must be between 1 and {MAX_RADIUS} cells")
         if min(self.weight(d) for d in self._distances()) < sys.float_info.min:
@@ -152,38 +152,34 @@ class Params:
             _bad("E", self.E, "must exceed the summed lateral input so obstacles stay inhibited")
         if self.model == "discrete" and self.e_input < 1.0:
             _bad("E", self.E, "must be >= 1 so the target saturates at activity 1")
-        if isinstance(self.safety_margin, bool) or not isinstance(self.safety_margin, int):
+        if not is_int(self.safety_margin):
             _bad("safety_margin", self.safety_margin, "must be an integer number of cells")
         if not 0 <= self.safety_margin <= 64:
             _bad("safety_margin", self.safety_margin, "must be between 0 and 64 cells")
+        self._hold("safety_margin", int(self.safety_margin))
         for name in ("robot_radius", "inflation_radius"):
             value = getattr(self, name)
-            if value is not None and (
-                isinstance(value, bool)
-                or not isinstance(value, (int, float))
-                or not is_finite(value)
-                or value < 0
-            ):
+            if value is None:
+                continue
+            if not is_finite(value) or value < 0:
                 _bad(name, value, "must be a finite number of metres >= 0")
-        if not isinstance(self.corner_cutting, bool):
+            self._hold(name, float(value))
+        if not isinstance(self.corner_cutting, bool | np.bool_):
             _bad("corner_cutting", self.corner_cutting, "must be a boolean")
+        self._hold("corner_cutting", bool(self.corner_cutting))
         for name in ("turn_tolerance", "soft_attenuation"):
             value = getattr(self, name)
             if name == "soft_attenuation" and value is None:
                 continue
-            if (
-                isinstance(value, bool)
-                or not isinstance(value, (int, float))
-                or not is_finite(value)
-                or value < 0
-            ):
+            if not is_finite(value) or value < 0:
                 _bad(name, value, "must be a finite number >= 0")
-        if (
-            isinstance(self.max_iterations, bool)
-            or not isinstance(self.max_iterations, int)
-            or not 1 <= self.max_iterations <= MAX_COUNT
-        ):
+            self._hold(name, float(value))
+        if not (is_int(self.max_iterations) and 1 <= self.max_iterations <= MAX_COUNT):
             _bad("max_iterations", self.max_iterations, f"must be an integer in 1..{MAX_COUNT}")
+        self._hold("max_iterations", int(self.max_iterations))
+
+    def _hold(self, name: str, value: object) -> None:
+        object.__setattr__(self, name, value)  # frozen: only __post_init__ sets fields
 
     # -- derived values -------------------------------------------------------------------
 
@@ -263,6 +259,8 @@ class Params:
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> Params:
         """Build from a mapping, rejecting unknown keys by name."""
+        if not isinstance(data, Mapping):
+            _bad("params", data, "must be a mapping of parameter names to values")
         known = {f.name for f in dataclasses.fields(cls)}
         for key in data:
             if key not in known:

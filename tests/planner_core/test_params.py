@@ -150,6 +150,34 @@ def test_numpy_integers_are_counts() -> None:
     assert net.converge(max_iterations=np.int32(50)).converged
 
 
+def test_numpy_scalars_and_large_ints_are_held_as_python_numbers() -> None:
+    import numpy as np
+
+    # Regressions: numpy scalars were refused as "not an integer" / "not a number", and
+    # tolerance=2**80 passed validation, then the kernels raised a numba TypingError.
+    p = Params(
+        gamma=np.float32(3), safety_margin=np.int64(1), max_iterations=np.int64(10**6),
+        corner_cutting=np.bool_(True), tolerance=2**80, turn_tolerance=np.float64(0.5),
+    )  # fmt: skip
+    assert p == Params(gamma=3.0, safety_margin=1, corner_cutting=True, tolerance=2.0**80,
+                       turn_tolerance=0.5)
+    assert type(p.gamma) is float and type(p.safety_margin) is int
+    assert type(p.corner_cutting) is bool and type(p.tolerance) is float
+    net = Network(GridMap.from_rows(["....", ".#..", "...."]), (3, 2), (0, 0), p)
+    assert net.converge().converged
+    assert net.plan_path().status.value == "arrived"
+    for name in ("gamma", "turn_tolerance"):  # an int no float can hold
+        with pytest.raises(InvalidParameterError, match="int of") as info:
+            Params(**{name: 10**400})
+        assert info.value.field == name
+
+
+def test_from_dict_names_a_value_that_is_no_mapping() -> None:
+    with pytest.raises(InvalidParameterError) as info:
+        Params.from_dict([("gamma", 3)])  # type: ignore[arg-type]
+    assert info.value.field == "params"
+
+
 @pytest.mark.parametrize(
     "params",
     [
