@@ -82,6 +82,6 @@ def unpack(data: bytes) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
             offset += size
         if offset != len(body):
             raise ValueError("trailing bytes after the arrays")
-    except (ValueError, KeyError, TypeError) as exc:
+    except (ValueError, KeyError, TypeError, OverflowError) as exc:  # OverflowError: inf shape
         raise StateFormatError(f"corrupt network state: {exc}", field="state", value=None) from None
     return header, arrays

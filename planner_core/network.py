@@ -775,6 +775,10 @@ class Network:
             lists = []
             for name in ("pending", "refine"):
                 cells = arrays[name].astype(np.int64)
+                if cells.ndim != 1:
+                    raise StateFormatError(
+                        f"{name} is not a list of cells", field=name, value=cells.shape
+                    )
                 # The kernels index with these unchecked: refuse any outside the map.
                 if cells.size and (cells.min() < 0 or cells.max() >= h * w):
                     raise StateFormatError(
@@ -786,6 +790,7 @@ class Network:
                 # Converged by another solver: every lit cell is checked again (its
                 # neighbours too), so the next converge settles on this solver's point.
                 net._pending.append(np.flatnonzero(np.isfinite(net._L.reshape(-1))))
+            net._check_activity()
         except StateFormatError:
             raise
         except PlannerError as exc:  # a value the constructors refuse: a goal off the map...
@@ -799,6 +804,23 @@ class Network:
         return net
 
     # -- internals ------------------------------------------------------------------------
+
+    def _check_activity(self) -> None:
+        """Refuse a restored landscape no iteration of this network can produce.
+
+        Activity never exceeds the model's bound, and once converged an obstacle cell
+        holds none. A state claiming convergence is never iterated again, so such values
+        would stay for good.
+        """
+        top = float(self._L.max())
+        if top > math.log(self._params.upper_bound) + 1e-9:
+            raise StateFormatError(
+                f"log-activity {shown(top)} exceeds the model's bound", field="L", value=top
+            )
+        if self.converged and np.isfinite(self._L[self._kind == OBSTACLE]).any():
+            raise StateFormatError(
+                "a converged state holds activity on an obstacle cell", field="L", value=None
+            )
 
     def _check_cell(
         self,

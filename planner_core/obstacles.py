@@ -99,7 +99,6 @@ class ObstacleSet(Mapping[str, DynamicObstacle]):
         self, oid: str, cells: Iterable[object], ttl: float | None, now: float
     ) -> list[Cell]:
         """Set obstacle ``oid`` to cover ``cells``; returns cells whose blocked state changed."""
-        _check_id(oid)
         if ttl is not None and not (is_number(ttl) and ttl > 0):  # a bool is no time
             raise InvalidParameterError(
                 f"ttl={shown(ttl)} must be a number of seconds > 0", field="ttl", value=ttl
@@ -114,6 +113,7 @@ class ObstacleSet(Mapping[str, DynamicObstacle]):
 
     def put(self, oid: str, cells: Iterable[object], expires_at: float | None) -> list[Cell]:
         """Set ``oid`` with an absolute expiry time (used when restoring a state)."""
+        _check_id(oid)
         new = self._cells(cells)
         flipped: dict[Cell, None] = {}
         old = self._items.pop(oid, None)

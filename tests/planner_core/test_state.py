@@ -201,6 +201,53 @@ def test_a_header_that_passes_the_checksum_is_still_checked():
         Network.from_bytes(_rewrite(data, edit))
 
 
+def test_values_no_iteration_can_produce_are_rejected():
+    # Regressions (an audit), all with a valid checksum: an infinite array size raised
+    # OverflowError; activity above 1, or on an obstacle of a converged state, restored
+    # as converged for good; a 0-d pending array failed in the kernel; an obstacle id 7
+    # restored, and then could not be removed by its id.
+    net, _ = _sample_state()
+    net.upsert_obstacle("van", [(5, 0)])  # one without a time-to-live: it outlasts the clock
+    net.converge()
+    data = net.to_bytes()
+
+    def edited(name, edit):
+        h, a = _state.unpack(data)
+        a[name] = edit(a[name].copy())
+        return _state.pack(h, a)
+
+    def above(L):
+        L[0, 0] = 50.0
+        return L
+
+    def on_obstacle(L):
+        L[1, 1] = -3.0  # a static obstacle
+        return L
+
+    cases = [
+        ("state", _rewrite(data, lambda h, b: (
+            {**h, "arrays": [[n, d, [float("inf")] if n == "L" else s] for n, d, s in h["arrays"]]},
+            b))),
+        ("L", edited("L", above)),
+        ("L", edited("L", on_obstacle)),
+        ("pending", edited("pending", lambda p: np.array(3, np.int64))),
+        ("id", _rewrite(data, lambda h, b: (
+            {**h, "obstacles": [[7, *h["obstacles"][0][1:]]]}, b))),
+    ]  # fmt: skip
+    for field, bad in cases:
+        with pytest.raises(StateFormatError) as info:
+            Network.from_bytes(bad)
+        assert info.value.field == field, (field, info.value)
+    # Activity on an obstacle is legal while it is still pending: a state saved between
+    # an obstacle's arrival and the next converge.
+    net.upsert_obstacle("new", [(2, 2)])
+    assert not net.converged
+    copy = Network.from_bytes(net.to_bytes())
+    copy.converge()
+    net.converge()
+    np.testing.assert_array_equal(copy.activity(), net.activity())
+
+
 def test_out_of_range_pending_cells_are_rejected_not_crashing():
     """A state whose pending cell indices lie outside the map must raise StateFormatError.
 
