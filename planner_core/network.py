@@ -355,7 +355,6 @@ class Network:
         if k == 0 or self.converged:
             return 0
         seeds = self._seeds(self._pending + self._refine)
-        self._pending, self._refine = [], []
         active = self._with_neighbours(seeds)
         ws = self._workspace()
         c = self._conn
@@ -366,6 +365,7 @@ class Network:
             active, int(k), self._params.tolerance, ws.flags, self._table,
             ws.order, ws.fifo, np.empty(h * w, np.float64),
         )  # fmt: skip
+        self._pending, self._refine = [], []  # only now: a kernel that raised left them
         left = ws.order[:m].astype(np.int64)
         self._iteration += int(its)
         if left.size:
@@ -435,7 +435,6 @@ class Network:
         # The refine list keeps its pass order (the kernel skips repeats): sorting it by
         # index would refine in memory order, which converges far more slowly.
         seeds, refine = self._seeds(self._pending), _ordered(self._refine)
-        self._pending, self._refine = [], []
         passes = updates = 0
         c = self._conn
         h, w = self._grid.shape
@@ -462,15 +461,19 @@ class Network:
             )  # fmt: skip
             seeds = ws.hid[:n_frontier].astype(np.int64) if n_frontier else _NO_CELLS
             refine = ws.fifo[:n_refine].astype(np.int64) if n_refine else _NO_CELLS
+            # The work left is listed after each call, so a kernel that raises (a typing
+            # or memory error) loses none of it.
+            self._pending = [seeds] if seeds.size else []
+            self._refine = [refine] if refine.size else []
+            self._iteration += int(p)
             rate = max(rate, u / max(time.perf_counter() - t1, 1e-6))
             passes += int(p)
             updates += int(u)
             out_of_time = time_budget is not None and time.perf_counter() - t0 > time_budget
             if (seeds.size or refine.size) and (passes >= cap or out_of_time):
-                self._pending = [seeds] if seeds.size else []
-                self._refine = [refine] if refine.size else []
                 break
-        self._iteration += passes
+        if not (seeds.size or refine.size):
+            self._pending, self._refine = [], []  # also when they held only empty arrays
         self._source = self._lit_goal()
         return ConvergeResult(passes, self.converged, time.perf_counter() - t0, updates)
 

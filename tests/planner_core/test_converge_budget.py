@@ -127,3 +127,26 @@ def test_a_time_budget_bounds_the_real_time_iterations_of_advance():
     rb = b.advance(3, 150)
     assert ra == rb and a.iteration == b.iteration > 150
     np.testing.assert_allclose(a.activity(), b.activity(), rtol=1e-14)
+
+
+@pytest.mark.parametrize("call", ["converge", "step"])
+def test_a_kernel_that_raises_loses_no_work(monkeypatch: pytest.MonkeyPatch, call: str) -> None:
+    # Regression (an audit): the work lists were emptied before the kernel ran, so after
+    # it raised (a numba TypingError) the network claimed a landscape it never computed.
+    from planner_core import _kernels
+
+    net = Network(GridMap.from_rows(["....", ".#..", "...."]), (3, 2), (0, 0))
+
+    def fail(*args: object) -> None:
+        raise MemoryError
+
+    kernel = "solve" if call == "converge" else "jacobi"
+    with monkeypatch.context() as m:
+        m.setattr(_kernels, kernel, fail)
+        with pytest.raises(MemoryError):
+            getattr(net, call)()
+    assert not net.converged
+    assert net.converge().converged
+    fresh = Network(GridMap.from_rows(["....", ".#..", "...."]), (3, 2), (0, 0))
+    fresh.converge()
+    np.testing.assert_array_equal(net.activity(), fresh.activity())
