@@ -60,10 +60,13 @@ from planner_core.errors import (
     shown,
 )
 
-__all__ = ["DEFAULT_MAX_CELLS", "Cell", "GridMap", "Origin"]
+__all__ = ["DEFAULT_MAX_CELLS", "MAX_RESOLUTION", "Cell", "GridMap", "Origin"]
 
 DEFAULT_MAX_CELLS: Final = 4096 * 4096 * 4
 """Largest map accepted by default (cells)."""
+
+MAX_RESOLUTION: Final = 1e6
+"""Largest resolution accepted (metres/cell): every cell centre stays finite in metres."""
 
 Cell: TypeAlias = tuple[int, int]
 Origin: TypeAlias = tuple[float, float, float]
@@ -82,8 +85,13 @@ def _bad(message: str, field: str, value: object) -> NoReturn:
 def _check_resolution(value: object, field: str = "resolution") -> float | None:
     if value is None:
         return None
-    if not is_finite(value) or value <= 0:
-        _bad(f"{field} must be a finite number > 0 (metres/cell), got {shown(value)}", field, value)
+    # Bounded so that every cell centre of the largest map is a finite number of metres.
+    if not is_finite(value) or not 0 < value <= MAX_RESOLUTION:
+        _bad(
+            f"{field} must be a number in (0, {MAX_RESOLUTION:g}] metres/cell, "
+            f"got {shown(value)}",
+            field, value,
+        )  # fmt: skip
     return float(value)
 
 
@@ -750,8 +758,9 @@ class GridMap:
 
         Raises
         ------
-        FileNotFoundError
-            The file does not exist.
+        OSError
+            The file cannot be read: FileNotFoundError, IsADirectoryError,
+            PermissionError, as :func:`open` raises them.
         InvalidMapError
             ``field="path"`` (unknown suffix, not UTF-8 text, invalid JSON), and
             everything the reader raises.

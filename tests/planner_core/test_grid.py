@@ -631,6 +631,15 @@ ERROR_CASES: list[Any] = [
         "-0.1",
         id="info-resolution",
     ),
+    pytest.param(  # regression (an audit): a cell centre of 3.5e308 m was inf, JSON null
+        lambda: GridMap.from_occupancy_grid(
+            {"info": {"width": 4, "height": 1, "resolution": 1e308}, "data": [0] * 4}
+        ),
+        InvalidMapError,
+        "info.resolution",
+        "1e+308",
+        id="info-resolution-huge",
+    ),
     pytest.param(
         lambda: GridMap.from_occupancy_grid(
             {"info": {"width": 1, "height": 1, "origin": {"position": {"x": 1}}}, "data": [0]}
