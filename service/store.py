@@ -159,6 +159,26 @@ class SessionStore(abc.ABC):
         """Change events of one session until it is deleted or expires."""
 
 
+async def _to_the_end(fn: Callable[[SessionState], T], state: SessionState) -> tuple[T, bool]:
+    """``fn(state)`` in a worker thread, waited for even when the caller is cancelled.
+
+    A thread cannot be stopped, and ``fn`` changes the state in place: a change made
+    after the caller gave up must still be counted. (anyio's shield does not hold off
+    ``Task.cancel``, which is how a stream stops its ticker.) Returns the result and
+    whether a cancellation arrived meanwhile.
+    """
+    work = asyncio.ensure_future(anyio.to_thread.run_sync(fn, state))
+    cancelled = False
+    while not work.done():
+        try:
+            await asyncio.shield(work)
+        except asyncio.CancelledError:
+            cancelled = True
+        except BaseException:
+            break  # raised by fn: work.result() raises it again
+    return work.result(), cancelled
+
+
 class MemoryStore(SessionStore):
     """Everything in this process; per-session ``asyncio.Lock``s serialise the changes."""
 
@@ -251,7 +271,7 @@ class MemoryStore(SessionStore):
             if event is not None:
                 state.version += 1
             try:
-                result = await anyio.to_thread.run_sync(fn, state) if offload else fn(state)
+                result, cancelled = await _to_the_end(fn, state) if offload else (fn(state), False)
             except BaseException:
                 state.version = before
                 raise
@@ -261,6 +281,8 @@ class MemoryStore(SessionStore):
                 raise SessionNotFound(f"session {session_id!r} has expired")
             if event is not None:
                 self._publish(SessionEvent(session_id, event, state.version, origin))
+            if cancelled:
+                raise asyncio.CancelledError  # the change is counted; the caller still stops
             return result
 
     async def delete_session(
