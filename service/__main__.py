@@ -51,7 +51,9 @@ def _serve(args: argparse.Namespace) -> int:
         log_level=args.log_level,
         log_config=None,  # logs.configure's handler formats uvicorn's records too
         access_log=False,  # RequestLog writes one richer line per request
-        ws_max_size=settings.max_body_bytes,
+        # Twice the body limit: a message over the limit but under this gets a TooBig
+        # error and the socket stays open; uvicorn closes it (1009) only past this.
+        ws_max_size=2 * settings.max_body_bytes,
         lifespan="on",
     )
     return 0

@@ -62,6 +62,20 @@ def test_moving_obstacle_crossing_the_path_over_the_stream(server: Server) -> No
             assert position == [width - 1, 3]
 
 
+def test_a_stream_message_over_the_body_limit_is_an_error_not_a_close() -> None:
+    # Regression (an audit): uvicorn's frame limit was the body limit itself, so it closed
+    # the socket (1009) before the stream could answer TooBig.
+    with Server({"PLANNER_MAX_BODY_BYTES": "4096"}) as srv, PlannerClient(srv.url) as api:
+        s = api.create_session(map={"rows": SMALL}, start=[0, 0], goal=[7, 4])
+        with api.stream(s["id"]) as st:
+            assert st.recv(timeout=10)["type"] == "state"
+            st.obstacles(upsert=[{"id": "x", "cells": [[1, 1]] * 800}])  # ~6.4 kB
+            err = st.recv(timeout=10)
+            assert err["type"] == "error" and err["code"] == "TooBig", err
+            st.step()
+            assert st.recv(timeout=10)["type"] == "command"
+
+
 def test_subscribe_over_the_stream(server: Server) -> None:
     with PlannerClient(server.url) as api:
         s = api.create_session(map={"rows": SMALL}, start=[0, 0], goal=[7, 4])
