@@ -7,6 +7,7 @@ client ``obstacles`` | ``goal`` | ``step`` | ``path`` | ``state`` | ``subscribe`
 A bad message gets an ``error`` and the socket stays open;
 ``subscribe {"hz"}`` steps on the server's clock until the vehicle arrives.
 Changes made elsewhere (HTTP, other streams) are pushed as ``state`` messages.
+A reply echoes its message's ``id``; ``state`` messages name the session in ``session_id``.
 """
 
 from __future__ import annotations
@@ -43,6 +44,8 @@ class _Stream:
     async def send(self, kind: str, body: BaseModel | dict[str, Any], ref: Any = None) -> None:
         payload = body.model_dump(mode="json") if isinstance(body, BaseModel) else dict(body)
         msg = {"type": kind, **payload}
+        if kind == "state":  # a reply's "id" is the message's, as in every reply
+            msg["session_id"] = payload["id"]
         if ref is not None:
             msg["id"] = ref
         async with self.send_lock:

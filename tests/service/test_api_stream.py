@@ -18,7 +18,8 @@ def test_calls_over_the_stream(client: TestClient) -> None:
     sid = new_session(client)
     with client.websocket_connect(f"/v1/sessions/{sid}/stream") as ws:
         state = ws.receive_json()
-        assert state["type"] == "state" and state["id"] == sid and state["version"] == 1
+        assert state["type"] == "state" and state["id"] == state["session_id"] == sid
+        assert state["version"] == 1
         ws.send_json({"type": "obstacles", "upsert": [{"id": "c", "cells": [[1, 1]]}], "id": 1})
         assert ws.receive_json() == {"type": "ack", "for": "obstacles", "version": 2,
                                      "obstacles": 1, "id": 1}
@@ -32,6 +33,11 @@ def test_calls_over_the_stream(client: TestClient) -> None:
         assert ws.receive_json()["goal"] == [0, 4]
         ws.send_json({"type": "state"})
         assert ws.receive_json()["version"] == 4  # obstacles, step, goal
+        # Regression (an audit): a reply's echoed id replaced the session's id, which
+        # every state message now also gives as session_id.
+        ws.send_json({"type": "state", "id": "q"})
+        reply = ws.receive_json()
+        assert (reply["id"], reply["session_id"]) == ("q", sid)
 
 
 def test_http_updates_are_pushed(client: TestClient) -> None:
