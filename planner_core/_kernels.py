@@ -998,11 +998,13 @@ def _refine_lin(
     """Phase 2 of :func:`solve` in the linear form, on positions, after
     :func:`_phase1_lin` (``passes``: the passes already made; ``active``: how many cells
     are marked). Stops as soon as no cell is marked, not after a pass that recomputes
-    nothing. Returns ``(passes, updates, norder, npos)``."""
+    nothing. Returns ``(passes, updates, norder, npos, t)``, ``t`` where in the order the
+    last pass stopped (``norder`` when it ended)."""
     cc = consts[8] > 0.0
     beta = math.exp(consts[1])
     inv_tol = 1.0 / tol
     sentinel = cellof.shape[0] - 1
+    t = norder
     while active > 0 and updates < max_updates and passes < max_passes:
         t = 0
         while t < norder and active > 0 and updates < max_updates:
@@ -1025,7 +1027,7 @@ def _refine_lin(
                         norder += 1
                         npos = _link(rq, npos, rank, cellof, pm, pk, pf, nb, L, kind, W, H, cc)
         passes += 1
-    return passes, updates, norder, npos
+    return passes, updates, norder, npos, t
 
 
 # Renumber the positions in pass order when at least this many are in it and most steps
@@ -1230,20 +1232,23 @@ def _solve_lin(
     if n == 0 and norder >= _RELAYOUT_MIN and 2 * _far_steps(order, norder) >= norder:
         _relayout(norder, npos, order, rank, cellof, pm, pk, pf, nb, hid, spare)
         cellof, pm, pk, pf, nb = spare
+    stop = norder
     if n == 0:  # every cell in the order is marked (above)
-        passes, updates, norder, npos = _refine_lin(
+        passes, updates, norder, npos, stop = _refine_lin(
             L, kind, W, H, lw, consts, tol, max_updates, passes, max_passes, updates, order,
             norder, norder, npos, rank, cellof, pm, pk, pf, nb,
         )  # fmt: skip
     # Hand back what is left to do, back in cells, and clean the workspace. Placed cells
     # that are not ACTIVE agree with their neighbours: only the ACTIVE ones need refining.
+    # The list starts where the last pass stopped, so the next call goes on with it
+    # (started from the top each time, a call shorter than a pass never reached the end).
     for t in range(n):
         p = hid[t]
         pos[p] = -1
         hid[t] = cellof[p]
     m = 0
-    for t in range(norder):
-        p = order[t]
+    for e in range(norder):
+        p = order[(stop + e) % norder]
         if pf[p] & P_ACTIVE:
             fifo[m] = cellof[p]
             m += 1
@@ -1261,10 +1266,12 @@ def _refine_log(
     max_passes, updates, flags, order, norder, table,
 ):  # fmt: skip
     """Phase 2 of :func:`solve` in the log domain (any model and connection table), after
-    ``passes`` passes. Returns ``(passes, updates, norder)``."""
+    ``passes`` passes. Returns ``(passes, updates, norder, t)``, ``t`` where in the order
+    the last pass stopped (``norder`` when it ended)."""
     K = cdx.shape[0]
     log_tol = math.log(tol)
     pending = True
+    t = norder
     while pending and updates < max_updates and passes < max_passes:
         pending = False
         t = 0
@@ -1306,7 +1313,7 @@ def _refine_log(
                         order[norder] = j
                         norder += 1
         passes += 1
-    return passes, updates, norder
+    return passes, updates, norder, t
 
 
 @nb.njit(cache=True, nogil=True, _nrt=False)  # type: ignore[call-overload]
@@ -1480,18 +1487,20 @@ def _solve_log(
         L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts, tol, max_updates,
         updates, flags, order, norder, hkey, hid, pos, n, table,
     )  # fmt: skip
+    stop = norder
     if n == 0:
-        passes, updates, norder = _refine_log(
+        passes, updates, norder, stop = _refine_log(
             L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts, tol, max_updates,
             passes, max_passes, updates, flags, order, norder, table,
         )  # fmt: skip
     # Hand back what is left to do, and clean the workspace. Placed cells that are not
-    # ACTIVE agree with their neighbours: only the ACTIVE ones need refining later.
+    # ACTIVE agree with their neighbours: only the ACTIVE ones need refining later. The
+    # list starts where the last pass stopped (as in _solve_lin).
     for t in range(n):
         pos[hid[t]] = -1
     m = 0
-    for t in range(norder):
-        i = order[t]
+    for e in range(norder):
+        i = order[(stop + e) % norder]
         if flags[i] & ACTIVE:
             fifo[m] = i
             m += 1

@@ -48,6 +48,25 @@ def test_budgeted_converge_in_small_chunks_reaches_the_same_fixed_point(
     _assert_same_as_a_fresh_converge(net)
 
 
+@pytest.mark.parametrize("model", ["discrete", "shunting"])
+def test_chunks_shorter_than_a_pass_go_on_where_the_last_stopped(monkeypatch, model):
+    # Regression (an audit): each call refined its list from the top, so a call shorter
+    # than a refinement pass never reached the cells at its end. Behind a wall the
+    # shunting landscape took 3000+ calls of 2000 updates without converging (823 now);
+    # in the service a map that took longer than the request budget never converged.
+    n = 200
+    blocked = np.zeros((n, n), bool)
+    blocked[n // 2, : n - 3] = True
+    grid = GridMap.from_array(blocked)
+    monkeypatch.setattr(network_module, "_MIN_CHUNK", 2000)
+    net = Network(grid, goal=(n - 1, n - 1), start=(0, 0), params=Params(model=model))
+    calls = 1
+    while not net.converge(time_budget=0.0).converged:
+        calls += 1
+        assert calls < 1500, "the refinement does not get through its list"
+    _assert_same_as_a_fresh_converge(net)
+
+
 def test_a_pass_cap_is_honoured_without_chunking():
     grid = _random_map(200, seed=5)
     net = Network(grid, goal=(199, 199), start=(0, 0))
