@@ -13,13 +13,14 @@ Examples
     python -m planner_core plan room.txt --start 2,3 --goal 37,37 --safety-margin 1
     python -m planner_core plan map.yaml --start 0,0 --goal 9,9 --model shunting --json
     python -m planner_core figures --out figures/
-    python -m planner_core warmup   # compile the kernels into numba's cache (~2 min, once)
+    python -m planner_core warmup   # compile the kernels into numba's cache (65-80 s, once)
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import re
 import sys
 from collections.abc import Sequence
@@ -98,14 +99,23 @@ def build_parser() -> argparse.ArgumentParser:
         description="Converge the activity landscape and roll the path out start..goal.",
     )
     plan.add_argument("map", metavar="MAP", help="map file: .txt rows, .json or ROS .yaml")
-    plan.add_argument("--start", type=_cell, required=True, metavar="X,Y", help="start cell")
+    plan.add_argument(
+        "--start", type=_cell, required=True, metavar="X,Y",
+        help="start cell: X the column, Y the row (row 0 first in a .txt map)",
+    )  # fmt: skip
     plan.add_argument("--goal", type=_cell, required=True, metavar="X,Y", help="goal cell")
-    plan.add_argument("--model", choices=("discrete", "shunting"), default="discrete")
+    plan.add_argument(
+        "--model", choices=("discrete", "shunting"), default="discrete",
+        help="eqs. (1)-(4) of the paper (default) or the shunting equation",
+    )  # fmt: skip
     plan.add_argument(
         "--safety-margin", type=_margin, default=0, metavar="N",
         help="virtual-obstacle margin in cells (default 0)",
     )  # fmt: skip
-    plan.add_argument("--safety-mode", choices=("hard", "soft"), default="hard")
+    plan.add_argument(
+        "--safety-mode", choices=("hard", "soft"), default="hard",
+        help="hard: margin cells are blocked (default); soft: activity is attenuated there",
+    )  # fmt: skip
     plan.add_argument(
         "--corner-cutting", action="store_true",
         help="allow diagonal steps between two blocked orthogonal cells",
@@ -145,6 +155,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _fail(str(exc))
     except PlannerError as exc:
         return _fail(exc.message)
+    except MemoryError:
+        return _fail("not enough memory for this map")
+    except BrokenPipeError:
+        # The reader went away (`| head`): nothing more can be said on stdout, and the
+        # interpreter's own flush at exit must not fail again with a traceback.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 1
 
 
 def _glue_negative_cells(argv: Sequence[str]) -> list[str]:

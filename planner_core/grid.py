@@ -37,6 +37,7 @@ Unknown cells are blocked unless ``unknown_blocked=False``. Defaults: ``negate 0
 
 from __future__ import annotations
 
+import errno
 import hashlib
 import json
 import math
@@ -695,13 +696,18 @@ class GridMap:
         Raises
         ------
         InvalidMapError
-            ``field="map"`` (not a mapping, or none of the known shapes), and everything
-            the dispatched constructor raises.
+            ``field="map"`` (not a mapping, none of the known shapes, or the keys of two),
+            and everything the dispatched constructor raises.
         MapTooLargeError
             ``field="cells"``.
         """
         if not isinstance(obj, Mapping):
             _bad(f"map must be a JSON object, got {type(obj).__name__}", "map", type(obj).__name__)
+        kinds = [k for k in (("rows",), ("width", "height", "obstacles"), ("info", "data"))
+                 if any(key in obj for key in k)]  # fmt: skip
+        if len(kinds) > 1:  # which one was meant? Reading one would ignore the other.
+            keys = sorted(str(k) for k in obj)
+            _bad(f"map mixes the keys of {len(kinds)} kinds of map: {keys}", "map", keys)
         if "info" in obj and "data" in obj:
             return cls.from_occupancy_grid(
                 obj, resolution=resolution, origin=origin, max_cells=max_cells
@@ -766,6 +772,8 @@ class GridMap:
             everything the reader raises.
         """
         p = Path(path)
+        if p.is_dir():  # whatever its name: not "an unknown file type"
+            raise IsADirectoryError(errno.EISDIR, os.strerror(errno.EISDIR), str(p))
         suffix = p.suffix.lower()
         if suffix == ".txt":
             lines = _read_text(p).splitlines()

@@ -1021,6 +1021,9 @@ class Network:
         return near
 
     def _unreachable_reason(self, start: Cell) -> str:
+        gx, gy = self._goal
+        if self._real[gy, gx]:  # only a moving obstacle can: the goal is checked free
+            return "a moving obstacle covers the goal"
         if self._depth is None or self._params.safety_mode != "hard":
             return "no free route connects the start to the goal"
         # Without corner cutting a diagonal needs one of its orthogonal cells free, which

@@ -172,6 +172,10 @@ BAD_CASES = [
     ("bad-yaml", ["plan", "broken.yaml", "--start", "0,0", "--goal", "1,0"], "YAML"),
     ("yaml-no-image", ["plan", "noimage.yaml", "--start", "0,0", "--goal", "1,0"], "image"),
     ("suffix", ["plan", "map.bmp", "--start", "0,0", "--goal", "1,0"], ".bmp"),
+    # Regressions (an audit): a directory was "an unknown map file type ''", and a JSON map
+    # with the keys of two kinds was read as one of them.
+    ("directory", ["plan", "adir", "--start", "0,0", "--goal", "1,0"], "Is a directory"),
+    ("json-two-kinds", ["plan", "two.json", "--start", "0,0", "--goal", "1,0"], "mixes"),
     ("start-outside", ["plan", "map.txt", "--start", "10,0", "--goal", "1,0"], "start"),
     ("goal-outside", ["plan", "map.txt", "--start", "0,0", "--goal", "0,6"], "goal"),
     ("start-blocked", ["plan", "map.txt", "--start", "2,2", "--goal", "1,0"], "start"),
@@ -220,6 +224,10 @@ def bad_runs(
         encoding="utf-8",
     )
     (tmp_path / "map.bmp").write_bytes(b"BM")
+    (tmp_path / "adir").mkdir()
+    (tmp_path / "two.json").write_text(
+        '{"width": 3, "height": 1, "obstacles": [], "rows": ["#.."]}', encoding="utf-8"
+    )
     with ThreadPoolExecutor(max_workers=4) as pool:
         futures = {name: pool.submit(run, *args, cwd=tmp_path) for name, args, _ in BAD_CASES}
         return {name: f.result() for name, f in futures.items()}
@@ -249,6 +257,39 @@ def test_help(tmp_path: Path) -> None:
     for option in ("--start", "--goal", "--model", "--safety-margin", "--safety-mode",
                    "--corner-cutting", "--move-rule", "--json"):  # fmt: skip
         assert option in proc.stdout
+
+
+def test_a_reader_that_goes_away_gets_no_traceback(tmp_path: Path) -> None:
+    # Regression (an audit): `plan ... | head -1` ended in a BrokenPipeError traceback.
+    (tmp_path / "open.txt").write_text(("." * 400 + "\n") * 400, encoding="utf-8")
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "planner_core", "plan", "open.txt", "--start", "0,0",
+         "--goal", "399,399"],
+        cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+    )  # fmt: skip
+    assert proc.stdout is not None and proc.stderr is not None
+    assert proc.stdout.read(10)  # the summary line has begun; the drawing is 160 kB
+    proc.stdout.close()
+    with proc.stderr:
+        err = proc.stderr.read().decode()
+    assert proc.wait(timeout=120) == 1
+    assert "Traceback" not in err, err
+
+
+def test_running_out_of_memory_is_one_line(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    from planner_core import cli
+    from planner_core.network import Network
+
+    def exhausted(self: Network) -> None:
+        raise MemoryError
+
+    monkeypatch.setattr(Network, "plan_path", exhausted)
+    assert cli.main(["plan", str(write_txt(tmp_path)), "--start", "0,0", "--goal", "1,0"]) == 2
+    err = capsys.readouterr().err
+    assert err == "python -m planner_core: error: not enough memory for this map\n"
 
 
 def test_importing_the_cli_does_not_import_matplotlib(tmp_path: Path) -> None:

@@ -419,3 +419,12 @@ def test_set_position_moves_the_vehicle_and_forgets_its_trail():
     net.upsert_obstacle("car", [(3, 0)])
     with pytest.raises(StartOccupiedError):  # a moving obstacle blocks it too
         net.set_position((3, 0))
+
+
+def test_a_goal_covered_by_a_moving_obstacle_says_so() -> None:
+    # It said "no free route connects the start to the goal" (an audit).
+    net = Network(GridMap.from_rows(["....", "...."]), (3, 1), (0, 0))
+    net.upsert_obstacle("car", [(3, 1)])
+    res = net.plan_path()
+    assert res.status == Status.UNREACHABLE
+    assert res.reason == "a moving obstacle covers the goal"

@@ -677,6 +677,13 @@ ERROR_CASES: list[Any] = [
     pytest.param(
         lambda: GridMap.from_json(["#"]), InvalidMapError, "map", "list", id="json-not-object"
     ),
+    pytest.param(  # regression (an audit): the rows were read and the rest ignored
+        lambda: GridMap.from_json({"width": 3, "height": 1, "obstacles": [], "rows": ["#.."]}),
+        InvalidMapError,
+        "map",
+        "['height', 'obstacles', 'rows', 'width']",
+        id="json-two-kinds",
+    ),
     pytest.param(
         lambda: GridMap.from_json({"width": 2, "height": 2, "obstacles": [[0, 0], [2, 0]]}),
         InvalidMapError,
