@@ -36,6 +36,5 @@ def test_the_readme_example_runs_and_prints_what_it_says(
     assert block is not None
     exec(compile(block.group(1), "README.md", "exec"), {})
     lines = capsys.readouterr().out.splitlines()
-    status, length, clearance = lines[0].split()
-    assert (status, round(float(length), 2), float(clearance)) == ("arrived", 13.41, 2.0)
+    assert lines[0] == "arrived 13.41 2.0"
     assert lines[1:] == ["(1, 1) moving", "(1, 2) moving", "(1, 3) moving"]
