@@ -7,6 +7,7 @@ mapped here; the WebSocket stream sends the same body under ``{"type": "error", 
 from __future__ import annotations
 
 import logging
+import re
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from typing import Any
@@ -20,10 +21,13 @@ from starlette.routing import Match
 
 from planner_core import errors as core
 
+from .schemas import MAP_KINDS
+
 __all__ = [
     "PROBLEM_JSON",
     "MapInUse",
     "MapNotFound",
+    "MessageInvalid",
     "PlannerInputError",
     "ServiceError",
     "SessionNotFound",
@@ -102,6 +106,14 @@ class ValidationFailed(ServiceError):
     status, code, title = 422, "ValidationError", "Validation error"
 
 
+class MessageInvalid(Exception):
+    """A WebSocket message that failed validation (its locations start at the message)."""
+
+    def __init__(self, cause: PydanticValidationError) -> None:
+        super().__init__(str(cause))
+        self.cause = cause
+
+
 class UnsupportedMediaType(ServiceError):
     status, code, title = 415, "UnsupportedMediaType", "Unsupported media type"
 
@@ -171,16 +183,39 @@ def _problem(
     return body
 
 
-def _validation_errors(errors: Sequence[Any]) -> list[dict[str, Any]]:
+# What pydantic puts in a location for the branch of a union it tried: a constrained or
+# literal type, a plain one (``int | None``), a map's kind. Not fields a client sent.
+_BRANCH = re.compile(r"(?:constrained-)?(?:int|str|float|bool)|[a-z-]+\[.*\]")
+_TAG_ERRORS = frozenset({"union_tag_invalid", "union_tag_not_found"})
+
+
+def _validation_errors(errors: Sequence[Any], *, tagged: bool = False) -> list[dict[str, Any]]:
+    """Pydantic's errors as problem items: ``loc`` names fields only.
+
+    ``tagged``: the errors of a WebSocket message, whose union puts the message's type
+    first in every location.
+    """
     out = []
     for e in errors:
-        item = {
-            "loc": [p if isinstance(p, int) else str(p) for p in e.get("loc", ())],
-            "msg": str(e.get("msg", "invalid")),
-            "type": str(e.get("type", "value_error")),
-        }
-        # A missing field's "input" is the object around it, not a value that was sent.
-        if "input" in e and item["type"] != "missing":
+        loc = list(e.get("loc", ()))
+        kind = str(e.get("type", "value_error"))
+        ctx = e.get("ctx") or {}
+        if tagged and kind not in _TAG_ERRORS:
+            loc = loc[1:]
+        loc = [p for p in loc if isinstance(p, int) or not (p in MAP_KINDS or _BRANCH.fullmatch(p))]
+        item: dict[str, Any] = {"loc": loc, "msg": str(e.get("msg", "invalid")), "type": kind}
+        if kind in _TAG_ERRORS and tagged:
+            item["loc"] = ["type"]
+            if "tag" in ctx:
+                item["input"] = core.shown(ctx["tag"])
+        elif kind == "json_invalid" and loc[:1] == ["body"]:
+            # FastAPI's location is (body, character offset), its input an empty dict.
+            item["loc"] = ["body"]
+            item["msg"] = f"{item['msg']}: {ctx.get('error', 'invalid JSON')}"
+            if len(loc) > 1:
+                item["msg"] += f" at character {loc[1]}"
+        elif "input" in e and kind != "missing":
+            # A missing field's "input" is the object around it, not a value that was sent.
             item["input"] = core.shown(e["input"])
         out.append(item)
     return out
@@ -194,6 +229,9 @@ def problem_body(exc: BaseException) -> dict[str, Any]:
         return problem_body(PlannerInputError(exc))
     if isinstance(exc, RequestValidationError | WebSocketRequestValidationError):
         errs = _validation_errors(exc.errors())
+        return _problem(422, "ValidationError", "Validation error", _summary(errs), errs)
+    if isinstance(exc, MessageInvalid):
+        errs = _validation_errors(exc.cause.errors(), tagged=True)
         return _problem(422, "ValidationError", "Validation error", _summary(errs), errs)
     if isinstance(exc, PydanticValidationError):
         errs = _validation_errors(exc.errors())
@@ -215,7 +253,7 @@ def _summary(errs: list[dict[str, Any]]) -> str:
     where = ".".join(str(p) for p in first["loc"])
     got = f", got {first['input']}" if "input" in first else ""
     more = f" (and {len(errs) - 1} more)" if len(errs) > 1 else ""
-    return f"{where}: {first['msg']}{got}{more}"
+    return f"{where + ': ' if where else ''}{first['msg']}{got}{more}"
 
 
 def problem_response(exc: BaseException, headers: dict[str, str] | None = None) -> JSONResponse:

@@ -42,6 +42,9 @@ ObstacleId = Annotated[str, Field(min_length=1, max_length=128)]
 # A length bound also makes pydantic refuse a lone surrogate, which no store key can hold.
 MapId = Annotated[str, Field(min_length=1, max_length=128)]
 Finite = Annotated[float, Field(allow_inf_nan=False)]
+# The bounds planner_core's Params checks, stated in the spec too.
+Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
 
 
 class _In(BaseModel):
@@ -116,6 +119,10 @@ def _map_kind(v: Any) -> str | None:
     return None
 
 
+# The tags of MapIn's kinds, which pydantic puts in an error's location (service.errors
+# takes them out: they are not fields a client sent).
+MAP_KINDS = frozenset({"RowsMap", "CellsMap", "OccupancyGridMap", "RosMap"})
+
 MapIn = Annotated[
     Annotated[RowsMap, Tag("RowsMap")]
     | Annotated[CellsMap, Tag("CellsMap")]
@@ -162,16 +169,16 @@ class ParamsIn(_In):
     """Model parameters; unset ones take the library's defaults (the paper's values)."""
 
     model: Literal["discrete", "shunting"] | None = None
-    gamma: Finite | None = None
-    E: Finite | None = None
-    beta: Finite | None = None
-    radius: Finite | None = None
-    A: Finite | None = None
-    B: Finite | None = None
-    D: Finite | None = None
-    mu: Finite | None = None
-    dt: Finite | None = None
-    safety_margin: Annotated[int, Field(ge=0, le=10_000)] | None = None
+    gamma: Positive | None = None
+    E: Positive | None = None
+    beta: Positive | None = None
+    radius: Annotated[float, Field(ge=1, le=3)] | None = None
+    A: Positive | None = None
+    B: Positive | None = None
+    D: Positive | None = None
+    mu: Positive | None = None
+    dt: Positive | None = None
+    safety_margin: Annotated[int, Field(ge=0, le=64)] | None = None
     safety_mode: Literal["hard", "soft"] | None = None
     robot_radius: Annotated[float, Field(ge=0, le=1e6)] | None = None
     inflation_radius: Annotated[float, Field(ge=0, le=1e6)] | None = None
@@ -186,9 +193,9 @@ class ParamsIn(_In):
         "default) or with the highest w_ij x_j, which gives shorter paths but more turns in "
         "open areas unless turn_tolerance is raised (0.25-0.5)",
     )
-    turn_tolerance: Finite | None = None
-    soft_attenuation: Finite | None = None
-    tolerance: Finite | None = None
+    turn_tolerance: NonNegative | None = None
+    soft_attenuation: NonNegative | None = None
+    tolerance: Positive | None = None
     max_iterations: Annotated[int, Field(ge=1, le=2**31 - 1)] | None = None
     iterations_per_step: Annotated[int, Field(ge=0, le=2**31 - 1)] | Literal["converge"] = Field(
         default="converge",

@@ -423,6 +423,7 @@ class Planner:
                 return NoPathError(
                     p.reason or f"goal {tuple(net.goal)} cannot be reached from {net.position}",
                     field="goal",
+                    value=list(net.goal),
                 )
             return s.PathOut(
                 status=str(p.status),  # type: ignore[arg-type]
@@ -445,6 +446,7 @@ class Planner:
     async def activity(self, tenant: str, sid: str) -> ActivitySnapshot:
         def run(st: SessionState) -> ActivitySnapshot:
             net = st.network
+            net.expire(now=time.time())  # as path() does: no expired car in the picture
             blocked = np.asarray(net.grid.blocked, dtype=bool)
             return ActivitySnapshot(
                 log_activity=np.array(net.activity(), dtype=np.float64),

@@ -23,7 +23,7 @@ from pydantic import BaseModel, TypeAdapter, ValidationError
 
 from .. import schemas as s
 from ..deps import PlannerDep, TenantDep
-from ..errors import SessionNotFound, TooBig, ValidationFailed, problem_body
+from ..errors import MessageInvalid, SessionNotFound, TooBig, ValidationFailed, problem_body
 from ..sessions import Planner, stream_origin
 
 router = APIRouter(tags=["sessions"])
@@ -90,7 +90,7 @@ class _Stream:
             try:
                 msg = _MESSAGE.validate_python(json.loads(raw))
             except ValidationError as exc:
-                await self.error(exc)
+                await self.error(MessageInvalid(exc))
                 continue
             except (ValueError, RecursionError) as exc:
                 # JSONDecodeError, and what json.loads raises past its limits: an integer

@@ -78,13 +78,13 @@ def test_errors_name_the_value_that_was_sent(
     ("body", "loc", "shown"),
     [
         ({"info": {"width": 2, "height": 1}, "data": [0, 300]},
-         ["body", "OccupancyGridMap", "data", 1], "300"),
+         ["body", "data", 1], "300"),
         ({"info": {"width": 2, "height": 1}, "data": [0, 101]},
-         ["body", "OccupancyGridMap", "data", 1], "101"),
-        ({"width": 0, "height": 3}, ["body", "CellsMap", "width"], "0"),
-        ({"width": 3.0, "height": 3}, ["body", "CellsMap", "width"], "3.0"),
-        ({"rows": "...."}, ["body", "RowsMap", "rows"], "'....'"),
-        ({"image_data": ""}, ["body", "RosMap", "image_data"], "''"),
+         ["body", "data", 1], "101"),
+        ({"width": 0, "height": 3}, ["body", "width"], "0"),
+        ({"width": 3.0, "height": 3}, ["body", "width"], "3.0"),
+        ({"rows": "...."}, ["body", "rows"], "'....'"),
+        ({"image_data": ""}, ["body", "image_data"], "''"),
         ({"colour": "red"}, ["body"], "colour"),
     ],
 )  # fmt: skip
@@ -158,6 +158,7 @@ def test_no_valid_path(client: TestClient) -> None:
     sid = session(client, map=walled, start=[0, 0], goal=[4, 2]).json()["id"]
     body = problem(client.get(f"/v1/sessions/{sid}/path"), 422, "NoValidPath")
     assert body["detail"]
+    assert [(e["loc"], e["input"]) for e in body["errors"]] == [(["goal"], "[4, 2]")]
     step = client.post(f"/v1/sessions/{sid}/step", json={}).json()
     assert step["status"] == "unreachable" and step["position"] == [0, 0]
 
@@ -174,7 +175,22 @@ def test_validation_error_replaces_fastapi_default(client: TestClient) -> None:
 def test_bad_json_is_validation_error(client: TestClient) -> None:
     resp = client.post("/v1/sessions", content=b"{not json",
                        headers={"content-type": "application/json"})
-    problem(resp, 422, "ValidationError")
+    body = problem(resp, 422, "ValidationError")
+    # Regression (an audit): the location was ["body", 1] and the input "{}", not sent.
+    assert body["errors"] == [{
+        "loc": ["body"], "type": "json_invalid",
+        "msg": "JSON decode error: Expecting property name enclosed in double quotes at "
+               "character 1",
+    }]  # fmt: skip
+
+
+def test_locations_name_fields_not_the_branches_of_a_union(client: TestClient) -> None:
+    # Regression (an audit): ["body", "params", "iterations_per_step", "constrained-int"].
+    body = problem(session(client, params={"iterations_per_step": -1}), 422, "ValidationError")
+    assert {tuple(e["loc"]) for e in body["errors"]} == {
+        ("body", "params", "iterations_per_step")
+    }
+    assert body["detail"].startswith("body.params.iterations_per_step: ")
 
 
 @pytest.mark.parametrize("content_type", [None, "text/plain", "application/x-www-form-urlencoded"])
@@ -331,6 +347,18 @@ def test_websocket_errors_are_problems(client: TestClient) -> None:
         ws.send_json({"type": "step", "id": 7})
         reply = ws.receive_json()
         assert reply["type"] == "command" and reply["id"] == 7  # still open
+
+    # Regression (an audit): an unknown type came back with loc [] and a detail starting
+    # ": Input tag ...", and every other location began with the message's type.
+    with client.websocket_connect(f"/v1/sessions/{sid}/stream") as ws:
+        ws.receive_json()
+        for message, loc, shown in [({"type": "fly"}, ["type"], "'fly'"),
+                                    ({"type": "goal", "goal": [1]}, ["goal"], "[1]"),
+                                    ({"type": "step", "id": {}}, ["id"], "{}")]:
+            ws.send_json(message)
+            err = ws.receive_json()
+            assert err["errors"][0]["loc"] == loc and err["errors"][0]["input"] == shown, err
+            assert err["detail"].startswith(f"{loc[0]}: "), err
 
 
 def test_websocket_unknown_session(client: TestClient) -> None:

@@ -135,12 +135,24 @@ def test_obstacles_replace_cells_and_steer(api: PlannerClient) -> None:
     assert [3, 1] in api.path(s["id"])["path"]
 
 
-def test_obstacle_ttl_expires(api: PlannerClient) -> None:
+def _cell_colour(png: bytes, x: int, y: int) -> tuple[int, ...]:
+    """The colour of cell (x, y) in a heat map of 16-pixel cells (one IDAT, filter 0)."""
+    w = struct.unpack(">I", png[16:20])[0]
+    raw = zlib.decompress(png[41:-12])
+    row = raw[(16 * y) * (1 + 3 * w) + 1 :][: 3 * w]
+    return tuple(row[3 * 16 * x : 3 * 16 * x + 3])
+
+
+def test_obstacle_ttl_expires(client: TestClient, api: PlannerClient) -> None:
     s = api.create_session(map={"rows": ["......"] * 3}, start=[0, 1], goal=[5, 1])
     api.update_obstacles(s["id"], upsert=[{"id": "blip", "cells": [[2, 1]], "ttl_s": 0.05}])
+    url = f"/v1/sessions/{s['id']}/activity?format=png"
+    car = _cell_colour(client.get(url).content, 2, 1)
     time.sleep(0.1)
-    # Regression: the session counted the obstacle until a step or path expired it.
+    # Regression: the session counted the obstacle until a step or path expired it, and
+    # the heat map drew it until then (an audit).
     assert api.get_session(s["id"])["obstacles"] == 0
+    assert _cell_colour(client.get(url).content, 2, 1) != car
     assert [2, 1] in api.path(s["id"])["path"]
     assert api.get_session(s["id"])["obstacles"] == 0
 
