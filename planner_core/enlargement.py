@@ -10,7 +10,7 @@ free but attenuates their activity, most next to the obstacle and fading to the 
 edge, so narrow doors stay usable while wide passages are taken down the middle.
 
 The margin never covers the vehicle's cell or the goal. When either lies inside the band,
-the shortest way out of the band is exempted too (:func:`escape_path`), so a vehicle that
+every shortest way out of the band is exempted too (:func:`escape_path`), so a vehicle that
 starts inside the margin can leave it and a goal inside it can be reached. The search for
 the way out is bounded (see :func:`escape_limit`): where it finds no edge of the band, as
 in a maze of corridors narrower than the margin, only the cell itself is exempt, and a plan
@@ -20,7 +20,6 @@ reports that the margin closes the route instead of quietly dropping the margin.
 from __future__ import annotations
 
 import math
-from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -132,15 +131,17 @@ def escape_limit(margin: Margin) -> int:
 def escape_path(
     start: Cell, depth: NDArray[np.floating], blocked: BoolGrid, *, corner_cutting: bool, limit: int
 ) -> list[Cell]:
-    """Shortest 8-connected way from ``start`` out of the band, through free cells.
+    """Every shortest 8-connected way from ``start`` out of the band, through free cells.
 
     ``depth`` is the band depth (> 0 inside the margin band) and ``blocked`` the real
     obstacles, both shape (h, w). A ``start`` that an obstacle covers (a car on the
     vehicle's cell) is searched from as well: the band around that obstacle surrounds it.
-    The search visits at most ``limit`` cells. Returns the cells of that way (``start``
-    first), ``[]`` when ``start`` is neither in the band nor blocked, and ``[start]`` when
-    the search finds no cell outside the band: the margin then walls the cell in, which
-    the plan reports.
+    All the shortest ways are kept, not one: two of equal length can lead to different
+    parts of the map, and the one taken might lead into a pocket the margin closes.
+    The search visits at most ``limit`` cells. Returns the band cells on those ways
+    (``start`` first), ``[]`` when ``start`` is neither in the band nor blocked, and
+    ``[start]`` when the search finds no cell outside the band: the margin then walls the
+    cell in, which the plan reports.
     """
     sx, sy = start
 
@@ -154,28 +155,45 @@ def escape_path(
     if not (in_band(sx, sy) or blocked[sy, sx]):
         return []
     h, w = blocked.shape
-    parent: dict[Cell, Cell | None] = {start: None}
-    queue = deque([start])
-    while queue and len(parent) < limit:
-        cx, cy = queue.popleft()
-        for dx in (-1, 0, 1):
-            for dy in (-1, 0, 1):
-                nx, ny = cx + dx, cy + dy
-                if (dx == 0 and dy == 0) or not (0 <= nx < w and 0 <= ny < h):
-                    continue
-                if blocked[ny, nx] or (nx, ny) in parent:
-                    continue
-                # Moves refuse a diagonal between two obstacles, virtual ones included, so
-                # the way out may only take one beside a cell that stays free.
-                if dx and dy and not corner_cutting and corner(nx, cy) and corner(cx, ny):
-                    continue
-                parent[(nx, ny)] = (cx, cy)
-                if not in_band(nx, ny):
-                    way: list[Cell] = []
-                    node: Cell | None = (cx, cy)
-                    while node is not None:
-                        way.append(node)
-                        node = parent[node]
-                    return way[::-1]
-                queue.append((nx, ny))
-    return [start]
+    # Breadth first, a whole layer at a time, so that every way of the shortest length
+    # is found; each cell keeps all its parents one step nearer the start.
+    parents: dict[Cell, list[Cell]] = {start: []}
+    steps = {start: 0}
+    layer = [start]
+    exits: list[Cell] = []  # the band cells a step away from a cell outside it
+    while layer and not exits and len(parents) < limit:
+        reached: list[Cell] = []
+        for cx, cy in layer:
+            for dx in (-1, 0, 1):
+                for dy in (-1, 0, 1):
+                    nx, ny = cx + dx, cy + dy
+                    if (dx == 0 and dy == 0) or not (0 <= nx < w and 0 <= ny < h):
+                        continue
+                    if blocked[ny, nx]:
+                        continue
+                    # Moves refuse a diagonal between two obstacles, virtual ones included,
+                    # so a way out may only take one beside a cell that stays free.
+                    if dx and dy and not corner_cutting and corner(nx, cy) and corner(cx, ny):
+                        continue
+                    if not in_band(nx, ny):
+                        if not exits or exits[-1] != (cx, cy):
+                            exits.append((cx, cy))
+                        continue
+                    far = steps.get((nx, ny))
+                    if far is None:
+                        steps[(nx, ny)] = steps[(cx, cy)] + 1
+                        parents[(nx, ny)] = [(cx, cy)]
+                        reached.append((nx, ny))
+                    elif far == steps[(cx, cy)] + 1:  # another way of the same length
+                        parents[(nx, ny)].append((cx, cy))
+        layer = reached
+    if not exits:
+        return [start]
+    on_way: set[Cell] = set()
+    todo = list(exits)
+    while todo:
+        cell = todo.pop()
+        if cell not in on_way:
+            on_way.add(cell)
+            todo.extend(parents[cell])
+    return [start] + sorted(on_way - {start})

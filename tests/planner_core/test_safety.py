@@ -189,6 +189,21 @@ def test_vehicle_deep_in_a_narrow_corridor_can_still_leave_it():
     assert net.virtual()[1, 41:59].all() and net.virtual()[9, 41:59].all()
 
 
+def test_every_shortest_way_out_stays_free_not_only_the_first_found():
+    # Regression (an audit): the vehicle (3, 5) has two ways out of the band, each one
+    # step. The search kept the first it found, west through (2, 5) into a pocket the
+    # margin closes, and the plan said the margin closed every route; east, through
+    # (4, 5), leads round to the goal. On 3000 random maps of 5-12 cells a side with
+    # margin 1, 89 plans were unreachable so, and none the other way round.
+    rows = ["..#.#.", "......", "......", "#.#...", "...#..", "......"]
+    b = np.array([[ch == "#" for ch in r] for r in rows])
+    start, goal = (3, 5), (3, 3)
+    net = Network(GridMap.from_rows(rows), goal, start, Params(safety_margin=1))
+    res = net.plan_path()
+    assert res.status == Status.ARRIVED, res.reason
+    check_path(b, res.path, start, goal)
+
+
 @pytest.mark.parametrize("margin", [0, 1])
 def test_unreachable_reason_follows_the_corner_cutting_rule(margin):
     # Regression: the reason used 8-connectivity, so a route that only a cut corner joins
