@@ -6,8 +6,9 @@ paper flags the 8 adjacent neurons for a margin of 1), united with ``robot_radiu
 ``inflation_radius`` metres in the Euclidean metric between cell centres, as Nav2 inflates.
 
 Hard mode (the paper) gives virtual cells the obstacle input ``-E``; soft mode leaves them
-free but attenuates their activity, most next to the obstacle and fading to the band's
-edge, so narrow doors stay usable while wide passages are taken down the middle.
+free but attenuates their activity, most next to the obstacle and falling with the square
+of the distance to the band's edge, so narrow doors stay usable while wide passages are
+taken down the middle.
 
 The margin never covers the vehicle's cell or the goal. When either lies inside the band,
 every shortest way out of the band is exempted too (:func:`escape_path`), so a vehicle that
@@ -72,7 +73,15 @@ class Margin:
         return max(self.cells, math.floor(self.radius + 1e-9))
 
     def depth(self, blocked: BoolGrid) -> NDArray[np.float64]:
-        """How deep each cell lies in the band: 1 next to an obstacle, to 0 at its edge.
+        """How deep each cell lies in the band, squared: k² for a cell k cells in from the
+        band's edge (k = 1 on the edge, the margin next to an obstacle; Euclidean, k runs
+        from 1 at ``radius``), 0 outside it.
+
+        Soft mode attenuates a cell by its depth times ``soft_attenuation``. Linear in k
+        and scaled to 1 next to an obstacle (as before session 17), a wider margin made
+        the cells nearest a wall cheaper relative to the rest of the band, and the path
+        came closer: 2 cells from the four-doors room's walls with margin 1, 1 cell with
+        margin 2. Squared and unscaled, margins 1-4 all keep it 2 cells away there.
 
         Parameters
         ----------
@@ -92,13 +101,11 @@ class Margin:
         if self.cells > 0:
             cheb = ndimage.distance_transform_cdt(free, metric="chessboard").astype(np.float64)
             inside = free & (cheb <= self.cells)
-            depth[inside] = (self.cells + 1 - cheb[inside]) / self.cells
+            depth[inside] = (self.cells + 1 - cheb[inside]) ** 2
         if self.radius >= 1.0:
             eucl = ndimage.distance_transform_edt(free)
             inside = free & (eucl <= self.radius + 1e-9)
-            depth[inside] = np.maximum(
-                depth[inside], (self.radius + 1 - eucl[inside]) / (self.radius + 1)
-            )
+            depth[inside] = np.maximum(depth[inside], (self.radius + 1 - eucl[inside]) ** 2)
         return depth
 
 

@@ -72,9 +72,10 @@ _BLANK_SCAN = 64  # cells of the map per seed: see Network._seeds
 # Written into every state. Bumped when the fixed point a landscape converges to can
 # change for the same inputs. 2: a long connection needs its whole rectangle free, and
 # the log domain runs where the linear form cannot hold the activity. 3: a diagonal is
-# cut only between two blocked orthogonal cells (docs/decisions/0004). A state from
-# another solver is re-settled from its landscape on the next converge.
-_SOLVER = 3
+# cut only between two blocked orthogonal cells (docs/decisions/0004). 4: soft mode's
+# attenuation grows with the square of the depth into the band. A state from another
+# solver is re-settled from its landscape on the next converge.
+_SOLVER = 4
 
 
 @dataclass(frozen=True)

@@ -80,8 +80,9 @@ class Params:
         Neighbours whose log-activity is within this of the best count as tied; among tied
         neighbours the one keeping the current heading wins (least turning).
     soft_attenuation : float
-        Soft mode: log-attenuation applied next to an obstacle, falling linearly to zero at
-        the edge of the band. ``None`` means one straight step's cost, ``ln(1/beta) + gamma``.
+        Soft mode: log-attenuation of a cell on the band's outer edge. It grows with the
+        square of the depth into the band, to margin² times this next to an obstacle.
+        ``None`` means one straight step's cost, ``ln(1/beta) + gamma``.
     tolerance : float
         Convergence tolerance on the log-activity (a relative tolerance on the activity).
     max_iterations : int

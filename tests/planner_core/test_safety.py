@@ -248,6 +248,29 @@ def test_soft_margin_keeps_to_the_middle_of_a_wide_corridor():
     assert not net.blocked_now()[~grid.blocked].any()
 
 
+def test_a_wider_soft_margin_keeps_the_path_at_least_as_far_from_the_walls():
+    # Regression (an audit): the attenuation was scaled to the same value next to a wall
+    # whatever the margin, so a wider margin made those cells cheaper against the rest
+    # of the band. The four-doors room's path kept 2 cells away with margin 1 and 1 cell
+    # with margins 2-4; a 7-cell door was crossed 3 cells from its jamb at every margin.
+    from planner_core.scenarios import four_doors_room
+
+    room = four_doors_room()
+    for margin in (1, 2, 3, 4):
+        res = Network(
+            room.grid, room.goal, room.start, Params(safety_margin=margin, safety_mode="soft")
+        ).plan_path()
+        assert res.status == Status.ARRIVED and res.min_clearance == 2.0, margin
+    rows = ["." * 31] * 12 + ["#" * 10 + "." * 7 + "#" * 14] + ["." * 31] * 12
+    door = GridMap.from_rows(rows)  # the door is x = 10..16 of row 12, its middle x = 13
+    crossings = []
+    for margin in (1, 2, 3):
+        params = Params(safety_margin=margin, safety_mode="soft")
+        res = Network(door, (28, 22), (2, 2), params).plan_path()
+        crossings.append(min(abs(x - 9), abs(x - 17)) for x, y in res.path if y == 12)
+    assert [min(c) for c in crossings] == [3, 3, 4]
+
+
 def test_corner_cutting_is_a_diagonal_between_two_blocked_cells():
     # Issue 2's definition: off by default, a diagonal step needs one orthogonal cell free.
     beside = GridMap.from_rows([".#", ".."])
