@@ -314,11 +314,11 @@ def _shunting_ahead(i, L, kind, pen, W, H, clw, consts):
     """
     k = kind[i]
     if k == OBSTACLE:
-        return NEG
+        return NEG, 0.0
     li = L[i]
     j, t, top = _terms8(i, L, kind, W, H, clw, consts[8] > 0.0)
     if top == NEG:
-        return NEG
+        return NEG, 0.0
     # Split by the neighbour's value (a missing connection adds 0 to either side).
     e0 = _exp_neg(t[0] - top)
     e1 = _exp_neg(t[1] - top)
@@ -345,7 +345,9 @@ def _shunting_ahead(i, L, kind, pen, W, H, clw, consts):
 @nb.njit(cache=True, forceinline=True, _nrt=False)  # type: ignore[call-overload]
 def _shunting_predict(i, k, li, top, above, below, pen, consts):
     """:func:`_shunting_ahead` from the lateral input split at the cell's old value
-    ``li``: ``top + log(above)`` from neighbours at or above it, ``top + log(below)``."""
+    ``li``: ``top + log(above)`` from neighbours at or above it, ``top + log(below)``.
+    Returns ``(v, gain)``, ``gain`` the loop gain of the prediction (0 without one): a
+    neighbour below that does not follow leaves ``v`` off by up to ``gain * |v - li|``."""
     if k != GOAL and li > NEG and above > 0.0 and below > 0.0:
         c = below * math.exp(top - li)
         bp = consts[4] - (pen[i] if pen is not None else 0.0)
@@ -359,8 +361,8 @@ def _shunting_predict(i, k, li, top, above, below, pen, consts):
             # contraction here, so its fixed point v lies above li exactly when the plain
             # update does: a rising cell is one whose prediction rises.
             if v >= li or below <= above:
-                return v
-    return _output(_with_target(top + math.log(above + below), k, consts), i, k, pen, consts)
+                return v, b * c / (a + sa)
+    return _output(_with_target(top + math.log(above + below), k, consts), i, k, pen, consts), 0.0
 
 
 @nb.njit(cache=True, forceinline=False, _nrt=False)  # type: ignore[call-overload]
@@ -369,7 +371,7 @@ def _shunting_ahead_table(i, L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, 
     :func:`_lateral_table`)."""
     k = kind[i]
     if k == OBSTACLE:
-        return NEG
+        return NEG, 0.0
     li = L[i]
     x = i % W
     y = i // W
@@ -383,7 +385,7 @@ def _shunting_ahead_table(i, L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, 
                 ta, above = _lse_add(L[j] + clw[q], ta, above)
     top = max(ta, tb)
     if top == NEG:
-        return NEG
+        return NEG, 0.0
     # both partial sums relative to the larger top
     above = above * math.exp(ta - top) if ta > NEG else 0.0
     below = below * math.exp(tb - top) if tb > NEG else 0.0
@@ -712,9 +714,13 @@ def _ahead(u, s, kmax, m_old, k_old, lw, beta):
     which the fixed point satisfies equally, and removes most of the feedback error that
     a plain Gauss-Seidel pass leaves (measured on the 1024² converge when it came in:
     3 full passes instead of 4-5).
+
+    Returns ``(s, share)``: ``share`` is what the neighbours below feed back, as a share
+    of the cell (0 when nothing was predicted). A neighbour that does not follow leaves
+    the cell off by up to ``share`` times its relative change.
     """
     if kmax == ZERO_K:
-        return s
+        return s, 0.0
     xo = m_old * _LIN_F[min(max(k_old - kmax, -2), 2) + 2]  # x_old in block kmax
     below = 0.0
     for q in range(8):
@@ -729,8 +735,8 @@ def _ahead(u, s, kmax, m_old, k_old, lw, beta):
         # that overshot in the pass before: on the 1024² converge, the last full pass
         # leaves 36k cells beyond 1e-12 instead of 243k, and 5% fewer updates.)
         if ahead >= s or below <= 0.5 * s:
-            return ahead
-    return s
+            return ahead, beta * below / xo
+    return s, 0.0
 
 
 # Resolution of the stored state: the log-activity L is a float64, so converting a cell
@@ -742,6 +748,14 @@ def _ahead(u, s, kmax, m_old, k_old, lw, beta):
 # cell per pass along a 4,200-cell corridor of a 511² maze). Changes below 4 ulp(L) are
 # not changes the state could hold, so they do not count.
 _ULP_PER_BLOCK = 4 * 2 * 2.0**-52 * 512 * math.log(2.0)
+
+
+@nb.njit(cache=True, inline="always")
+def _rel_change(m_old, k_old, m_new, k_new):
+    """|log x_new - log x_old| of two non-zero values in the linear form."""
+    if k_old == k_new:
+        return abs(m_new - m_old) / min(m_new, m_old)
+    return abs(_to_log(m_new, k_new) - _to_log(m_old, k_old))
 
 
 @nb.njit(cache=True, inline="always")
@@ -862,8 +876,9 @@ def _relax_pos(p, pm, pk, pf, nb, cellof, lw, consts, beta, tol, inv_tol):
     kd = GOAL if f & P_GOAL else 0
     m_old = pm[p]
     k_old = pk[p]
+    share = 0.0
     if kd != GOAL:
-        s = _ahead(u, s, kmax, m_old, k_old, lw, beta)
+        s, share = _ahead(u, s, kmax, m_old, k_old, lw, beta)
     m_new, k_new = _output_lin(cellof[p], kd, s, kmax, consts, beta)
     moved, a, ka = _change_lin(m_old, k_old, m_new, k_new, beta, tol, inv_tol)
     if not moved:
@@ -874,6 +889,12 @@ def _relax_pos(p, pm, pk, pf, nb, cellof, lw, consts, beta, tol, inv_tol):
     sentinel = cellof.shape[0] - 1
     out = 1
     marked = 0
+    # The value assumed the neighbours below follow this change. One that does not (fed
+    # mostly by others) never moves enough to mark this cell, which would keep the error
+    # for good (8.6e-10 in L on a 6x13 map after one obstacle): look again next pass.
+    if share > 0.0 and share * _rel_change(m_old, k_old, m_new, k_new) > tol:
+        pf[p] |= P_ACTIVE
+        marked = 1
     for q in range(8):
         rq = r[q]
         if rq != sentinel and _moves_lin(a * lw[q], ka, m[q], k[q]):
@@ -1281,11 +1302,12 @@ def _refine_log(
             if flags[i] & ACTIVE == 0:
                 continue
             flags[i] &= ~ACTIVE
+            loop = 0.0
             if consts[0] != 0.0:
                 if table is None:
-                    v = _shunting_ahead(i, L, kind, pen, W, H, clw, consts)
+                    v, loop = _shunting_ahead(i, L, kind, pen, W, H, clw, consts)
                 else:
-                    v = _shunting_ahead_table(
+                    v, loop = _shunting_ahead_table(
                         i, L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts
                     )
             else:
@@ -1297,6 +1319,12 @@ def _refine_log(
                 continue
             old = L[i]
             L[i] = v
+            # As in _relax_pos: a predicted value whose neighbours below do not follow
+            # is looked at again next pass (1.1e-8 in L after one obstacle on small
+            # soft-margin maps, 3.7e-12 now).
+            if loop * abs(v - old) > tol:
+                flags[i] |= ACTIVE
+                pending = True
             gain = _gain(old, v, consts, log_tol)
             x = i % W
             y = i // W

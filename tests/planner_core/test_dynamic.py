@@ -37,7 +37,7 @@ def car_cells(x: int, y: int) -> list[tuple[int, int]]:
     return [(x + dx, y + dy) for dx in (0, 1) for dy in (0, 1)]
 
 
-def assert_same_landscape(a: Network, b: Network, tol: float = 1e-8) -> None:
+def assert_same_landscape(a: Network, b: Network, tol: float = 1e-9) -> None:
     La, Lb = a.activity(), b.activity()
     assert np.array_equal(np.isneginf(La), np.isneginf(Lb)), "different sets of -inf cells"
     f = np.isfinite(La)
@@ -428,3 +428,34 @@ def test_a_goal_covered_by_a_moving_obstacle_says_so() -> None:
     res = net.plan_path()
     assert res.status == Status.UNREACHABLE
     assert res.reason == "a moving obstacle covers the goal"
+
+
+@pytest.mark.parametrize(
+    ("rows", "goal", "start", "params", "warm"),
+    [
+        ([".........##..", "......#......", "....#......#.", "..#.#.#......",
+          "...##.......#", "..#...##....."], (0, 0), (12, 5), Params(), True),
+        (["....", "....", "##..", "....", "#...", ".##.", "...."], (0, 0), (3, 6),
+         Params(model="shunting", safety_margin=1, safety_mode="soft"), False),
+    ],
+    ids=["discrete-warm", "shunting-soft"],
+)  # fmt: skip
+def test_the_refinement_ends_at_the_reference_fixed_point(rows, goal, start, params, warm):
+    # Regression (an audit): a refined cell's value assumes its neighbours below follow
+    # its change; one fed mostly by others does not, never moves enough to tell the cell,
+    # and the cell kept the error: 8.6e-10 in L after one obstacle on this 6x13 map
+    # (tolerance 1e-12), 1.7e-8 with the shunting model and a soft margin.
+    net = Network(GridMap.from_rows(rows), goal, start, params)
+    if warm:
+        net.converge()
+    car = (10, 4) if warm else (3, 1)
+    net.upsert_obstacle("car", [car])
+    net.converge()
+    L = net.activity()
+    pen = None if net._pen is None else net._pen.astype(np.float64)
+    ref = L
+    for _ in range(1000):
+        ref = reference_step(ref, net._kind, pen, net._conn, net.params)
+    f = np.isfinite(ref)
+    assert np.array_equal(f, np.isfinite(L))
+    assert np.abs(L[f] - ref[f]).max() <= 1e-10

@@ -296,7 +296,7 @@ def test_prediction_leaves_a_falling_cell_to_plain_gauss_seidel():
     u, kmax = _kernels._block_sum((2.0**100,) * 8, (-1,) * 8, lw)
     s = sum(u)
     assert kmax == -1 and s == pytest.approx(sum(lw) * 2.0**100, rel=1e-15)
-    assert _kernels._ahead(u, s, kmax, 2.0**200, -1, lw, beta) == s
+    assert _kernels._ahead(u, s, kmax, 2.0**200, -1, lw, beta) == (s, 0.0)  # none predicted
 
 
 @pytest.mark.parametrize(

@@ -212,8 +212,11 @@ def _reference_converge(L, kind, params, cap=50_000, pen=None):
     for _ in range(cap):
         new = reference_step(L, kind, pen, conn, params)
         fin = np.isfinite(new)
+        # Settled: every change within rounding, a few ulp of the value (at |L| ~ 900 the
+        # iteration can cycle by one ulp, 5.7e-14, for good).
         if np.array_equal(fin, np.isfinite(L)) and (
-            not fin.any() or np.abs(new[fin] - L[fin]).max() < 1e-14
+            not fin.any()
+            or (np.abs(new[fin] - L[fin]) <= np.maximum(1e-14, 4 * np.spacing(-L[fin]))).all()
         ):
             return new
         L = new
