@@ -28,7 +28,7 @@ from numpy.typing import NDArray
 from scipy import ndimage
 
 from .errors import InvalidParameterError
-from .params import Params
+from .params import MAX_MARGIN, Params
 
 __all__ = ["Margin", "band_window", "escape_limit", "escape_path"]
 
@@ -75,7 +75,7 @@ class Margin:
     def depth(self, blocked: BoolGrid) -> NDArray[np.float64]:
         """How deep each cell lies in the band, squared: k² for a cell k cells in from the
         band's edge (k = 1 on the edge, the margin next to an obstacle; Euclidean, k runs
-        from 1 at ``radius``), 0 outside it.
+        from 1 at ``radius``, at most the widest cell margin), 0 outside it.
 
         Soft mode attenuates a cell by its depth times ``soft_attenuation``. Linear in k
         and scaled to 1 next to an obstacle (as before session 17), a wider margin made
@@ -105,7 +105,9 @@ class Margin:
         if self.radius >= 1.0:
             eucl = ndimage.distance_transform_edt(free)
             inside = free & (eucl <= self.radius + 1e-9)
-            depth[inside] = np.maximum(depth[inside], (self.radius + 1 - eucl[inside]) ** 2)
+            # k capped as a cell margin is (64): a metre margin can span billions of cells
+            k = np.minimum(self.radius + 1 - eucl[inside], MAX_MARGIN)
+            depth[inside] = np.maximum(depth[inside], k**2)
         return depth
 
 

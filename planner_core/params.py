@@ -29,6 +29,9 @@ MoveRule = Literal["activity", "weighted"]
 # Largest count (iterations, moves, cells) we accept: the kernels take int64 arguments.
 MAX_COUNT = 2**62
 
+# Widest safety_margin in cells.
+MAX_MARGIN = 64
+
 # Largest receptive field we accept: beyond it a single connection spans several cells and
 # the kernel's table of intermediate cells grows without helping the model.
 MAX_RADIUS = 3.0
@@ -155,8 +158,8 @@ class Params:
             _bad("E", self.E, "must be >= 1 so the target saturates at activity 1")
         if not is_int(self.safety_margin):
             _bad("safety_margin", self.safety_margin, "must be an integer number of cells")
-        if not 0 <= self.safety_margin <= 64:
-            _bad("safety_margin", self.safety_margin, "must be between 0 and 64 cells")
+        if not 0 <= self.safety_margin <= MAX_MARGIN:
+            _bad("safety_margin", self.safety_margin, f"must be between 0 and {MAX_MARGIN} cells")
         self._hold("safety_margin", int(self.safety_margin))
         for name in ("robot_radius", "inflation_radius"):
             value = getattr(self, name)

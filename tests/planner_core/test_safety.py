@@ -342,6 +342,10 @@ def test_a_metre_margin_wider_than_any_map_covers_it(resolution):
     assert res.status == Status.UNREACHABLE and "safety margin" in res.reason
     soft = Network(grid, (5, 4), (0, 0), Params(robot_radius=1.0, safety_mode="soft"))
     assert soft.plan_path().status == Status.ARRIVED
+    # The attenuation grows with the square of the depth, which a margin of ~2**31 cells
+    # took to 3.5e19 log units; it is capped where the widest cell margin (64) puts it.
+    assert soft._pen is not None
+    assert soft._pen.max() <= 64**2 * soft.params.attenuation * (1 + 1e-6)
 
 
 @settings(max_examples=60, deadline=None)
