@@ -704,8 +704,6 @@ class Network:
             L = arrays["L"]
             if L.shape != (h, w):
                 raise StateFormatError("activity has the wrong shape", field="L", value=L.shape)
-            if np.isnan(L).any() or np.isposinf(L).any():
-                raise StateFormatError("activity holds NaN or +inf", field="L", value=None)
             for name in ("visited", "blocked"):
                 if name in arrays and arrays[name].shape != ((h * w + 7) // 8,):
                     raise StateFormatError(
@@ -812,11 +810,13 @@ class Network:
     def _check_activity(self) -> None:
         """Refuse a restored landscape no iteration of this network can produce.
 
-        Activity never exceeds the model's bound, and once converged an obstacle cell
-        holds none. A state claiming convergence is never iterated again, so such values
-        would stay for good.
+        Activity is a number no larger than the model's bound, and once converged an
+        obstacle cell holds none. A state claiming convergence is never iterated again, so
+        such values would stay for good.
         """
         top = float(self._L.max())
+        if math.isnan(top):
+            raise StateFormatError("activity holds NaN", field="L", value=None)
         if top > math.log(self._params.upper_bound) + 1e-9:
             raise StateFormatError(
                 f"log-activity {shown(top)} exceeds the model's bound", field="L", value=top

@@ -227,14 +227,14 @@ def problem_body(exc: BaseException) -> dict[str, Any]:
         return _problem(exc.status, exc.code, exc.title, exc.detail, exc.errors)
     if isinstance(exc, core.PlannerError):
         return problem_body(PlannerInputError(exc))
-    if isinstance(exc, RequestValidationError | WebSocketRequestValidationError):
+    if isinstance(
+        exc,
+        RequestValidationError | WebSocketRequestValidationError | PydanticValidationError,
+    ):
         errs = _validation_errors(exc.errors())
         return _problem(422, "ValidationError", "Validation error", _summary(errs), errs)
     if isinstance(exc, MessageInvalid):
         errs = _validation_errors(exc.cause.errors(), tagged=True)
-        return _problem(422, "ValidationError", "Validation error", _summary(errs), errs)
-    if isinstance(exc, PydanticValidationError):
-        errs = _validation_errors(exc.errors())
         return _problem(422, "ValidationError", "Validation error", _summary(errs), errs)
     if isinstance(exc, StarletteHTTPException) and exc.status_code == 400:
         # FastAPI's "error parsing the body" (e.g. not UTF-8): invalid JSON, as json_invalid.

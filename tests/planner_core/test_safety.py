@@ -263,12 +263,12 @@ def test_a_wider_soft_margin_keeps_the_path_at_least_as_far_from_the_walls():
         assert res.status == Status.ARRIVED and res.min_clearance == 2.0, margin
     rows = ["." * 31] * 12 + ["#" * 10 + "." * 7 + "#" * 14] + ["." * 31] * 12
     door = GridMap.from_rows(rows)  # the door is x = 10..16 of row 12, its middle x = 13
-    crossings = []
+    from_jamb = []  # how far from the nearer jamb (x = 9 or 17) the path crosses row 12
     for margin in (1, 2, 3):
         params = Params(safety_margin=margin, safety_mode="soft")
         res = Network(door, (28, 22), (2, 2), params).plan_path()
-        crossings.append(min(abs(x - 9), abs(x - 17)) for x, y in res.path if y == 12)
-    assert [min(c) for c in crossings] == [3, 3, 4]
+        from_jamb.append(min(min(x - 9, 17 - x) for x, y in res.path if y == 12))
+    assert from_jamb == [3, 3, 4]
 
 
 def test_corner_cutting_is_a_diagonal_between_two_blocked_cells():
