@@ -6,7 +6,7 @@ from typing import Any
 
 from ..schemas import Problem
 
-__all__ = ["TENANT_PROBLEMS", "problems"]
+__all__ = ["TENANT_PROBLEMS", "problems", "versioned"]
 
 _WHY = {
     401: "missing or invalid API key (Unauthorized), when the service has keys",
@@ -39,6 +39,15 @@ def problems(*statuses: int) -> dict[int | str, dict[str, Any]]:
         if st in _HEADERS:
             out[st]["headers"] = _HEADERS[st]
     return out
+
+
+def versioned(status: int = 200) -> dict[int | str, dict[str, Any]]:
+    """OpenAPI declaration of a success response that carries the session's version."""
+    etag = {
+        "description": 'the session\'s version, quoted ("7"): send it back as If-Match',
+        "schema": {"type": "string"},
+    }
+    return {status: {"headers": {"ETag": etag}}}
 
 
 # What every tenant-scoped route can answer: the key, its rate limit, the shared store.

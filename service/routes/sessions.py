@@ -23,7 +23,7 @@ from ..schemas import (
     StepRequest,
 )
 from ..sessions import ActivitySnapshot
-from . import TENANT_PROBLEMS, problems
+from . import TENANT_PROBLEMS, problems, versioned
 
 router = APIRouter(prefix="/v1/sessions", tags=["sessions"], responses=TENANT_PROBLEMS)
 
@@ -37,7 +37,7 @@ def _etag(response: Response, version: int) -> None:
     status_code=201,
     operation_id="create_session",
     summary="Start a session: a map (inline or map_id), start, goal and model parameters",
-    responses=problems(404, 409, 413, 415, 422, 429),
+    responses={**versioned(201), **problems(404, 409, 413, 415, 422, 429)},
 )
 async def create_session(
     body: SessionCreate, planner: PlannerDep, tenant: TenantDep, response: Response
@@ -51,7 +51,7 @@ async def create_session(
     "/{session_id}",
     operation_id="get_session",
     summary="The session's state",
-    responses=problems(404, 410, 422),
+    responses={**versioned(), **problems(404, 410, 422)},
 )
 async def get_session(
     session_id: str, planner: PlannerDep, tenant: TenantDep, response: Response
@@ -79,7 +79,7 @@ async def delete_session(
     "/{session_id}/obstacles",
     operation_id="update_obstacles",
     summary="Upsert / remove moving obstacles (static map cells are untouched)",
-    responses=problems(404, 409, 410, 413, 415, 422),
+    responses={**versioned(), **problems(404, 409, 410, 413, 415, 422)},
 )
 async def update_obstacles(
     session_id: str,
@@ -98,7 +98,7 @@ async def update_obstacles(
     "/{session_id}/goal",
     operation_id="set_goal",
     summary="Move the goal (a moving target)",
-    responses=problems(404, 409, 410, 413, 415, 422),
+    responses={**versioned(), **problems(404, 409, 410, 413, 415, 422)},
 )
 async def set_goal(
     session_id: str,
@@ -117,7 +117,7 @@ async def set_goal(
     "/{session_id}/step",
     operation_id="step_session",
     summary="Evolve the landscape and move the vehicle to its next command location(s)",
-    responses=problems(404, 409, 410, 413, 415, 422),
+    responses={**versioned(), **problems(404, 409, 410, 413, 415, 422)},
 )
 async def step_session(
     session_id: str,

@@ -6,6 +6,7 @@ import json
 import subprocess
 import sys
 
+from fastapi.testclient import TestClient
 from service_support import ROOT
 
 from service.app import create_app
@@ -48,3 +49,25 @@ def test_operation_ids_and_problem_responses() -> None:
             name == "create_session"
     assert "409" in ops["update_obstacles"]["responses"]
     assert "HTTPValidationError" not in s["components"]["schemas"]  # type: ignore[index]
+
+
+def test_every_response_that_sends_an_etag_declares_it(client: TestClient) -> None:
+    # The spec is what client generators read: a header it leaves out is one they drop.
+    ops = {op["operationId"]: op for item in spec()["paths"].values()  # type: ignore[attr-defined]
+           for op in item.values()}
+    sid_body = {"map": {"rows": ["...", "...", "..."]}, "start": [0, 0], "goal": [2, 2]}
+    created = client.post("/v1/sessions", json=sid_body)
+    sid = created.json()["id"]
+    sent = {
+        ("create_session", "201"): created,
+        ("get_session", "200"): client.get(f"/v1/sessions/{sid}"),
+        ("update_obstacles", "200"): client.post(
+            f"/v1/sessions/{sid}/obstacles", json={"upsert": [{"id": "car", "cells": [[1, 0]]}]}),
+        ("set_goal", "200"): client.put(f"/v1/sessions/{sid}/goal", json={"goal": [2, 1]}),
+        ("step_session", "200"): client.post(f"/v1/sessions/{sid}/step", json={}),
+        ("get_path", "200"): client.get(f"/v1/sessions/{sid}/path"),
+    }
+    for (name, status), resp in sent.items():
+        assert resp.status_code == int(status), (name, resp.text)
+        declared = ops[name]["responses"][status].get("headers", {})
+        assert ("ETag" in declared) == ("etag" in resp.headers), name
