@@ -42,6 +42,7 @@ import hashlib
 import json
 import math
 import os
+import stat
 import struct
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
@@ -96,10 +97,39 @@ def _check_resolution(value: object, field: str = "resolution") -> float | None:
     return float(value)
 
 
-def _read_text(path: Path) -> str:
+# The most bytes a file may hold per cell of the largest map it may describe, plus a
+# fixed allowance: a .txt takes ~1 byte a cell, a JSON obstacle list ~14 (compact), an
+# ASCII PGM pixel up to 6 and a PNG's 16-bit RGBA pixel 8. It bounds what is read into
+# memory before the map's size can be checked (a symlink to /dev/zero, a log named .txt).
+_TEXT_BYTES_PER_CELL: Final = {".txt": 4, ".json": 16}
+_IMAGE_BYTES_PER_CELL: Final = 8
+_SLACK_BYTES: Final = 1 << 20
+
+
+def _read_bytes(path: Path, limit: int, field: str = "path") -> bytes:
+    with path.open("rb") as f:
+        info = os.fstat(f.fileno())
+        if stat.S_ISREG(info.st_mode):
+            size = info.st_size
+            data = f.read() if size <= limit else b""
+        else:
+            # A device or a pipe has no size: read in pieces, up to one past the limit.
+            pieces, size = [], 0
+            while size <= limit and (piece := f.read(min(_SLACK_BYTES, limit + 1 - size))):
+                pieces.append(piece)
+                size += len(piece)
+            data = b"".join(pieces)
+    if size > limit:
+        _bad(f"{str(path)!r} is larger than {limit} bytes, more than any map it could hold "
+             "within max_cells", field, str(path))  # fmt: skip
+    return data
+
+
+def _read_text(path: Path, limit: int) -> str:
+    data = _read_bytes(path, limit)
     try:
         # utf-8-sig: a byte-order mark (Windows editors write one) is not a column
-        return path.read_text(encoding="utf-8-sig")
+        return data.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
         where = f"{exc.reason} at byte {exc.start}"
         _bad(f"{str(path)!r} is not UTF-8 text ({where})", "path", str(path))
@@ -631,11 +661,13 @@ class GridMap:
         FileNotFoundError
             The YAML file does not exist.
         InvalidMapError
-            ``field="path"`` (not UTF-8 text, not valid YAML, not a YAML mapping),
-            ``"image"`` (missing or unreadable), plus everything :meth:`from_ros` raises.
+            ``field="path"`` (over 1 MiB, not UTF-8 text, not valid YAML, not a YAML
+            mapping), ``"image"`` (missing, unreadable, or more than 8 bytes a cell of
+            ``max_cells`` plus 1 MiB), plus everything :meth:`from_ros` raises.
         """
         yaml_path = Path(path)
-        text = _read_text(yaml_path)
+        # A map_server YAML is a few lines; the image holds the cells.
+        text = _read_text(yaml_path, _SLACK_BYTES)
         try:
             meta = yaml.safe_load(text)
         # ValueError: an int too long for Python to convert; RecursionError: deep nesting
@@ -652,7 +684,9 @@ class GridMap:
             _bad(f"image must name the map image file, got {name!r}", "image", name)
         image_path = yaml_path.parent / name
         try:
-            data = image_path.read_bytes()
+            data = _read_bytes(
+                image_path, _IMAGE_BYTES_PER_CELL * max_cells + _SLACK_BYTES, "image"
+            )
         except OSError as exc:
             _bad(f"cannot read image {name!r} ({exc.strerror})", "image", name)
         return cls.from_ros(
@@ -768,15 +802,17 @@ class GridMap:
             The file cannot be read: FileNotFoundError, IsADirectoryError,
             PermissionError, as :func:`open` raises them.
         InvalidMapError
-            ``field="path"`` (unknown suffix, not UTF-8 text, invalid JSON), and
-            everything the reader raises.
+            ``field="path"`` (unknown suffix, not UTF-8 text, invalid JSON, larger
+            than a map of ``max_cells`` cells can be: 4 bytes a cell for ``.txt``, 16
+            for ``.json``, plus 1 MiB), and everything the reader raises.
         """
         p = Path(path)
         if p.is_dir():  # whatever its name: not "an unknown file type"
             raise IsADirectoryError(errno.EISDIR, os.strerror(errno.EISDIR), str(p))
         suffix = p.suffix.lower()
+        limit = _TEXT_BYTES_PER_CELL.get(suffix, 0) * max_cells + _SLACK_BYTES
         if suffix == ".txt":
-            lines = _read_text(p).splitlines()
+            lines = _read_text(p, limit).splitlines()
             while lines and not lines[-1].strip():
                 lines.pop()
             return cls.from_rows(
@@ -786,7 +822,7 @@ class GridMap:
                 max_cells=max_cells,
             )
         if suffix == ".json":
-            text = _read_text(p)
+            text = _read_text(p, limit)
             try:
                 obj = json.loads(text)
             # JSONDecodeError is a ValueError, like an int too long to convert

@@ -213,6 +213,36 @@ def test_load_names_a_file_it_cannot_parse(
     assert err.value.field == "path"
 
 
+@pytest.mark.parametrize("name", ["zero.txt", "zero.json", "map.yaml"])
+def test_load_stops_reading_a_file_too_big_for_any_map(tmp_path: Path, name: str) -> None:
+    # Regression: a symlink to /dev/zero was read until memory ran out.
+    (tmp_path / name).symlink_to("/dev/zero")
+    if name == "map.yaml":
+        (tmp_path / name).unlink()
+        (tmp_path / name).write_text("image: zero.pgm\nresolution: 0.05\n")
+        (tmp_path / "zero.pgm").symlink_to("/dev/zero")
+    with pytest.raises(InvalidMapError, match="is larger than") as err:
+        GridMap.load(tmp_path / name, max_cells=100)
+    assert err.value.field == ("image" if name == "map.yaml" else "path")
+
+
+def test_load_refuses_a_regular_file_too_big_without_reading_it(tmp_path: Path) -> None:
+    path = tmp_path / "m.txt"
+    with path.open("wb") as f:  # sparse: 4 GB long, nothing written
+        f.truncate(4 << 30)
+    with pytest.raises(InvalidMapError, match="is larger than") as err:
+        GridMap.load(path, max_cells=100)
+    assert err.value.value == str(path)
+    # The same limit leaves room for a map of max_cells cells, as a .txt and as JSON.
+    rows = ["." * 10] * 10
+    path.write_text("\r\n".join(rows) + "\r\n")
+    assert GridMap.load(path, max_cells=100).shape == (10, 10)
+    obstacles = [[x, y] for x in range(10) for y in range(10) if (x, y) != (0, 0)]
+    (tmp_path / "m.json").write_text(
+        json.dumps({"width": 10, "height": 10, "obstacles": obstacles}, indent=4))
+    assert GridMap.load(tmp_path / "m.json", max_cells=100).shape == (10, 10)
+
+
 # ---------------------------------------------------------------- ROS map_server
 
 
