@@ -372,7 +372,8 @@ class WsState(_Msg):
 
 class WsSubscribe(_Msg):
     type: Literal["subscribe"]
-    hz: Annotated[float, Field(gt=0)] = 10.0
+    # At most one step every 1000 s: a smaller rate is a ticker that never fires.
+    hz: Annotated[float, Field(ge=1e-3)] = 10.0
 
 
 class WsUnsubscribe(_Msg):

@@ -32,6 +32,19 @@ _MESSAGE: TypeAdapter[Any] = TypeAdapter(s.ClientMessage)
 CLOSE_GONE = 4404  # the session does not exist, was deleted or expired
 
 
+_ID: TypeAdapter[Any] = TypeAdapter(s.MessageId | int)
+
+
+def _echoable_id(obj: Any) -> Any:
+    """The ``id`` of a message that failed validation, if that field itself is valid."""
+    if not isinstance(obj, dict) or "id" not in obj:
+        return None
+    try:
+        return _ID.validate_python(obj["id"], strict=True)
+    except ValidationError:
+        return None
+
+
 class _Stream:
     """One connection: a reader, a watcher of the session's events, an optional ticker."""
 
@@ -83,14 +96,19 @@ class _Stream:
                 return
             raw = frame.get("text")
             if raw is None:
-                raw = (frame.get("bytes") or b"").decode("utf-8", "replace")
-            if len(raw) > limit:
-                await self.error(TooBig(f"message of {len(raw)} bytes exceeds {limit}"))
+                data = frame.get("bytes") or b""
+                size, raw = len(data), data.decode("utf-8", "replace")
+            else:  # the limit is in bytes, as for a body; isascii() is O(1)
+                size = len(raw) if raw.isascii() else len(raw.encode())
+            if size > limit:
+                await self.error(TooBig(f"message of {size} bytes exceeds {limit}"))
                 continue
             try:
-                msg = _MESSAGE.validate_python(json.loads(raw))
+                obj = json.loads(raw)
+                msg = _MESSAGE.validate_python(obj)
             except ValidationError as exc:
-                await self.error(MessageInvalid(exc))
+                # The message is refused, but its id may still be good: echo it if it is.
+                await self.error(MessageInvalid(exc), _echoable_id(obj))
                 continue
             except (ValueError, RecursionError) as exc:
                 # JSONDecodeError, and what json.loads raises past its limits: an integer

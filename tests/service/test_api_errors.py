@@ -361,6 +361,41 @@ def test_websocket_errors_are_problems(client: TestClient) -> None:
             assert err["detail"].startswith(f"{loc[0]}: "), err
 
 
+def test_websocket_validation_errors_echo_a_valid_id(client: TestClient) -> None:
+    # Regression (an audit): only errors raised while handling a message carried its id,
+    # so a client pipelining messages could not tell which one was refused.
+    sid = session(client).json()["id"]
+    with client.websocket_connect(f"/v1/sessions/{sid}/stream") as ws:
+        ws.receive_json()
+        for message, echoed in [({"type": "step", "id": "bad", "moves": 0}, "bad"),
+                                ({"type": "bogus", "id": 3}, 3),
+                                ({"type": "subscribe", "id": "s", "hz": 0}, "s"),
+                                ({"type": "subscribe", "id": "t", "hz": 1e-320}, "t"),
+                                ({"type": "step", "id": True}, None),
+                                ({"type": "step", "id": "x" * 129}, None),
+                                ({"type": "step", "id": [1]}, None)]:
+            ws.send_json(message)
+            err = ws.receive_json()
+            assert err["type"] == "error" and err["code"] == "ValidationError", err
+            assert err.get("id") == echoed, (message, err)
+
+
+def test_websocket_message_limit_counts_bytes(make_client: Callable[..., TestClient]) -> None:
+    # Regression (an audit): the limit counted characters, so a message of 3x the limit in
+    # UTF-8 bytes got through.
+    c = make_client(max_body_bytes=2048)
+    sid = session(c).json()["id"]
+    with c.websocket_connect(f"/v1/sessions/{sid}/stream") as ws:
+        ws.receive_json()
+        ws.send_text('{"type": "state", "id": "' + "é" * 1100 + '"}')  # 1.1k chars, 2.2 kB
+        err = ws.receive_json()
+        assert err["code"] == "TooBig" and "of 2227 bytes" in err["detail"], err
+        ws.send_bytes(b'{"type": "state", "id": "' + "é".encode() * 1100 + b'"}')
+        assert ws.receive_json()["code"] == "TooBig"
+        ws.send_text('{"type": "state", "id": "' + "é" * 100 + '"}')
+        assert ws.receive_json()["type"] == "state"
+
+
 def test_websocket_unknown_session(client: TestClient) -> None:
     with client.websocket_connect("/v1/sessions/nope/stream") as ws:
         msg = ws.receive_json()
