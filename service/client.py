@@ -12,14 +12,21 @@ Errors come back as ``ApiError`` carrying the problem+json body (``.code``, ``.s
 from __future__ import annotations
 
 import json
-from collections.abc import AsyncIterator, Iterator, Sequence
+from collections.abc import AsyncIterator, Callable, Coroutine, Generator, Iterator, Sequence
 from dataclasses import dataclass
 from types import TracebackType
 from typing import Any
 
 import httpx
 
-__all__ = ["ApiError", "AsyncPlannerClient", "AsyncStream", "PlannerClient", "SyncStream"]
+__all__ = [
+    "ApiError",
+    "AsyncPlannerClient",
+    "AsyncStream",
+    "OpeningStream",
+    "PlannerClient",
+    "SyncStream",
+]
 
 Json = dict[str, Any]
 CellLike = Sequence[int]
@@ -343,13 +350,20 @@ class AsyncPlannerClient:
     async def activity(self, sid: str, format: str = "json") -> Any:
         return await self._send(_Api.activity(sid, format))
 
-    async def stream(self, sid: str, *, open_timeout: float = 10.0) -> AsyncStream:
+    def stream(self, sid: str, *, open_timeout: float = 10.0) -> OpeningStream:
+        """The session's WebSocket stream: ``async with api.stream(sid) as ws`` closes it
+        on the way out; ``ws = await api.stream(sid)`` leaves that to ``ws.close()``."""
         from websockets.asyncio.client import connect
 
-        ws = await connect(
-            _ws_url(self.base_url, sid), open_timeout=open_timeout, additional_headers=self._headers
-        )
-        return AsyncStream(ws)
+        async def open_it() -> AsyncStream:
+            ws = await connect(
+                _ws_url(self.base_url, sid),
+                open_timeout=open_timeout,
+                additional_headers=self._headers,
+            )
+            return AsyncStream(ws)
+
+        return OpeningStream(open_it)
 
 
 def _auth_headers(api_key: str | None) -> dict[str, str]:
@@ -410,6 +424,25 @@ class SyncStream:
 
     def unsubscribe(self) -> None:
         self._ws.send(_msg("unsubscribe"))
+
+
+class OpeningStream:
+    """An ``AsyncStream`` being opened: await it, or use it with ``async with``."""
+
+    def __init__(self, open_it: Callable[[], Coroutine[Any, Any, AsyncStream]]) -> None:
+        self._open = open_it
+        self._stream: AsyncStream | None = None
+
+    def __await__(self) -> Generator[Any, None, AsyncStream]:
+        return self._open().__await__()
+
+    async def __aenter__(self) -> AsyncStream:
+        self._stream = await self._open()
+        return self._stream
+
+    async def __aexit__(self, *exc: object) -> None:
+        if self._stream is not None:
+            await self._stream.close()
 
 
 class AsyncStream:

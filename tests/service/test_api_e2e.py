@@ -103,6 +103,10 @@ def test_async_stream(server: Server) -> None:
                 await st.step(moves=20)
                 msg = await st.recv()
                 assert msg["type"] == "command" and msg["status"] == "arrived"
+            # Regression (an audit): stream() was a coroutine, so this raised TypeError.
+            async with api.stream(s["id"]) as opened:
+                assert (await opened.recv())["type"] == "state"
+            assert opened._ws.state.name == "CLOSED"
 
     asyncio.run(main())
 
