@@ -186,7 +186,7 @@ class RedisLimiter:
                 keys=[self.prefix + "rl:" + key], args=[self.rate, self.burst]
             )
         except (RedisConnectionError, RedisTimeoutError, OSError) as exc:
-            raise StoreUnavailableError(f"rate limiter unreachable: {exc}") from exc
+            raise StoreUnavailableError("rate limiter unreachable") from exc
         return float(wait)
 
 

@@ -308,8 +308,13 @@ async def _handle(request: Request, exc: Exception) -> JSONResponse:
         if name in request.path_params:
             value = core.shown(request.path_params[name])
             exc.errors = [{"loc": ["path", name], "msg": exc.detail, "input": value}]
-    if problem_body(exc)["status"] >= 500:
-        log.exception("unhandled error on %s %s", request.method, request.url.path, exc_info=exc)
+    method = request.scope.get("method", "WS")  # a WebSocket has none
+    if isinstance(exc, StoreUnavailable):  # expected while Redis is away: no traceback
+        cause = exc.__cause__ or exc.__context__
+        log.warning("store unavailable on %s %s: %s%s", method, request.url.path, exc.detail,
+                    f" ({cause})" if cause is not None else "")  # fmt: skip
+    elif problem_body(exc)["status"] >= 500:
+        log.exception("unhandled error on %s %s", method, request.url.path, exc_info=exc)
     if isinstance(exc, StarletteHTTPException) and exc.status_code == 405:
         return problem_response(exc, headers={"Allow": _allowed(request)})
     return problem_response(exc)

@@ -300,12 +300,18 @@ return redis.call('HGETALL', KEYS[1])
 """
 
 # KEYS: sess, sessions, map; ARGV: expected version, new version, ttl_ms, touched_at, sid,
-# channel, event ("" none), owned, fields... -> 1 done, 0 version moved on, -1 gone
+# channel, event ("" none), owned, commit token, fields... -> 1 done, 0 version moved on,
+# -1 gone. The token makes the commit idempotent: a commit sent again because its reply
+# was lost finds its own write and answers 1, not 0 (which would apply the change twice).
 _COMMIT = """
 local v = redis.call('HGET', KEYS[1], 'version')
 if not v then return -1 end
-if v ~= ARGV[1] then return 0 end
-redis.call('HSET', KEYS[1], 'version', ARGV[2], 'touched_at', ARGV[4], unpack(ARGV, 9))
+if v ~= ARGV[1] then
+  if v == ARGV[2] and redis.call('HGET', KEYS[1], 'commit') == ARGV[9] then return 1 end
+  return 0
+end
+redis.call('HSET', KEYS[1], 'version', ARGV[2], 'touched_at', ARGV[4], 'commit', ARGV[9],
+           unpack(ARGV, 10))
 redis.call('PEXPIRE', KEYS[1], ARGV[3])
 redis.call('ZADD', KEYS[2], ARGV[4], ARGV[5])
 if ARGV[8] == '1' then redis.call('PEXPIRE', KEYS[3], ARGV[3]) end
@@ -410,7 +416,10 @@ class RedisStore(SessionStore):
             url,
             socket_timeout=timeout_s,
             socket_connect_timeout=timeout_s,
-            retry=Retry(NoBackoff(), 1),
+            # One retry on a dropped connection (a pooled one a Redis restart closed), none
+            # on a timeout: the command may have run by then, and a counter or a create
+            # must not run twice. (A commit may: its token makes it idempotent.)
+            retry=Retry(NoBackoff(), 1, supported_errors=(RedisConnectionError,)),
             health_check_interval=0,
         )
         return cls(
@@ -432,7 +441,8 @@ class RedisStore(SessionStore):
             result = await aw
         except _UNAVAILABLE as exc:
             self.metrics.observe(op, time.perf_counter() - t0, type(exc).__name__)
-            raise StoreUnavailableError(f"session store unreachable ({op}): {exc}") from exc
+            # The driver's message names the Redis host and port: logged, not sent.
+            raise StoreUnavailableError(f"session store unreachable ({op})") from exc
         except Exception as exc:
             self.metrics.observe(op, time.perf_counter() - t0, type(exc).__name__)
             raise
@@ -594,19 +604,25 @@ class RedisStore(SessionStore):
         now = time.time()
         state.touched_at = now
         owned = fields.get(b"owned") == b"1"
-        r = await self._script(
-            "commit",
-            [
-                self._k("sess", state.id),
-                self._k("sessions"),
-                self._k("map", state.tenant, state.map_id),
-            ],
-            [
-                before, state.version, self._ttl_ms, repr(now), state.id, self._k("ev", state.id),
-                "" if event is None else self._event(event, state.version, origin),
-                "1" if owned else "0", "rec", blob,
-            ],
-        )  # fmt: skip
+        key, token = self._k("sess", state.id), new_token()
+        try:
+            r = await self._script(
+                "commit",
+                [key, self._k("sessions"), self._k("map", state.tenant, state.map_id)],
+                [
+                    before, state.version, self._ttl_ms, repr(now), state.id,
+                    self._k("ev", state.id),
+                    "" if event is None else self._event(event, state.version, origin),
+                    "1" if owned else "0", token, "rec", blob,
+                ],
+            )  # fmt: skip
+        except StoreUnavailableError:
+            # The reply was lost, not necessarily the write: if it landed, it is done.
+            with contextlib.suppress(StoreUnavailableError):
+                got = await self._call("get", self.client.hmget(key, "version", "commit"))
+                if got == [str(state.version).encode(), token.encode()]:
+                    return 1
+            raise
         return int(r)
 
     @contextlib.asynccontextmanager
@@ -755,8 +771,15 @@ class RedisStore(SessionStore):
                 freed.append(sid)
         return freed
 
-    async def subscribe(self, tenant: str, session_id: str) -> AsyncIterator[SessionEvent]:
-        """Events from the session's channel (any replica); ends on deletion or expiry."""
+    async def subscribe(
+        self, tenant: str, session_id: str, *, since: int = 0
+    ) -> AsyncIterator[SessionEvent]:
+        """Events from the session's channel (any replica); ends on deletion or expiry.
+
+        The stored version is also read when the channel is first subscribed, when no
+        event came for ``poll_s`` and after the pub/sub connection came back: a version past
+        the last one seen is a change this subscriber was not told of (made before the
+        SUBSCRIBE, or lost with the connection), reported as a ``step`` event."""
         key = self._k("sess", session_id)
         tenant_of = cast(bytes | None, await self._call("get", self.client.hget(key, "tenant")))
         if tenant_of is None or tenant_of.decode() != tenant:
@@ -764,16 +787,19 @@ class RedisStore(SessionStore):
         channel = self._k("ev", session_id)
         q: asyncio.Queue[SessionEvent | None] = asyncio.Queue(maxsize=256)
         await self._hub.add(channel, q, session_id)
-        last = 0
+        last, check = since, bool(since)
         try:
             while True:
-                try:
-                    ev = await asyncio.wait_for(q.get(), self.poll_s)
-                except TimeoutError:
-                    ev = None
+                if check:
+                    ev, check = None, False
+                else:
+                    try:
+                        ev = await asyncio.wait_for(q.get(), self.poll_s)
+                    except TimeoutError:
+                        ev = None
                 if ev is None and self._hub.closed:
                     return
-                if ev is None:  # idle or reconnected: is it still there, did we miss a change?
+                if ev is None:  # is it still there, did we miss a change?
                     try:
                         v = await self._call("get", self.client.hget(key, "version"))
                     except StoreUnavailableError:
@@ -781,11 +807,13 @@ class RedisStore(SessionStore):
                     if v is None:
                         yield SessionEvent(session_id, "expired", last)
                         return
-                    if last and int(v) > last and self._hub.resynced(q):
+                    if int(v) > last:
                         last = int(v)
                         yield SessionEvent(session_id, "step", last)
                     continue
-                last = max(last, ev.version)
+                if ev.version <= last and ev.kind not in ("deleted", "expired"):
+                    continue  # already reported, by a version check that saw it first
+                last = ev.version
                 yield ev
                 if ev.kind in ("deleted", "expired"):
                     return
@@ -802,7 +830,6 @@ class _Hub:
         self.queues: dict[str, dict[asyncio.Queue[SessionEvent | None], str]] = {}
         self.task: asyncio.Task[None] | None = None
         self.lock = asyncio.Lock()
-        self._resync: set[asyncio.Queue[SessionEvent | None]] = set()
         self.closed = False
 
     async def add(self, channel: str, q: asyncio.Queue[SessionEvent | None], sid: str) -> None:
@@ -826,17 +853,10 @@ class _Hub:
             if subs is None:
                 return
             subs.pop(q, None)
-            self._resync.discard(q)
             if not subs:
                 del self.queues[channel]
                 with contextlib.suppress(Exception):
                     await asyncio.wait_for(self.pubsub.unsubscribe(channel), 1.0)
-
-    def resynced(self, q: asyncio.Queue[SessionEvent | None]) -> bool:
-        if q in self._resync:
-            self._resync.discard(q)
-            return True
-        return False
 
     async def _run(self) -> None:
         pause, broken = 0.05, False
@@ -860,7 +880,6 @@ class _Hub:
                 log.info("pub/sub connection restored")
                 for subs in list(self.queues.values()):
                     for q in subs:
-                        self._resync.add(q)
                         _offer(q, None)
             if msg is None or msg.get("type") != "message":
                 continue

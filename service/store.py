@@ -155,8 +155,12 @@ class SessionStore(abc.ABC):
         """Free the sessions idle for longer than the TTL; returns their ids."""
 
     @abc.abstractmethod
-    def subscribe(self, tenant: str, session_id: str) -> AsyncIterator[SessionEvent]:
-        """Change events of one session until it is deleted or expires."""
+    def subscribe(
+        self, tenant: str, session_id: str, *, since: int = 0
+    ) -> AsyncIterator[SessionEvent]:
+        """Change events of one session until it is deleted or expires. A session already
+        past version ``since`` (a change made before the subscription took hold) gives a
+        ``step`` event with its version first."""
 
 
 async def _to_the_end(fn: Callable[[SessionState], T], state: SessionState) -> tuple[T, bool]:
@@ -327,11 +331,15 @@ class MemoryStore(SessionStore):
         for q in self._subs.get(event.session_id, ()):
             _offer(q, event)
 
-    async def subscribe(self, tenant: str, session_id: str) -> AsyncIterator[SessionEvent]:
-        self._get(tenant, session_id)
+    async def subscribe(
+        self, tenant: str, session_id: str, *, since: int = 0
+    ) -> AsyncIterator[SessionEvent]:
+        state = self._get(tenant, session_id)
         q: asyncio.Queue[SessionEvent | None] = asyncio.Queue(maxsize=256)
         self._subs.setdefault(session_id, set()).add(q)
         try:
+            if since and state.version > since:
+                yield SessionEvent(session_id, "step", state.version)
             while (event := await q.get()) is not None:
                 yield event
         finally:

@@ -15,6 +15,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import json
+import logging
 import time
 from typing import Any
 
@@ -23,13 +24,23 @@ from pydantic import BaseModel, TypeAdapter, ValidationError
 
 from .. import schemas as s
 from ..deps import PlannerDep, TenantDep
-from ..errors import MessageInvalid, SessionNotFound, TooBig, ValidationFailed, problem_body
+from ..errors import (
+    MessageInvalid,
+    SessionNotFound,
+    StoreUnavailable,
+    TooBig,
+    ValidationFailed,
+    problem_body,
+)
 from ..sessions import Planner, stream_origin
 
 router = APIRouter(tags=["sessions"])
+log = logging.getLogger("service")
 
 _MESSAGE: TypeAdapter[Any] = TypeAdapter(s.ClientMessage)
 CLOSE_GONE = 4404  # the session does not exist, was deleted or expired
+CLOSE_RETRY = 1013  # "try again later": the store is unreachable
+_TICK_REST_S = 0.1  # the longest a subscribe ticker rests between steps that overrun
 
 
 _ID: TypeAdapter[Any] = TypeAdapter(s.MessageId | int)
@@ -72,11 +83,13 @@ class _Stream:
     async def run(self) -> None:
         try:
             state = await self.planner.get_session(self.tenant, self.sid)
-        except SessionNotFound as exc:
+        except Exception as exc:  # gone, or the store is down: say so, then close
             await self.error(exc)
-            await self.ws.close(CLOSE_GONE)
+            await self.ws.close(CLOSE_GONE if isinstance(exc, SessionNotFound) else CLOSE_RETRY)
             return
-        events = self.planner.store.subscribe(self.tenant, self.sid)
+        # From the version just read: a change made before the subscription takes hold
+        # (on another replica, say) is then still pushed.
+        events = self.planner.store.subscribe(self.tenant, self.sid, since=state.version)
         watcher = asyncio.create_task(self.watch(events))
         await self.send("state", state)
         try:
@@ -180,19 +193,48 @@ class _Stream:
             if out.status == "arrived":
                 self.ticker = None
                 return
+            # Rest between steps even when one outlasts the period: a caller waiting for the
+            # session's lock (another replica polls for it) must get a turn. Once behind,
+            # the schedule starts again from here rather than catching up.
             k += 1
-            await asyncio.sleep(max(0.0, t0 + k * period - time.monotonic()))
+            now, rest = time.monotonic(), min(_TICK_REST_S, period / 2)
+            wait = t0 + k * period - now
+            if wait < rest:
+                wait, t0, k = rest, now + rest, 0
+            await asyncio.sleep(wait)
 
     async def watch(self, events: Any) -> None:
-        async for ev in events:
-            if ev.origin == self.origin or ev.kind not in ("obstacles", "goal", "step"):
-                continue
-            with contextlib.suppress(SessionNotFound):
-                state = await self.planner.get_session(self.tenant, self.sid)
-                await self.send("state", {"event": ev.kind, **state.model_dump(mode="json")})
+        try:
+            async for ev in events:
+                if ev.origin == self.origin or ev.kind not in ("obstacles", "goal", "step"):
+                    continue
+                await self.push(ev.kind)
+        except StoreUnavailable as exc:
+            # The subscription itself failed: a stream that can no longer hear changes
+            # says so and closes, so that the client reconnects, rather than go deaf.
+            with contextlib.suppress(Exception):
+                await self.error(exc)
+                await self.ws.close(CLOSE_RETRY)
+            return
         with contextlib.suppress(Exception):
             await self.error(SessionNotFound(f"session {self.sid!r} was deleted or expired"))
             await self.ws.close(CLOSE_GONE)
+
+    async def push(self, kind: str) -> None:
+        """Send the session's state after a change; a store that is briefly away is waited
+        for (the change must not go untold), a session that is gone is not."""
+        pause = 0.1
+        while True:
+            try:
+                state = await self.planner.get_session(self.tenant, self.sid)
+            except SessionNotFound:
+                return  # the events end with its deletion
+            except StoreUnavailable:
+                await asyncio.sleep(pause)
+                pause = min(pause * 2, 2.0)
+                continue
+            await self.send("state", {"event": kind, **state.model_dump(mode="json")})
+            return
 
 
 @router.websocket("/v1/sessions/{session_id}/stream")
@@ -202,3 +244,7 @@ async def stream(ws: WebSocket, session_id: str, planner: PlannerDep, tenant: Te
         await _Stream(ws, planner, tenant, session_id).run()
     except WebSocketDisconnect:
         return
+    except Exception:  # past the handshake no exception handler can answer: a bug, logged
+        log.exception("stream of session %s failed", session_id)
+        with contextlib.suppress(Exception):
+            await ws.close(1011)

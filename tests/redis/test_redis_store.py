@@ -11,6 +11,7 @@ import pytest
 import redis
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from redis.exceptions import TimeoutError as RedisTimeoutError
 
 from planner_core import _state
 from planner_core.errors import StaleStateError
@@ -567,5 +568,43 @@ def test_a_session_whose_stored_parameters_are_now_rejected_is_gone(
         await a.delete_session("t1", s.id)  # it can still be ended
         with pytest.raises(SessionNotFound):
             await a.mutate("t1", s.id, lambda st: st.version)
+
+    run(with_stores(redis_server, 1, body))
+
+
+@pytest.mark.redis
+@pytest.mark.parametrize("lost", ["sent-again", "unanswered"])
+def test_a_commit_whose_reply_is_lost_is_applied_once(
+    redis_server: RedisServer, lost: str
+) -> None:
+    # Regression (an audit): a Redis stall of just over the socket timeout lost a commit's
+    # reply; redis-py sent the commit again, the version had moved (by that very commit),
+    # and the change was applied a second time: one POST /step moved the vehicle twice.
+    async def body(a: RedisStore) -> None:
+        grid = GridMap.from_rows(ROWS)
+        rec = await a.put_map("t", grid)
+        s = state_on(grid, "t", rec.id)
+        await a.add_session(s)
+        real = a._scripts["commit"]
+
+        async def lossy(keys: list[str], args: list[Any]) -> Any:
+            await real(keys=keys, args=args)
+            if lost == "unanswered":
+                raise RedisTimeoutError("Timeout reading from socket")
+            return await real(keys=keys, args=args)  # what redis-py's retry did
+
+        a._scripts["commit"] = lossy
+        calls = []
+
+        def apply(state: SessionState) -> tuple[int, Any]:
+            calls.append(state.version)
+            state.network.advance(1)
+            return state.version, state.network.position
+
+        version, position = await a.mutate("t", s.id, apply, event="step")
+        a._scripts["commit"] = real
+        assert calls == [2] and version == 2
+        assert await a.mutate("t", s.id, lambda st: (st.version, st.network.position)) == (
+            2, position)
 
     run(with_stores(redis_server, 1, body))

@@ -1,0 +1,151 @@
+"""The stream against each store: what it does when a change races its opening or the
+store goes away (in-process app, the memory store and a redis-server of its own)."""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import time
+from typing import Any
+
+import pytest
+from fastapi.testclient import TestClient
+from starlette.websockets import WebSocketDisconnect
+
+from service import schemas as s
+from service.errors import StoreUnavailable
+from service.sessions import Planner
+
+ROWS = ["........", "..##....", "..##..#.", "......#.", "........"]
+
+
+def new_session(client: TestClient) -> str:
+    r = client.post("/v1/sessions", json={"map": {"rows": ROWS}, "start": [0, 0], "goal": [7, 4]})
+    assert r.status_code == 201, r.text
+    sid: str = r.json()["id"]
+    return sid
+
+
+def planner_of(client: TestClient) -> Planner:
+    p: Planner = client.app.state.planner  # type: ignore[attr-defined]
+    return p
+
+
+def test_a_change_made_as_the_stream_opens_is_pushed(
+    store_client: TestClient, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # Regression (an audit): a change committed on another replica between the stream's
+    # first read and its SUBSCRIBE was never pushed, in 8 of 40 trials.
+    sid = new_session(store_client)
+    planner = planner_of(store_client)
+    real = planner.get_session
+    raced = False
+
+    async def read_then_race(tenant: str, session_id: str) -> s.SessionOut:
+        nonlocal raced
+        out = await real(tenant, session_id)
+        if not raced:  # the stream's first read; "another replica" changes the session
+            raced = True
+            body = s.ObstacleUpdate(upsert=[s.ObstacleUpsert(id="car", cells=[[4, 0]])])
+            await planner.update_obstacles(tenant, session_id, body, None, "elsewhere")
+        return out
+
+    monkeypatch.setattr(planner, "get_session", read_then_race)
+    with store_client.websocket_connect(f"/v1/sessions/{sid}/stream") as ws:
+        first = ws.receive_json()
+        assert first["type"] == "state" and first["version"] == 1, first
+        pushed = ws.receive_json()
+        assert pushed["type"] == "state" and pushed["version"] == 2, pushed
+        assert pushed["obstacles"] == 1
+
+
+def test_a_store_away_at_the_handshake_is_an_error_then_close(
+    store_client: TestClient, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # Regression (an audit): the stream's first read raised StoreUnavailable into FastAPI's
+    # handler, which read request.method off a WebSocket: a traceback and a dropped socket.
+    sid = new_session(store_client)
+
+    async def away(*_: Any) -> s.SessionOut:
+        raise StoreUnavailable("session store unreachable (load)")
+
+    monkeypatch.setattr(planner_of(store_client), "get_session", away)
+    with store_client.websocket_connect(f"/v1/sessions/{sid}/stream") as ws:
+        err = ws.receive_json()
+        assert err["type"] == "error" and err["code"] == "StoreUnavailable", err
+        with pytest.raises(WebSocketDisconnect) as closed:
+            ws.receive_json()
+    assert closed.value.code == 1013
+
+
+def test_a_push_waits_for_a_store_that_is_briefly_away(
+    store_client: TestClient, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # Regression (an audit): a StoreUnavailable while reading the state to push ended the
+    # watcher; the socket stayed open and never pushed again.
+    sid = new_session(store_client)
+    planner = planner_of(store_client)
+    real = planner.get_session
+    calls = 0
+
+    async def flaky(tenant: str, session_id: str) -> s.SessionOut:
+        nonlocal calls
+        calls += 1
+        if calls in (2, 3):  # the first push's reads
+            raise StoreUnavailable("session store unreachable (load)")
+        return await real(tenant, session_id)
+
+    monkeypatch.setattr(planner, "get_session", flaky)
+    with store_client.websocket_connect(f"/v1/sessions/{sid}/stream") as ws:
+        assert ws.receive_json()["version"] == 1
+        for n in (1, 2):
+            r = store_client.post(f"/v1/sessions/{sid}/obstacles",
+                                  json={"upsert": [{"id": f"car{n}", "cells": [[4, 0]]}]})
+            assert r.status_code == 200
+            pushed = ws.receive_json()
+            assert pushed["type"] == "state" and pushed["obstacles"] == n, pushed
+
+
+def test_an_outage_is_logged_without_a_traceback(
+    store_client: TestClient, monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
+) -> None:
+    # An audit: every expected 503 was logged as "unhandled error" with a traceback.
+    sid = new_session(store_client)
+
+    async def away(*_: Any) -> s.SessionOut:
+        raise StoreUnavailable("session store unreachable (load)") from ConnectionError("gone")
+
+    monkeypatch.setattr(planner_of(store_client), "get_session", away)
+    with caplog.at_level(logging.WARNING, logger="service"):
+        r = store_client.get(f"/v1/sessions/{sid}")
+    assert r.status_code == 503 and r.json()["code"] == "StoreUnavailable"
+    records = [rec for rec in caplog.records if "store unavailable" in rec.getMessage()]
+    assert records and records[0].levelno == logging.WARNING and records[0].exc_info is None
+    assert "gone" in records[0].getMessage()
+
+
+def test_a_ticker_whose_steps_overrun_leaves_the_lock_free_between_them(
+    store_client: TestClient, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # Regression (an audit): steps longer than the period were taken back to back, and
+    # updates from another replica waited up to 30 s for the lock, then got a 503.
+    sid = new_session(store_client)
+    planner = planner_of(store_client)
+    real, spans = planner.step, []
+
+    async def slow_step(*args: Any, **kw: Any) -> s.StepOut:
+        t = time.monotonic()
+        await asyncio.sleep(0.03)
+        out = await real(*args, **kw)
+        spans.append((t, time.monotonic()))
+        return out
+
+    monkeypatch.setattr(planner, "step", slow_step)
+    with store_client.websocket_connect(f"/v1/sessions/{sid}/stream") as ws:
+        ws.receive_json()
+        ws.send_json({"type": "subscribe", "hz": 100})
+        assert ws.receive_json()["type"] == "ack"
+        while ws.receive_json().get("status") != "arrived":
+            pass
+    gaps = [b[0] - a[1] for a, b in zip(spans, spans[1:], strict=False)]
+    assert len(gaps) >= 5 and min(gaps) >= 0.004, gaps  # a rest of half the 10 ms period
