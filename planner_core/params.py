@@ -9,6 +9,7 @@ neighbours; over a wider field mu is scaled down so the total weight stays the s
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import sys
 from collections.abc import Mapping
@@ -35,6 +36,10 @@ MAX_MARGIN = 64
 # Largest receptive field we accept: beyond it a single connection spans several cells and
 # the kernel's table of intermediate cells grows without helping the model.
 MAX_RADIUS = 3.0
+# Log units. Past it a deep band cell's activity is so far below 0 that float64 no longer
+# tells its neighbours apart (at 1e30 the band was flat and the vehicle deadlocked), and
+# its penalty (64² times this) overflows the kernels' float32.
+MAX_ATTENUATION = 1e6
 
 
 @dataclass(frozen=True)
@@ -152,6 +157,15 @@ class Params:
                 f"A = {self.A:g}: the lateral excitation would sustain itself; use a "
                 f"smaller mu (or radius)",
             )  # fmt: skip
+        if self.model == "discrete" and _peak_input(self.gamma, self.beta, self.radius) >= 1.0:
+            # Then g of eq. (4) caps the target's neighbours at 1, the target's own value:
+            # the landscape is flat around the goal and eq. (5) finds no better neighbour.
+            _bad(
+                "gamma", self.gamma,
+                f"with beta={self.beta:g} and radius={self.radius:g} makes the activity "
+                "next to the target saturate at 1 (eq. (4)), so no move leads to the goal; "
+                "use a larger gamma or a smaller beta",
+            )  # fmt: skip
         if self.e_input <= wsum * self.upper_bound:
             _bad("E", self.E, "must exceed the summed lateral input so obstacles stay inhibited")
         if self.model == "discrete" and self.e_input < 1.0:
@@ -178,6 +192,9 @@ class Params:
             if not is_finite(value) or value < 0:
                 _bad(name, value, "must be a finite number >= 0")
             self._hold(name, float(value))
+        if self.soft_attenuation is not None and self.soft_attenuation > MAX_ATTENUATION:
+            why = f"must be at most {MAX_ATTENUATION:g} (for a wall, use safety_mode='hard')"
+            _bad("soft_attenuation", self.soft_attenuation, why)
         if not (is_int(self.max_iterations) and 1 <= self.max_iterations <= MAX_COUNT):
             _bad("max_iterations", self.max_iterations, f"must be an integer in 1..{MAX_COUNT}")
         self._hold("max_iterations", int(self.max_iterations))
@@ -274,6 +291,43 @@ class Params:
     def replace(self, **changes: Any) -> Params:
         """A copy with some parameters changed (validated again)."""
         return dataclasses.replace(self, **changes)
+
+
+@functools.lru_cache(maxsize=64)
+def _peak_input(gamma: float, beta: float, radius: float) -> float:
+    """The largest input ``sum_j w_ij x_j`` of a cell other than the target, on an open
+    field, of the discrete model's fixed point while no such cell saturates.
+
+    Below ``g``'s knee every free cell holds ``beta`` times its input, so the inputs solve
+    a linear system; iterated from the target's own contribution they converge (ratio
+    ``beta * sum(w) < 1``, checked before). An open field is the worst case: an obstacle
+    or the map's edge only removes inputs. Activity falls ~``beta * w`` a cell, so a
+    patch of 8 connection radii holds everything that matters.
+    """
+    r = int(math.floor(radius))
+    links = [
+        (dx, dy, math.exp(-gamma * (dx * dx + dy * dy)))
+        for dx in range(-r, r + 1)
+        for dy in range(-r, r + 1)
+        if (dx or dy) and math.hypot(dx, dy) <= radius + 1e-9
+    ]
+    half = 8 * r
+    n = 2 * half + 1
+    target = np.zeros((n + 2 * r, n + 2 * r))
+    target[half + r, half + r] = 1.0
+    x = target.copy()  # activity, padded by r so every shift stays in the array
+    for _ in range(1000):
+        s = np.zeros((n, n))
+        for dx, dy, w in links:
+            s += w * x[r + dy : r + dy + n, r + dx : r + dx + n]
+        s[half, half] = 0.0  # the target: its own activity is 1, not a sum
+        new = target.copy()
+        new[r : r + n, r : r + n] += beta * s
+        done = np.max(np.abs(new - x)) <= 1e-15 * np.max(new)
+        x = new
+        if done:
+            break
+    return float(s.max())
 
 
 def _bad(name: str, value: object, why: str) -> None:

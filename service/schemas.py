@@ -194,7 +194,7 @@ class ParamsIn(_In):
         "open areas unless turn_tolerance is raised (0.25-0.5)",
     )
     turn_tolerance: NonNegative | None = None
-    soft_attenuation: NonNegative | None = None
+    soft_attenuation: Annotated[float, Field(ge=0, le=1e6)] | None = None
     tolerance: Positive | None = None
     max_iterations: Annotated[int, Field(ge=1, le=2**31 - 1)] | None = None
     iterations_per_step: Annotated[int, Field(ge=0, le=2**31 - 1)] | Literal["converge"] = Field(

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
+import numpy as np
 import pytest
 
 from planner_core import GridMap, InvalidParameterError, Network, Params, PlannerError
@@ -143,7 +144,6 @@ def test_converge_cap_must_be_an_integer(cap: Any) -> None:
 
 
 def test_numpy_integers_are_counts() -> None:
-    import numpy as np
 
     net = _net()
     assert net.step(np.int64(2)) == 2
@@ -151,7 +151,6 @@ def test_numpy_integers_are_counts() -> None:
 
 
 def test_numpy_scalars_and_large_ints_are_held_as_python_numbers() -> None:
-    import numpy as np
 
     # Regressions: numpy scalars were refused as "not an integer" / "not a number", and
     # tolerance=2**80 passed validation, then the kernels raised a numba TypingError.
@@ -215,6 +214,45 @@ def test_a_shunting_network_whose_excitation_sustains_itself_is_rejected(
         Params(model="shunting", **params)
     assert info.value.field == "mu" and "sustain" in str(info.value)
     Params(model="shunting", **{**params, "mu": 0.5})  # a smaller weight scale is fine
+
+
+@pytest.mark.parametrize(
+    ("params", "saturates"),
+    [({"gamma": 1e-300}, True), ({"gamma": 0.03}, True), ({"gamma": 0.04}, False),
+     ({"gamma": 0.3, "beta": 0.12}, True), ({"gamma": 0.3, "beta": 0.05}, False),
+     ({"gamma": 0.5, "radius": 2.3}, False), ({"gamma": 0.1, "radius": 3.0}, True),
+     ({"gamma": 0.15, "radius": 3.0}, False)],
+)  # fmt: skip
+def test_weights_that_saturate_the_target_s_neighbours_are_rejected(
+    params: dict[str, Any], saturates: bool
+) -> None:
+    # Regression (an audit): gamma=1e-300 was accepted, g of eq. (4) capped every cell at
+    # 1, the landscape was flat and the first step said "deadlock". The check solves the
+    # open-field fixed point; here an open map shows the same thing directly.
+    grid = GridMap.from_rows(["." * 15] * 15)
+    if saturates:
+        with pytest.raises(InvalidParameterError) as info:
+            Params(**params)
+        assert info.value.field == "gamma" and "saturate" in str(info.value)
+        return
+    net = Network(grid, (7, 7), (0, 0), Params(**params))
+    net.converge()
+    L = net.activity()
+    assert np.count_nonzero(L >= 0.0) == 1  # only the target is at activity 1
+    assert net.plan_path().status == "arrived"
+
+
+def test_a_soft_attenuation_too_steep_for_float64_is_rejected() -> None:
+    # Regression (an audit): 1e300 overflowed the float32 penalty into inf and NaN, and
+    # the plan said "no free route"; at 1e30 the band was flat and the vehicle deadlocked.
+    for value in (1e300, 1e30, 1.5e6):
+        with pytest.raises(InvalidParameterError) as info:
+            Params(safety_margin=1, safety_mode="soft", soft_attenuation=value)
+        assert info.value.field == "soft_attenuation"
+    grid = GridMap.from_rows(["......", "..##..", "......"])
+    net = Network(grid, (5, 2), (0, 0),
+                  Params(safety_margin=1, safety_mode="soft", soft_attenuation=1e6))
+    assert net.plan_path().status == "arrived"
 
 
 def test_a_path_cut_at_max_length_is_moving_not_deadlocked() -> None:
