@@ -27,7 +27,7 @@ __all__ = [
     "get_tenant",
 ]
 
-_VERSION = r'^\s*(?:\*|(?:W/)?"?(\d{1,18})"?)\s*$'  # a version, or * (any)
+_VERSION = r'^\s*(?:\*|(?:W/)?(?:"(\d{1,18})"|(\d{1,18})))\s*$'  # a version, or * (any)
 _ETAG = re.compile(_VERSION)
 
 
@@ -77,7 +77,7 @@ def parse_version(value: str | None) -> int | None:
             f"If-Match {value!r} is not a session version",
             errors=[{"loc": ["header", "if-match"], "msg": "expected a version number"}],
         )
-    return int(m.group(1))
+    return int(m.group(1) or m.group(2))
 
 
 PlannerDep = Annotated[Planner, Depends(get_planner)]

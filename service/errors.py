@@ -302,6 +302,9 @@ async def _handle(request: Request, exc: Exception) -> JSONResponse:
                     "input": core.shown(sent),
                 }],
             )  # fmt: skip
+    if isinstance(exc, VersionConflict) and exc.errors is None:
+        sent = request.headers.get("if-match")
+        exc.errors = [{"loc": ["header", "if-match"], "msg": exc.detail, "input": core.shown(sent)}]
     if isinstance(exc, SessionNotFound | MapNotFound) and exc.errors is None:
         # Raised deep in a store, which does not know where the id came from: the path.
         name = "session_id" if isinstance(exc, SessionNotFound) else "map_id"

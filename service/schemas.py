@@ -215,6 +215,11 @@ class ParamsOut(BaseModel):
 
 
 class SessionCreate(_In):
+    # What _one_map checks, for the spec's readers: exactly one of the two.
+    model_config = ConfigDict(
+        json_schema_extra={"oneOf": [{"required": ["map"]}, {"required": ["map_id"]}]}
+    )
+
     map: MapIn | None = Field(default=None, description="an inline map (stored for this session)")
     map_id: MapId | None = Field(default=None, description="a map uploaded with POST /v1/maps")
     start: Cell

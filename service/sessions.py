@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import base64
 import binascii
+import dataclasses
 import math
 import time
 import uuid
@@ -24,6 +25,7 @@ from planner_core.errors import (
     InvalidMapError,
     NoPathError,
     OutOfBoundsError,
+    PlannerError,
     shown,
 )
 from planner_core.grid import GridMap
@@ -48,6 +50,14 @@ from .store import MapRecord, SessionState, SessionStore, new_id
 __all__ = ["ActivitySnapshot", "Planner", "build_grid"]
 
 Cellt = tuple[int, int]
+
+# Every planner parameter's name: an error naming one is located under body.params.
+_PARAM_FIELDS = frozenset(f.name for f in dataclasses.fields(Params))
+
+
+def _item(loc: Sequence[str | int], msg: str, value: object) -> dict[str, Any]:
+    """One entry of a problem's ``errors``: the field, why, and the value sent."""
+    return {"loc": list(loc), "msg": msg, "input": shown(value)}
 
 
 def _cell(c: Sequence[int]) -> Cellt:
@@ -231,7 +241,7 @@ class Planner:
                 # An inline map lives and expires with its own session: a second session
                 # on it would lose its map when the first ends.
                 msg = (
-                    f"map {body.map_id!r} is session {rec.owner_session!r}'s inline map; "
+                    f"map {body.map_id!r} is the inline map of session {rec.owner_session!r}; "
                     "upload it with POST /v1/maps to share it between sessions"
                 )
                 where = {"loc": ["body", "map_id"], "msg": msg, "input": shown(body.map_id)}
@@ -243,8 +253,12 @@ class Planner:
         start, goal = _cell(body.start), _cell(body.goal)
 
         def build() -> Network:
-            with located("body"):
+            try:
                 return Network(grid, goal, start, params, now=time.time())
+            except PlannerError as exc:
+                # A metre margin meets the map's resolution only here: still a parameter.
+                loc = ("body", "params") if exc.field in _PARAM_FIELDS else ("body",)
+                raise PlannerInputError(exc, loc) from exc
 
         net = await anyio.to_thread.run_sync(build)
         if rec is None:
@@ -287,7 +301,8 @@ class Planner:
             for i, ob in enumerate(body.upsert):
                 for j, c in enumerate(ob.cells):
                     if not g.in_bounds(_cell(c)):
-                        msg = f"cell {c} of obstacle {ob.id!r} is outside the {g.width}x{g.height}"
+                        size = f"{g.width}x{g.height}"
+                        msg = f"cell {c} of obstacle {ob.id!r} is outside the {size} map"
                         raise PlannerInputError(
                             OutOfBoundsError(msg, value=c), ("body", "upsert", i, "cells", j)
                         )
@@ -350,12 +365,14 @@ class Planner:
     ) -> s.StepOut:
         cap = self.settings.max_iterations_per_request
         if body.moves > self.settings.max_moves_per_request:
-            raise TooBig(
+            msg = (
                 f"moves={body.moves} exceeds the limit of "
                 f"{self.settings.max_moves_per_request} per request"
             )
+            raise TooBig(msg, errors=[_item(("body", "moves"), msg, body.moves)])
         if body.iterations is not None and body.iterations * body.moves > cap:
-            raise TooBig(f"moves x iterations exceeds the limit of {cap} iterations per request")
+            msg = f"moves x iterations exceeds the limit of {cap} iterations per request"
+            raise TooBig(msg, errors=[_item(("body", "iterations"), msg, body.iterations)])
 
         # The budget runs from the request's arrival: waiting for the session's lock, or a
         # store's retry after losing it, spends it too.
@@ -365,7 +382,10 @@ class Planner:
             net = st.network
             iters = body.iterations if body.iterations is not None else st.iterations_per_step
             if iters is not None and iters * body.moves > cap:
-                raise TooBig(f"moves x iterations exceeds the limit of {cap} per request")
+                msg = (
+                    f"moves x iterations_per_step ({iters}) exceeds the limit of {cap} per request"
+                )
+                raise TooBig(msg, errors=[_item(("body", "moves"), msg, body.moves)])
             left, converged, commands = cap, True, []
             status, position = st.status, _position(net)
             for _ in range(body.moves):

@@ -22,6 +22,8 @@ from typing import Any
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 from pydantic import BaseModel, TypeAdapter, ValidationError
 
+from planner_core.errors import shown
+
 from .. import schemas as s
 from ..deps import PlannerDep, TenantDep
 from ..errors import (
@@ -30,6 +32,7 @@ from ..errors import (
     StoreUnavailable,
     TooBig,
     ValidationFailed,
+    VersionConflict,
     problem_body,
 )
 from ..sessions import Planner, stream_origin
@@ -78,6 +81,9 @@ class _Stream:
     async def error(self, exc: BaseException, ref: Any = None) -> None:
         body = problem_body(exc)
         body["problem_type"] = body.pop("type")  # "type" names the message kind here
+        for item in body.get("errors") or ():
+            if item["loc"][:1] == ["body"]:  # the message is the body: as its own checks say
+                item["loc"] = item["loc"][1:]
         await self.send("error", body, ref)
 
     async def run(self) -> None:
@@ -143,6 +149,9 @@ class _Stream:
             except WebSocketDisconnect:
                 return
             except Exception as exc:  # every other error is reported; the socket stays open
+                if isinstance(exc, VersionConflict) and exc.errors is None:
+                    sent = getattr(msg, "version", None)
+                    exc.errors = [{"loc": ["version"], "msg": exc.detail, "input": shown(sent)}]
                 await self.error(exc, msg.id)
 
     async def handle(self, msg: Any) -> None:

@@ -43,6 +43,9 @@ def session(client: TestClient, **overrides: Any) -> Any:
         ({"params": {"move_rule": "x"}}, "ValidationError", ["body", "params", "move_rule"]),
         # Regression: a diagonal weight that underflowed to 0 was a 500.
         ({"params": {"gamma": 400}}, "ValidationError", ["body", "params", "gamma"]),
+        # Regression (an audit): a metre margin on a map without a resolution was located
+        # at body.robot_radius, outside params.
+        ({"params": {"robot_radius": 0.3}}, "ValidationError", ["body", "params", "robot_radius"]),
     ],
 )
 def test_session_input_errors(
@@ -290,6 +293,33 @@ def test_too_many_iterations(make_client: Callable[..., TestClient]) -> None:
             "TooBig")
     assert c.post(f"/v1/sessions/{sid}/step", json={"moves": 1, "iterations": 30}).status_code \
         == 200
+
+
+def test_limits_and_conflicts_name_the_field_and_the_value(
+    make_client: Callable[..., TestClient],
+) -> None:
+    # Regression (an audit): these 413s and 409s named no field.
+    c = make_client(max_iterations_per_request=50, max_moves_per_request=5)
+    sid = session(c).json()["id"]
+    for body, loc, value in [({"moves": 6}, ["body", "moves"], "6"),
+                             ({"moves": 2, "iterations": 30}, ["body", "iterations"], "30")]:
+        err = problem(c.post(f"/v1/sessions/{sid}/step", json=body), 413, "TooBig")
+        assert err["errors"][0]["loc"] == loc and err["errors"][0]["input"] == value, err
+    err = problem(c.post(f"/v1/sessions/{sid}/step", json={}, headers={"If-Match": '"7"'}),
+                  409, "VersionConflict")
+    assert err["errors"] == [{"loc": ["header", "if-match"], "msg": err["detail"],
+                              "input": "'\"7\"'"}], err
+    # An unbalanced quote is no version (it was read as 1).
+    resp = c.post(f"/v1/sessions/{sid}/step", json={}, headers={"If-Match": '"1'})
+    assert problem(resp, 422, "ValidationError")["errors"][0]["loc"] == ["header", "if-match"]
+    with c.websocket_connect(f"/v1/sessions/{sid}/stream") as ws:
+        ws.receive_json()
+        for message, loc in [({"type": "step", "version": 99}, ["version"]),
+                             ({"type": "goal", "goal": [99, 0]}, ["goal"]),
+                             ({"type": "step", "moves": 6}, ["moves"])]:
+            ws.send_json(message)
+            err = ws.receive_json()
+            assert err["type"] == "error" and err["errors"][0]["loc"] == loc, err
 
 
 def test_too_many_sessions(make_client: Callable[..., TestClient]) -> None:

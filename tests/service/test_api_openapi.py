@@ -71,3 +71,13 @@ def test_every_response_that_sends_an_etag_declares_it(client: TestClient) -> No
         assert resp.status_code == int(status), (name, resp.text)
         declared = ops[name]["responses"][status].get("headers", {})
         assert ("ETag" in declared) == ("etag" in resp.headers), name
+
+
+def test_the_spec_asks_for_exactly_one_of_map_and_map_id(client: TestClient) -> None:
+    # Regression (an audit): bodies with both or neither matched the spec and got a 422.
+    schema = spec()["components"]["schemas"]["SessionCreate"]  # type: ignore[index]
+    assert schema["oneOf"] == [{"required": ["map"]}, {"required": ["map_id"]}]
+    base = {"start": [0, 0], "goal": [1, 0]}
+    for body in (base, {**base, "map_id": "m", "map": {"rows": [".."]}}):
+        assert client.post("/v1/sessions", json=body).status_code == 422
+
