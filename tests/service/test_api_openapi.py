@@ -80,4 +80,3 @@ def test_the_spec_asks_for_exactly_one_of_map_and_map_id(client: TestClient) -> 
     base = {"start": [0, 0], "goal": [1, 0]}
     for body in (base, {**base, "map_id": "m", "map": {"rows": [".."]}}):
         assert client.post("/v1/sessions", json=body).status_code == 422
-
