@@ -51,6 +51,7 @@ from typing import Any, Final, NoReturn, TypeAlias
 import numpy as np
 import yaml
 from numpy.typing import ArrayLike, NDArray
+from scipy.spatial import cKDTree
 
 from planner_core._images import decode_image
 from planner_core._values import is_finite, is_int, is_number
@@ -284,12 +285,13 @@ class GridMap:
     (True, (1.25, 0.25))
     """
 
-    __slots__ = ("_blocked", "_resolution", "_origin", "_digest")
+    __slots__ = ("_blocked", "_resolution", "_origin", "_digest", "_edges")
 
     _blocked: NDArray[np.bool_]
     _resolution: float | None
     _origin: Origin
     _digest: str | None
+    _edges: cKDTree | None
 
     def __init__(
         self,
@@ -313,6 +315,7 @@ class GridMap:
         object.__setattr__(self, "_resolution", resolution)
         object.__setattr__(self, "_origin", origin)
         object.__setattr__(self, "_digest", None)
+        object.__setattr__(self, "_edges", None)
 
     @classmethod
     def _from_owned(
@@ -878,6 +881,33 @@ class GridMap:
     def blocked(self) -> NDArray[np.bool_]:
         """Read-only bool array, shape (height, width), indexed ``[y, x]``."""
         return self._blocked
+
+    def _distance_to_blocked(
+        self, xs: NDArray[np.int64], ys: NDArray[np.int64]
+    ) -> NDArray[np.float64]:
+        """Euclidean distance, cells, from each cell (xs, ys) to the nearest blocked cell
+        (inf on a map with none). The nearest blocked cell of a free one always has a free
+        neighbour, so a tree of those edge cells, built once per map, answers: a map's
+        distance transform cost ~0.15 s on 1500² each time a restored network asked."""
+        if self._edges is None:
+            b = self._blocked
+            if not b.any():
+                return np.full(len(xs), np.inf)
+            free = np.pad(~b, 1, constant_values=False)
+            h, w = b.shape
+            near_free = np.zeros_like(b)
+            for dy in (-1, 0, 1):
+                for dx in (-1, 0, 1):
+                    near_free |= free[1 + dy : 1 + dy + h, 1 + dx : 1 + dx + w]
+            ey, ex = np.nonzero(b & near_free)
+            if ey.size == 0:  # every cell blocked: a free cell to ask about cannot exist
+                ey, ex = np.nonzero(b)
+            object.__setattr__(self, "_edges", cKDTree(np.column_stack([ex, ey])))
+        assert self._edges is not None
+        dist, _ = self._edges.query(np.column_stack([xs, ys]))
+        out = np.asarray(dist, dtype=np.float64)
+        out[self._blocked[ys, xs]] = 0.0  # inside a wall, as the distance transform says
+        return out
 
     @property
     def digest(self) -> str:

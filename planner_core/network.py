@@ -212,7 +212,6 @@ class Network:
         # yet); see _drop_lost_source.
         self._source: Cell | None = None
         self._ws: _Workspace | None = None
-        self._static_clearance: NDArray[np.float64] | None = None
         self._update([(0, h, 0, w)])
         # Fig. 2: all activities start at zero; only the goal's input acts first.
         self._mark([self._goal])
@@ -1002,16 +1001,12 @@ class Network:
 
         ``near`` is the kernel's local search around each cell over the real obstacles,
         static and moving (-1: none within ``_CLEARANCE_SEARCH``). Only cells with none
-        nearby (open maps) need the static map's distance transform (computed once) and a
-        search over the moving cells.
+        nearby (open maps) need the map's own search and one over the moving cells.
         """
         far = near < 0
         if far.any():
             rest = np.full(int(far.sum()), np.inf)
-            if self._grid.n_blocked:  # a whole-map count, but only on open maps
-                if self._static_clearance is None:
-                    self._static_clearance = ndimage.distance_transform_edt(~self._grid.blocked)
-                rest = self._static_clearance[ys[far], xs[far]]
+            rest = self._grid._distance_to_blocked(xs[far], ys[far])
             moving = [c for o in self._obstacles.values() for c in o.cells]
             if moving:
                 dist, _ = cKDTree(np.array(moving)).query(np.column_stack([xs[far], ys[far]]))

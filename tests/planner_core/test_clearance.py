@@ -34,6 +34,29 @@ def test_nearest_blocked_matches_the_distance_transform(seed, width, height, den
     assert (want[~known] > rmax).all()
 
 
+@settings(max_examples=100, deadline=None)
+@given(
+    seed=st.integers(0, 10**6),
+    width=st.integers(1, 60),
+    height=st.integers(1, 60),
+    density=st.sampled_from([0.0, 0.001, 0.01, 0.3, 0.9, 1.0]),
+)
+def test_the_map_s_distance_to_blocked_matches_the_distance_transform(
+    seed, width, height, density
+):
+    # What the far clearance now asks instead of a whole-map transform per network.
+    rng = np.random.default_rng(seed)
+    blocked = rng.random((height, width)) < density
+    grid = GridMap.from_array(blocked)
+    ys, xs = np.indices(blocked.shape)
+    got = grid._distance_to_blocked(xs.reshape(-1), ys.reshape(-1))
+    if blocked.any():
+        want = ndimage.distance_transform_edt(~blocked).reshape(-1)
+    else:
+        want = np.full(blocked.size, np.inf)
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+
+
 @pytest.mark.parametrize("far", [False, True], ids=["obstacle-near", "obstacle-far"])
 def test_plan_path_clearance_near_and_beyond_the_local_search(far):
     """One obstacle; beyond the search radius the full transform answers (same values)."""
