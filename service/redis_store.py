@@ -54,7 +54,7 @@ from .errors import (
     TooManySessions,
     VersionConflict,
 )
-from .store import EventKind, MapRecord, SessionEvent, SessionState, SessionStore
+from .store import EventKind, MapRecord, SessionEvent, SessionState, SessionStore, Unchanged
 
 __all__ = [
     "RedisStore",
@@ -684,12 +684,15 @@ class RedisStore(SessionStore):
                     state.version += 1
                     return state, fn(state)
 
-                if offload:
-                    state, result = await anyio.to_thread.run_sync(run)
-                else:
-                    state = await anyio.to_thread.run_sync(self._decode, fields, grid)
-                    state.version += 1
-                    result = fn(state)
+                try:
+                    if offload:
+                        state, result = await anyio.to_thread.run_sync(run)
+                    else:
+                        state = await anyio.to_thread.run_sync(self._decode, fields, grid)
+                        state.version += 1
+                        result = fn(state)
+                except Unchanged as nothing:
+                    return cast(T, nothing.result)  # nothing to store or to publish
                 r = await self._commit(state, fields, version, event, origin)
             if r == 1:
                 return result

@@ -45,7 +45,7 @@ from .errors import (
 )
 from .metrics import Metrics
 from .settings import Settings
-from .store import MapRecord, SessionState, SessionStore, new_id
+from .store import MapRecord, SessionState, SessionStore, Unchanged, new_id
 
 __all__ = ["ActivitySnapshot", "Planner", "build_grid"]
 
@@ -380,6 +380,7 @@ class Planner:
 
         def apply(st: SessionState) -> s.StepOut:
             net = st.network
+            found = (st.status, int(net.iteration), _position(net), tuple(net.obstacles))
             iters = body.iterations if body.iterations is not None else st.iterations_per_step
             if iters is not None and iters * body.moves > cap:
                 msg = (
@@ -409,19 +410,27 @@ class Planner:
                     status, position = str(r.status), _cell(r.position)
                 if status == "arrived" or time.monotonic() >= deadline:
                     break
+            left_as = (status, int(net.iteration), position, tuple(net.obstacles))
+            # Arrived, or unreachable on a converged landscape, with nothing expired: the
+            # step found nothing to do. It is no change, and takes no version (a ticker
+            # would otherwise move the ETag on ten times a second, for nothing).
+            unchanged = status in ("arrived", "unreachable") and left_as == found
             st.status = status
             if not commands:
                 commands.append(list(position))
-            return s.StepOut(
+            out = s.StepOut(
                 command=commands[0],
                 position=list(position),
                 status=status,  # type: ignore[arg-type]
                 iteration=int(net.iteration),
-                version=st.version,
+                version=st.version - 1 if unchanged else st.version,
                 converged=converged,
                 commands=commands if body.moves > 1 else None,
                 pose=_pose(net.grid, position),
             )
+            if unchanged:
+                raise Unchanged(out)
+            return out
 
         return await self.store.mutate(
             tenant, sid, apply, expected_version=if_match, event="step", origin=origin

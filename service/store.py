@@ -20,7 +20,7 @@ import secrets
 import time
 from collections.abc import AsyncIterator, Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Literal, TypeVar
+from typing import TYPE_CHECKING, Literal, TypeVar, cast
 
 import anyio.to_thread
 
@@ -78,6 +78,17 @@ class SessionState:
     version: int = 1
     created_at: float = field(default_factory=time.time)
     touched_at: float = field(default_factory=time.time)
+
+
+class Unchanged(Exception):  # noqa: N818 (a signal, not an error)
+    """Raised by a change function that found nothing to change (a step of a vehicle that
+    has arrived, or whose goal is unreachable, on a converged landscape): the store keeps
+    the version, stores and publishes nothing, and ``mutate`` returns ``result``, built
+    with the version the session keeps."""
+
+    def __init__(self, result: object) -> None:
+        super().__init__("unchanged")
+        self.result = result
 
 
 @dataclass(frozen=True)
@@ -140,7 +151,8 @@ class SessionStore(abc.ABC):
     ) -> T:
         """Run ``fn(state)`` alone on the session (in a worker thread unless ``offload`` is
         false). With ``event`` the change bumps ``version`` before ``fn`` runs and is
-        published; without, it is a read (a landscape may still converge further)."""
+        published, unless ``fn`` raises :class:`Unchanged`; without, it is a read (a
+        landscape may still converge further)."""
 
     @abc.abstractmethod
     async def delete_session(
@@ -180,6 +192,8 @@ async def _to_the_end(fn: Callable[[SessionState], T], state: SessionState) -> t
             cancelled = True
         except BaseException:
             break  # raised by fn: work.result() raises it again
+    if cancelled and isinstance(work.exception(), Unchanged):
+        raise asyncio.CancelledError  # nothing changed, so nothing to count: just stop
     return work.result(), cancelled
 
 
@@ -274,8 +288,12 @@ class MemoryStore(SessionStore):
             before = state.version
             if event is not None:
                 state.version += 1
+            changed = True
             try:
                 result, cancelled = await _to_the_end(fn, state) if offload else (fn(state), False)
+            except Unchanged as nothing:
+                state.version, changed = before, False
+                result, cancelled = cast(T, nothing.result), False
             except BaseException:
                 state.version = before
                 raise
@@ -283,7 +301,7 @@ class MemoryStore(SessionStore):
                 state.touched_at = time.time()
             if session_id not in self._sessions:  # expired while the worker ran
                 raise SessionNotFound(f"session {session_id!r} has expired")
-            if event is not None:
+            if event is not None and changed:
                 self._publish(SessionEvent(session_id, event, state.version, origin))
             if cancelled:
                 raise asyncio.CancelledError  # the change is counted; the caller still stops

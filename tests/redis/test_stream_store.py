@@ -99,8 +99,10 @@ def test_a_push_waits_for_a_store_that_is_briefly_away(
     with store_client.websocket_connect(f"/v1/sessions/{sid}/stream") as ws:
         assert ws.receive_json()["version"] == 1
         for n in (1, 2):
-            r = store_client.post(f"/v1/sessions/{sid}/obstacles",
-                                  json={"upsert": [{"id": f"car{n}", "cells": [[4, 0]]}]})
+            r = store_client.post(
+                f"/v1/sessions/{sid}/obstacles",
+                json={"upsert": [{"id": f"car{n}", "cells": [[4, 0]]}]},
+            )
             assert r.status_code == 200
             pushed = ws.receive_json()
             assert pushed["type"] == "state" and pushed["obstacles"] == n, pushed
@@ -149,3 +151,42 @@ def test_a_ticker_whose_steps_overrun_leaves_the_lock_free_between_them(
             pass
     gaps = [b[0] - a[1] for a, b in zip(spans, spans[1:], strict=False)]
     assert len(gaps) >= 5 and min(gaps) >= 0.004, gaps  # a rest of half the 10 ms period
+
+
+def test_a_step_with_nothing_to_do_takes_no_version(store_client: TestClient) -> None:
+    # Regression (an audit): a subscribed ticker on an unreachable goal stepped 32 times in
+    # 1.5 s and moved the version to 32, so every If-Match from other clients failed.
+    c = store_client
+    walled = {"map": {"rows": ["..#.."]}, "start": [0, 0], "goal": [4, 0]}
+    sid = c.post("/v1/sessions", json=walled).json()["id"]
+    first = c.post(f"/v1/sessions/{sid}/step", json={})
+    assert first.json()["status"] == "unreachable"
+    version = first.json()["version"]
+    for _ in range(3):
+        again = c.post(f"/v1/sessions/{sid}/step", json={}, headers={"If-Match": str(version)})
+        assert again.status_code == 200 and again.json()["version"] == version, again.json()
+        assert again.headers["etag"] == f'"{version}"'
+    with c.websocket_connect(f"/v1/sessions/{sid}/stream") as ws:
+        ws.receive_json()
+        ws.send_json({"type": "subscribe", "hz": 100, "id": "t"})
+        assert ws.receive_json()["type"] == "ack"
+        for _ in range(5):
+            tick = ws.receive_json()
+            assert tick["status"] == "unreachable" and tick["version"] == version, tick
+        ws.send_json({"type": "unsubscribe", "id": "u"})
+        while (msg := ws.receive_json())["id"] != "u":  # ticks sent before it arrived
+            assert msg["type"] == "command"
+        ws.send_json({"type": "state", "id": "s"})
+        assert ws.receive_json()["id"] == "s"  # no tick after the unsubscribe's ack
+    # A change is still one: clearing the wall's neighbour moves the version on.
+    moved = c.post(
+        f"/v1/sessions/{sid}/obstacles", json={"upsert": [{"id": "a", "cells": [[1, 0]]}]}
+    )
+    assert moved.json()["version"] == version + 1
+    # An arrived vehicle's steps are no change either.
+    sid = c.post(
+        "/v1/sessions", json={"map": {"rows": ["..."]}, "start": [0, 0], "goal": [2, 0]}
+    ).json()["id"]
+    v = c.post(f"/v1/sessions/{sid}/step", json={"moves": 5}).json()
+    assert v["status"] == "arrived"
+    assert c.post(f"/v1/sessions/{sid}/step", json={}).json()["version"] == v["version"]
