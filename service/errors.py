@@ -102,6 +102,13 @@ class StoreUnavailable(ServiceError):
     status, code, title = 503, "StoreUnavailable", "Store unreachable"
 
 
+class SessionBusy(ServiceError):
+    """A session whose lock another change held past the wait (the store is reachable)."""
+
+    status, code, title = 503, "SessionBusy", "Session busy"
+    headers = {"Retry-After": "1"}
+
+
 class ValidationFailed(ServiceError):
     status, code, title = 422, "ValidationError", "Validation error"
 
@@ -312,9 +319,9 @@ async def _handle(request: Request, exc: Exception) -> JSONResponse:
             value = core.shown(request.path_params[name])
             exc.errors = [{"loc": ["path", name], "msg": exc.detail, "input": value}]
     method = request.scope.get("method", "WS")  # a WebSocket has none
-    if isinstance(exc, StoreUnavailable):  # expected while Redis is away: no traceback
+    if isinstance(exc, StoreUnavailable | SessionBusy):  # expected, not bugs: no traceback
         cause = exc.__cause__ or exc.__context__
-        log.warning("store unavailable on %s %s: %s%s", method, request.url.path, exc.detail,
+        log.warning("%s on %s %s: %s%s", exc.code, method, request.url.path, exc.detail,
                     f" ({cause})" if cause is not None else "")  # fmt: skip
     elif problem_body(exc)["status"] >= 500:
         log.exception("unhandled error on %s %s", method, request.url.path, exc_info=exc)

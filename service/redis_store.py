@@ -48,6 +48,7 @@ from planner_core.network import Network
 from .errors import (
     MapInUse,
     MapNotFound,
+    SessionBusy,
     SessionNotFound,
     StoreUnavailable,
     TooManyMaps,
@@ -633,8 +634,9 @@ class RedisStore(SessionStore):
         deadline, pause = time.monotonic() + self.lock_wait_s, 0.002
         while not await self._call("lock", self.client.set(key, token, nx=True, px=ttl_ms)):
             if time.monotonic() > deadline:
-                raise StoreUnavailableError(
-                    f"session {session_id!r} stayed locked for {self.lock_wait_s} s"
+                raise SessionBusy(
+                    f"session {session_id!r} stayed locked by other changes for "
+                    f"{self.lock_wait_s:g} s; retry"
                 )
             await asyncio.sleep(pause)
             pause = min(pause * 2, 0.05)

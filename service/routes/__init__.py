@@ -18,13 +18,20 @@ _WHY = {
     415: "a body not sent as application/json (UnsupportedMediaType)",
     422: "invalid input (validation, map, start/goal, no path)",
     429: "the key's rate limit (RateLimited, with Retry-After) or a limit of the store reached",
-    503: "store unreachable (StoreUnavailable)",
+    503: "store unreachable (StoreUnavailable), or the session held by other changes for "
+    "longer than the wait (SessionBusy, with Retry-After)",
 }
 _HEADERS = {
     401: {"WWW-Authenticate": {"description": "Bearer", "schema": {"type": "string"}}},
     429: {
         "Retry-After": {
             "description": "seconds until the key may call again (RateLimited only)",
+            "schema": {"type": "integer", "minimum": 1},
+        }
+    },
+    503: {
+        "Retry-After": {
+            "description": "seconds to wait before trying again (SessionBusy only)",
             "schema": {"type": "integer", "minimum": 1},
         }
     },

@@ -21,6 +21,7 @@ from service.errors import (
     MapInUse,
     MapNotFound,
     PlannerInputError,
+    SessionBusy,
     SessionNotFound,
     TooManyMaps,
     TooManySessions,
@@ -400,6 +401,26 @@ def test_a_crashed_holders_lock_expires(redis_server: RedisServer) -> None:
         assert await a.client.exists(f"planner:lock:{s.id}") == 0  # released after use
 
     run(with_stores(redis_server, 1, body))
+
+
+@pytest.mark.redis
+def test_a_lock_held_past_the_wait_is_session_busy_not_store_unavailable(
+    redis_server: RedisServer,
+) -> None:
+    # An audit: a ticker holding a big session's lock made other replicas' updates fail
+    # after 30 s as StoreUnavailable, with Redis healthy.
+    async def body(a: RedisStore) -> None:
+        grid = GridMap.from_rows(ROWS)
+        rec = await a.put_map("t", grid)
+        s = state_on(grid, "t", rec.id)
+        await a.add_session(s)
+        await a.client.set(f"planner:lock:{s.id}", "busy-holder", px=5000)
+        with pytest.raises(SessionBusy) as busy:
+            await a.mutate("t", s.id, lambda st: st.version, event="goal")
+        assert busy.value.status == 503 and busy.value.headers == {"Retry-After": "1"}
+        assert not isinstance(busy.value, StoreUnavailableError)
+
+    run(with_stores(redis_server, 1, body, lock_wait_s=0.3))
 
 
 @pytest.mark.redis

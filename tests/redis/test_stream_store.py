@@ -121,7 +121,7 @@ def test_an_outage_is_logged_without_a_traceback(
     with caplog.at_level(logging.WARNING, logger="service"):
         r = store_client.get(f"/v1/sessions/{sid}")
     assert r.status_code == 503 and r.json()["code"] == "StoreUnavailable"
-    records = [rec for rec in caplog.records if "store unavailable" in rec.getMessage()]
+    records = [rec for rec in caplog.records if "StoreUnavailable on" in rec.getMessage()]
     assert records and records[0].levelno == logging.WARNING and records[0].exc_info is None
     assert "gone" in records[0].getMessage()
 
