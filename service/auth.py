@@ -25,7 +25,6 @@ import sys
 import time
 from typing import Any, Protocol
 
-from fastapi import WebSocketException
 from starlette.requests import HTTPConnection
 
 from . import logs
@@ -243,17 +242,12 @@ class Authenticator:
 async def require_tenant(conn: HTTPConnection) -> str:
     """The ``TenantDep`` dependency: the caller's tenant (HTTP or WebSocket handshake).
 
-    A refused WebSocket handshake is closed with 1008 (the client sees HTTP 403)."""
+    A refused WebSocket handshake gets the same problem+json answer as HTTP (401 with
+    ``WWW-Authenticate``, 429 with ``Retry-After``), sent as the handshake's response by
+    the error handler (ASGI's WebSocket denial response); it used to be a close (1008)
+    that clients saw as a bare 403."""
     auth: Authenticator | None = getattr(conn.app.state, "auth", None)
-    if auth is None:
-        tenant = DEFAULT_TENANT
-    else:
-        try:
-            tenant = await auth.tenant(conn)
-        except (Unauthorized, RateLimited) as exc:
-            if conn.scope["type"] == "websocket":
-                raise WebSocketException(code=1008, reason=exc.code) from exc
-            raise
+    tenant = DEFAULT_TENANT if auth is None else await auth.tenant(conn)
     logs.bind(tenant=tenant)  # on every log line of the request from here on
     return tenant
 

@@ -193,8 +193,13 @@ def test_bad_keys_are_401(keyed: list[Any]) -> None:
     assert httpx.get(a.url + "/healthz").status_code == 200  # probes need no key
     s = new_session(a.url, KEY_A)
     for key in (None, "wrong"):
-        with pytest.raises(InvalidStatus):
+        with pytest.raises(InvalidStatus) as refused:
             ws(a, s["id"], key).close()
+        # As on HTTP (it was a bare 403: the handshake was closed with 1008).
+        answer = refused.value.response
+        assert answer.status_code == 401 and answer.headers["www-authenticate"].startswith("Bearer")
+        assert answer.headers["content-type"] == "application/problem+json"
+        assert json.loads(bytes(answer.body))["code"] == "Unauthorized"
 
 
 def test_tenant_isolation_on_every_endpoint(keyed: list[Any]) -> None:
@@ -261,6 +266,11 @@ def test_rate_limit_per_key(redis_server: Any, start_replicas: Any) -> None:
     assert int(limited.headers["retry-after"]) >= 1
     # another key has its own bucket
     assert httpx.get(a.url + "/v1/maps/x", headers=bearer(KEY_B)).status_code == 404
+    # and a stream's handshake is limited the same way, with the same answer
+    with pytest.raises(InvalidStatus) as refused:
+        ws(a, "x", KEY_A).close()
+    assert refused.value.response.status_code == 429
+    assert int(refused.value.response.headers["retry-after"]) >= 1
 
 
 def test_refuses_an_open_non_loopback_bind(redis_server: Any, entry: Any) -> None:
