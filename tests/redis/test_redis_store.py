@@ -70,6 +70,15 @@ def state_on(grid: GridMap, tenant: str, map_id: str, **kw: Any) -> SessionState
     )
 
 
+async def stored_session(a: RedisStore) -> tuple[GridMap, Any, SessionState]:
+    """A map of ROWS for tenant "t" and one session on it, stored."""
+    grid = GridMap.from_rows(ROWS)
+    rec = await a.put_map("t", grid)
+    s = state_on(grid, "t", rec.id)
+    await a.add_session(s)
+    return grid, rec, s
+
+
 async def with_stores(srv: RedisServer, n: int, body: Callable[..., Awaitable[T]], **kw: Any) -> T:
     stores = [make_store(srv, **kw) for _ in range(n)]
     try:
@@ -388,10 +397,7 @@ def test_concurrent_changes_from_two_replicas_are_all_kept(redis_server: RedisSe
 @pytest.mark.redis
 def test_a_crashed_holders_lock_expires(redis_server: RedisServer) -> None:
     async def body(a: RedisStore) -> None:
-        grid = GridMap.from_rows(ROWS)
-        rec = await a.put_map("t", grid)
-        s = state_on(grid, "t", rec.id)
-        await a.add_session(s)
+        grid, rec, s = await stored_session(a)
         # a holder that died: its token is not ours and nobody renews it
         await a.client.set(f"planner:lock:{s.id}", "dead-holder", px=600)
         t0 = time.monotonic()
@@ -410,10 +416,7 @@ def test_a_lock_held_past_the_wait_is_session_busy_not_store_unavailable(
     # An audit: a ticker holding a big session's lock made other replicas' updates fail
     # after 30 s as StoreUnavailable, with Redis healthy.
     async def body(a: RedisStore) -> None:
-        grid = GridMap.from_rows(ROWS)
-        rec = await a.put_map("t", grid)
-        s = state_on(grid, "t", rec.id)
-        await a.add_session(s)
+        grid, rec, s = await stored_session(a)
         await a.client.set(f"planner:lock:{s.id}", "busy-holder", px=5000)
         with pytest.raises(SessionBusy) as busy:
             await a.mutate("t", s.id, lambda st: st.version, event="goal")
@@ -428,10 +431,7 @@ def test_a_stale_holder_cannot_overwrite_a_newer_version(redis_server: RedisServ
     """If a lock expires under a slow holder and another commits, the CAS makes it retry."""
 
     async def body(a: RedisStore) -> None:
-        grid = GridMap.from_rows(ROWS)
-        rec = await a.put_map("t", grid)
-        s = state_on(grid, "t", rec.id)
-        await a.add_session(s)
+        grid, rec, s = await stored_session(a)
         sync = redis.Redis(port=redis_server.port)
         calls = []
 
@@ -481,10 +481,7 @@ def test_idle_ttl_is_redis_expiry_refreshed_on_access(redis_server: RedisServer)
 @pytest.mark.redis
 def test_expire_idle_frees_and_notifies(redis_server: RedisServer) -> None:
     async def body(a: RedisStore, b: RedisStore) -> None:
-        grid = GridMap.from_rows(ROWS)
-        rec = await a.put_map("t", grid)
-        s = state_on(grid, "t", rec.id)
-        await a.add_session(s)
+        grid, rec, s = await stored_session(a)
         seen: list[str] = []
 
         async def listen() -> None:
@@ -507,10 +504,7 @@ def test_redis_down_is_store_unavailable_quickly_then_recovers(
     durable_redis: RedisServer,
 ) -> None:
     async def body(a: RedisStore) -> None:
-        grid = GridMap.from_rows(ROWS)
-        rec = await a.put_map("t", grid)
-        s = state_on(grid, "t", rec.id)
-        await a.add_session(s)
+        grid, rec, s = await stored_session(a)
         await a.mutate(
             "t", s.id, lambda st: st.network.upsert_obstacle("k", [(1, 1)]), event="obstacles"
         )
@@ -602,10 +596,7 @@ def test_a_commit_whose_reply_is_lost_is_applied_once(
     # reply; redis-py sent the commit again, the version had moved (by that very commit),
     # and the change was applied a second time: one POST /step moved the vehicle twice.
     async def body(a: RedisStore) -> None:
-        grid = GridMap.from_rows(ROWS)
-        rec = await a.put_map("t", grid)
-        s = state_on(grid, "t", rec.id)
-        await a.add_session(s)
+        grid, rec, s = await stored_session(a)
         real = a._scripts["commit"]
 
         async def lossy(keys: list[str], args: list[Any]) -> Any:
