@@ -16,12 +16,13 @@ from planner_core.warmup import warm_up
 
 from . import __version__, errors
 from .auth import DEFAULT_TENANT, Authenticator
+from .errors import StoreUnavailable
 from .metrics import Metrics
 from .middleware import BodyLimit, RequestLog, RequestMetrics
 from .routes import health, maps, sessions, stream
 from .sessions import Planner
 from .settings import Settings
-from .store import open_store
+from .store import cancel_and_wait, open_store
 
 __all__ = ["create_app"]
 
@@ -65,9 +66,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         try:
             yield
         finally:
-            sweeper.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await sweeper
+            await cancel_and_wait(sweeper)
             await store.close()
 
     app = FastAPI(
@@ -113,6 +112,8 @@ async def _sweep(planner: Planner, interval: float) -> None:
         await asyncio.sleep(interval)
         try:
             await planner.expire_idle()
+        except StoreUnavailable as exc:  # expected while Redis is away: no traceback
+            log.warning("expiring idle sessions failed: %s (%s)", exc.detail, exc.__cause__)
         except Exception:  # the sweeper must outlive a failing store call
             log.exception("expiring idle sessions failed")
 

@@ -55,7 +55,15 @@ from .errors import (
     TooManySessions,
     VersionConflict,
 )
-from .store import EventKind, MapRecord, SessionEvent, SessionState, SessionStore, Unchanged
+from .store import (
+    EventKind,
+    MapRecord,
+    SessionEvent,
+    SessionState,
+    SessionStore,
+    Unchanged,
+    cancel_and_wait,
+)
 
 __all__ = [
     "RedisStore",
@@ -651,9 +659,7 @@ class RedisStore(SessionStore):
         try:
             yield
         finally:
-            renewer.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await renewer
+            await cancel_and_wait(renewer)
             with contextlib.suppress(StoreUnavailableError):
                 await self._script("release", [key], [token])
 
@@ -899,9 +905,7 @@ class _Hub:
     async def close(self) -> None:
         self.closed = True
         if self.task is not None:
-            self.task.cancel()
-            with contextlib.suppress(asyncio.CancelledError, Exception):
-                await self.task
+            await cancel_and_wait(self.task)
         if self.pubsub is not None:
             with contextlib.suppress(Exception):
                 await self.pubsub.aclose()

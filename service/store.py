@@ -20,7 +20,7 @@ import secrets
 import time
 from collections.abc import AsyncIterator, Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Literal, TypeVar, cast
+from typing import TYPE_CHECKING, Any, Literal, TypeVar, cast
 
 import anyio.to_thread
 
@@ -173,6 +173,19 @@ class SessionStore(abc.ABC):
         """Change events of one session until it is deleted or expires. A session already
         past version ``since`` (a change made before the subscription took hold) gives a
         ``step`` event with its version first."""
+
+
+async def cancel_and_wait(task: asyncio.Task[Any]) -> None:
+    """Cancel ``task`` and wait until it has ended, whatever it raised.
+
+    Not ``task.cancel()`` and then ``await task`` under ``suppress(CancelledError)``: that
+    also swallows a cancellation of the caller arriving meanwhile, and an audit found a
+    stream ticker that went on stepping after its ``unsubscribe`` because of it.
+    """
+    task.cancel()
+    await asyncio.wait([task])
+    if not task.cancelled():
+        task.exception()  # looked at: what it ended with is not the caller's to raise
 
 
 async def _to_the_end(fn: Callable[[SessionState], T], state: SessionState) -> tuple[T, bool]:

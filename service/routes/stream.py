@@ -36,6 +36,7 @@ from ..errors import (
     problem_body,
 )
 from ..sessions import Planner, stream_origin
+from ..store import cancel_and_wait
 
 router = APIRouter(tags=["sessions"])
 log = logging.getLogger("service")
@@ -43,7 +44,7 @@ log = logging.getLogger("service")
 _MESSAGE: TypeAdapter[Any] = TypeAdapter(s.ClientMessage)
 CLOSE_GONE = 4404  # the session does not exist, was deleted or expired
 CLOSE_RETRY = 1013  # "try again later": the store is unreachable
-_TICK_REST_S = 0.1  # the longest a subscribe ticker rests between steps that overrun
+_TICK_REST_S = 0.1  # a ticker's rest after a slow step: longer than a lock waiter's poll
 
 
 _ID: TypeAdapter[Any] = TypeAdapter(s.MessageId | int)
@@ -66,7 +67,7 @@ class _Stream:
         self.ws, self.planner, self.tenant, self.sid = ws, planner, tenant, session_id
         self.origin = stream_origin()
         self.send_lock = asyncio.Lock()
-        self.ticker: asyncio.Task[None] | None = None
+        self.ticker: tuple[asyncio.Task[None], asyncio.Event] | None = None
 
     async def send(self, kind: str, body: BaseModel | dict[str, Any], ref: Any = None) -> None:
         payload = body.model_dump(mode="json") if isinstance(body, BaseModel) else dict(body)
@@ -96,16 +97,15 @@ class _Stream:
         # From the version just read: a change made before the subscription takes hold
         # (on another replica, say) is then still pushed.
         events = self.planner.store.subscribe(self.tenant, self.sid, since=state.version)
-        watcher = asyncio.create_task(self.watch(events))
+        watcher = asyncio.create_task(self.watch(events, state.version))
         await self.send("state", state)
         try:
             await self.read()
         finally:
-            for task in (watcher, self.ticker):
+            # The client is gone: nobody is left to tell, so stop both at once.
+            for task in (watcher, self.ticker[0] if self.ticker else None):
                 if task is not None:
-                    task.cancel()
-                    with contextlib.suppress(asyncio.CancelledError, Exception):
-                        await task
+                    await cancel_and_wait(task)
 
     async def read(self) -> None:
         limit = self.planner.settings.max_body_bytes
@@ -174,21 +174,28 @@ class _Stream:
             await self.send("state", await p.get_session(t, sid), ref)
         elif isinstance(msg, s.WsSubscribe):
             hz = min(msg.hz, p.settings.max_stream_hz)
-            self.stop_ticker()
-            self.ticker = asyncio.create_task(self.tick(hz, ref))
+            await self.stop_ticker()
+            stop = asyncio.Event()
+            self.ticker = (asyncio.create_task(self.tick(hz, ref, stop)), stop)
             await self.send("ack", {"for": "subscribe", "hz": hz}, ref)
         elif isinstance(msg, s.WsUnsubscribe):
-            self.stop_ticker()
+            await self.stop_ticker()
             await self.send("ack", {"for": "unsubscribe"}, ref)
 
-    def stop_ticker(self) -> None:
-        if self.ticker is not None:
-            self.ticker.cancel()
-            self.ticker = None
+    async def stop_ticker(self) -> None:
+        """Stop the ticker once the step it may be in is done and its command sent.
+        (Cancelled mid-step, it would change the session without telling the client.)"""
+        if self.ticker is None:
+            return
+        task, stop = self.ticker
+        self.ticker = None
+        stop.set()
+        await asyncio.wait([task])
 
-    async def tick(self, hz: float, ref: Any) -> None:
+    async def tick(self, hz: float, ref: Any, stop: asyncio.Event) -> None:
         period, t0, k = 1.0 / hz, time.monotonic(), 0
-        while True:
+        while not stop.is_set():
+            started = time.monotonic()
             try:
                 out = await self.planner.step(
                     self.tenant, self.sid, s.StepRequest(), None, self.origin
@@ -200,24 +207,33 @@ class _Stream:
                 return
             await self.send("command", out, ref)
             if out.status == "arrived":
-                self.ticker = None
+                if self.ticker is not None and self.ticker[1] is stop:
+                    self.ticker = None
                 return
-            # Rest between steps even when one outlasts the period: a caller waiting for the
-            # session's lock (another replica polls for it) must get a turn. Once behind,
-            # the schedule starts again from here rather than catching up.
+            # A step that takes over half the period holds the session's lock most of the
+            # time: rest, so that a change waiting for the lock (another replica polls for
+            # it every 50 ms at most) gets a turn, and start the schedule again from here.
             k += 1
-            now, rest = time.monotonic(), min(_TICK_REST_S, period / 2)
-            wait = t0 + k * period - now
-            if wait < rest:
-                wait, t0, k = rest, now + rest, 0
-            await asyncio.sleep(wait)
+            now = time.monotonic()
+            if now - started > period / 2:
+                wait, t0, k = _TICK_REST_S, now + _TICK_REST_S, 0
+            else:
+                wait = max(0.0, t0 + k * period - now)
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(stop.wait(), wait)
 
-    async def watch(self, events: Any) -> None:
+    async def watch(self, events: Any, version: int) -> None:
+        """Push the session's state after each change made elsewhere, until it is gone.
+        ``version``: the one the client was last shown."""
         try:
             async for ev in events:
                 if ev.origin == self.origin or ev.kind not in ("obstacles", "goal", "step"):
                     continue
-                await self.push(ev.kind)
+                if ev.version <= version:
+                    continue  # a push for a later event already showed it
+                version = await self.push(ev.kind)
+        except SessionNotFound:
+            pass  # deleted before the subscription took hold: as after it, below
         except StoreUnavailable as exc:
             # The subscription itself failed: a stream that can no longer hear changes
             # says so and closes, so that the client reconnects, rather than go deaf.
@@ -229,21 +245,22 @@ class _Stream:
             await self.error(SessionNotFound(f"session {self.sid!r} was deleted or expired"))
             await self.ws.close(CLOSE_GONE)
 
-    async def push(self, kind: str) -> None:
-        """Send the session's state after a change; a store that is briefly away is waited
-        for (the change must not go untold), a session that is gone is not."""
+    async def push(self, kind: str) -> int:
+        """Send the session's state after a change and return its version; a store that is
+        briefly away is waited for (the change must not go untold), a session that is gone
+        is not (its events end with the deletion)."""
         pause = 0.1
         while True:
             try:
                 state = await self.planner.get_session(self.tenant, self.sid)
             except SessionNotFound:
-                return  # the events end with its deletion
+                return 0
             except StoreUnavailable:
                 await asyncio.sleep(pause)
                 pause = min(pause * 2, 2.0)
                 continue
             await self.send("state", {"event": kind, **state.model_dump(mode="json")})
-            return
+            return state.version
 
 
 @router.websocket("/v1/sessions/{session_id}/stream")

@@ -13,8 +13,9 @@ from fastapi.testclient import TestClient
 from starlette.websockets import WebSocketDisconnect
 
 from service import schemas as s
-from service.errors import StoreUnavailable
+from service.errors import SessionNotFound, StoreUnavailable
 from service.sessions import Planner
+from service.store import cancel_and_wait
 
 ROWS = ["........", "..##....", "..##..#.", "......#.", "........"]
 
@@ -190,3 +191,117 @@ def test_a_step_with_nothing_to_do_takes_no_version(store_client: TestClient) ->
     v = c.post(f"/v1/sessions/{sid}/step", json={"moves": 5}).json()
     assert v["status"] == "arrived"
     assert c.post(f"/v1/sessions/{sid}/step", json={}).json()["version"] == v["version"]
+
+
+def test_an_unsubscribe_lets_the_step_in_flight_finish_and_tell(
+    store_client: TestClient, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # Regression (an audit): unsubscribe cancelled the ticker mid-step; the step was still
+    # stored (and published under the stream's own origin, which the stream skips), so the
+    # session went one move past what the client was told. In 2 of 30 Redis trials the
+    # cancellation was swallowed instead, and the ticker never stopped.
+    sid = new_session(store_client)
+    planner = planner_of(store_client)
+    real, started = planner.step, []
+
+    async def slow_step(*args: Any, **kw: Any) -> s.StepOut:
+        started.append(time.monotonic())
+        await asyncio.sleep(0.05)
+        return await real(*args, **kw)
+
+    monkeypatch.setattr(planner, "step", slow_step)
+    with store_client.websocket_connect(f"/v1/sessions/{sid}/stream") as ws:
+        ws.receive_json()
+        ws.send_json({"type": "subscribe", "hz": 5, "id": "t"})
+        assert ws.receive_json()["type"] == "ack"
+        time.sleep(0.02)  # the first step is in flight
+        ws.send_json({"type": "unsubscribe", "id": "u"})
+        told = []
+        while (msg := ws.receive_json())["id"] != "u":
+            told.append(msg)
+        assert told and told[-1]["type"] == "command"
+        time.sleep(0.3)  # a ticker still running at 5 Hz would step again meanwhile
+        ws.send_json({"type": "state", "id": "s"})
+        state = ws.receive_json()
+    assert state["id"] == "s" and state["version"] == told[-1]["version"], (state, told)
+    assert len(started) == len(told)
+
+
+def test_a_push_that_showed_a_later_version_is_not_repeated(
+    store_client: TestClient, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # Regression (an audit): 23% of pushes repeated a version: the push for an event read
+    # the newer state, and the newer state's own event pushed it again.
+    sid = new_session(store_client)
+    planner = planner_of(store_client)
+    real, reads = planner.get_session, 0
+
+    async def read_late(tenant: str, session_id: str) -> s.SessionOut:
+        nonlocal reads
+        reads += 1
+        if reads == 2:  # the first push's read: another change lands first
+            body = s.ObstacleUpdate(upsert=[s.ObstacleUpsert(id="b", cells=[[5, 0]])])
+            await planner.update_obstacles(tenant, session_id, body, None, "elsewhere")
+        return await real(tenant, session_id)
+
+    monkeypatch.setattr(planner, "get_session", read_late)
+    with store_client.websocket_connect(f"/v1/sessions/{sid}/stream") as ws:
+        assert ws.receive_json()["version"] == 1
+        for n, cell in ((1, [4, 0]), (2, [6, 0])):
+            r = store_client.post(
+                f"/v1/sessions/{sid}/obstacles",
+                json={"upsert": [{"id": f"car{n}", "cells": [cell]}]},
+            )
+            assert r.status_code == 200
+        pushed = [ws.receive_json()["version"] for _ in range(2)]
+        ws.send_json({"type": "state", "id": "s"})
+        while (msg := ws.receive_json()).get("id") != "s":
+            pushed.append(msg["version"])
+    assert pushed == [3, 4], pushed
+
+
+def test_a_session_deleted_before_the_subscription_closes_the_stream(
+    store_client: TestClient, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # Regression (an audit): the subscription's own "not found" ended the watcher quietly;
+    # the socket stayed open and silent (5 of 40 trials on Redis).
+    sid = new_session(store_client)
+    store = planner_of(store_client).store
+
+    async def gone(*_: Any, **__: Any) -> Any:
+        raise SessionNotFound(f"session {sid!r} does not exist (or has expired)")
+        yield  # an async generator, as subscribe is
+
+    monkeypatch.setattr(store, "subscribe", gone)
+    with store_client.websocket_connect(f"/v1/sessions/{sid}/stream") as ws:
+        assert ws.receive_json()["type"] == "state"
+        err = ws.receive_json()
+        assert err["type"] == "error" and err["code"] == "SessionNotFound", err
+        with pytest.raises(WebSocketDisconnect) as closed:
+            ws.receive_json()
+    assert closed.value.code == 4404
+
+
+def test_cancel_and_wait_lets_the_callers_own_cancellation_through() -> None:
+    # The pattern the audit found swallowing a ticker's cancellation: suppressing the
+    # CancelledError of 'await task' also suppresses the caller's.
+    async def main() -> bool:
+        async def slow_to_stop() -> None:
+            try:
+                await asyncio.sleep(10)
+            finally:
+                await asyncio.sleep(0.05)  # cleanup that takes a while (a lock release)
+
+        async def caller() -> None:
+            inner = asyncio.create_task(slow_to_stop())
+            await asyncio.sleep(0)
+            await cancel_and_wait(inner)
+            await asyncio.sleep(10)  # must not be reached once the caller is cancelled
+
+        outer = asyncio.create_task(caller())
+        await asyncio.sleep(0.01)
+        outer.cancel()  # while it waits for the inner task's cleanup
+        done, _ = await asyncio.wait([outer], timeout=1)
+        return bool(done) and outer.cancelled()
+
+    assert asyncio.run(main())
