@@ -182,8 +182,12 @@ async def cancel_and_wait(task: asyncio.Task[Any]) -> None:
     also swallows a cancellation of the caller arriving meanwhile, and an audit found a
     stream ticker that went on stepping after its ``unsubscribe`` because of it.
     """
-    task.cancel()
-    await asyncio.wait([task])
+    # Cancelled again while it has not ended: a cancellation can be lost (redis-py's
+    # asyncio client returns normally from a command cancelled while it opens a
+    # connection, and a stream's watcher then polled on for as long as its session lived).
+    while not task.done():
+        task.cancel()
+        await asyncio.wait([task], timeout=0.5)
     if not task.cancelled():
         task.exception()  # looked at: what it ended with is not the caller's to raise
 

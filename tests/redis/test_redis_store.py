@@ -620,3 +620,43 @@ def test_a_commit_whose_reply_is_lost_is_applied_once(
             2, position)
 
     run(with_stores(redis_server, 1, body))
+
+
+@pytest.mark.redis
+def test_subscribers_cancelled_at_any_moment_leave_no_channel_or_task(
+    redis_server: RedisServer,
+) -> None:
+    # Regression (a soak audit): of 200 streams opened and closed, 168 left their channel
+    # subscribed and a watcher polling; 84-114 channels stayed after every session was
+    # deleted. A cancellation landing while redis-py opened a connection was lost, and a
+    # SUBSCRIBE or UNSUBSCRIBE cut short left the channel behind.
+    from service.store import cancel_and_wait
+
+    async def body(a: RedisStore) -> None:
+        sids = []
+        for _ in range(40):
+            _, _, s = await stored_session(a)
+            sids.append(s.id)
+
+        async def listen(sid: str) -> None:
+            async for _ in a.subscribe("t", sid, since=1):
+                pass
+
+        for delay in (0.0, 0.001, 0.003, 0.005, 0.02):
+            tasks = [asyncio.create_task(listen(sid)) for sid in sids]
+            await asyncio.sleep(delay)
+            await asyncio.wait_for(
+                asyncio.gather(*(cancel_and_wait(t) for t in tasks)), timeout=10
+            )
+            assert all(t.done() for t in tasks)
+        sync = redis.Redis(port=redis_server.port)
+        try:
+            deadline = time.monotonic() + 10
+            while sync.pubsub_channels() and time.monotonic() < deadline:
+                await asyncio.sleep(0.2)
+            assert sync.pubsub_channels() == []
+        finally:
+            sync.close()
+        assert a._hub.queues == {}
+
+    run(with_stores(redis_server, 1, body, max_sessions=100))
