@@ -9,6 +9,7 @@ from collections.abc import Iterable
 __all__ = ["Metrics"]
 
 _LATENCY_BUCKETS = (0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0)
+_METHODS = frozenset({"GET", "HEAD", "POST", "PUT", "PATCH", "DELETE", "OPTIONS"})
 _CONVERGE_BUCKETS = (0.0001, 0.001, 0.005, 0.01, 0.05, 0.1, 0.5, 1.0, 5.0, 10.0, 30.0)
 
 
@@ -54,6 +55,9 @@ class Metrics:
         self._sessions_expired = 0
 
     def request(self, method: str, route: str, status: int, seconds: float) -> None:
+        # A client picks the method, before any key is checked: an audit's 5000 made-up
+        # methods grew /metrics to 85,069 lines. Any other than HTTP's own is "other".
+        method = method if method in _METHODS else "other"
         with self._lock:
             key = (method, route, str(status))
             self._requests[key] = self._requests.get(key, 0) + 1

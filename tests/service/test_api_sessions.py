@@ -256,6 +256,13 @@ def test_health_and_metrics(client: TestClient, api: PlannerClient) -> None:
     iterations = next(line for line in text.splitlines()
                       if line.startswith("planner_iterations_total"))
     assert int(iterations.split()[1]) > 0
+    # Regression (an audit): each made-up method added ~17 series, before any key check.
+    lines = len(client.get("/metrics").text.splitlines())
+    for i in range(50):
+        assert client.request(f"M{i:05d}", "/healthz").status_code == 405
+    text = client.get("/metrics").text
+    assert len(text.splitlines()) <= lines + 40  # one "other" method's series, not 50
+    assert 'method="other",route="/healthz",status="405"} 50' in text
 
 
 def test_a_step_with_many_iterations_keeps_to_the_request_budget(
