@@ -4,7 +4,7 @@ Keys (all under ``prefix``, default ``planner:``)::
 
     map:{tenant}:{id}      hash  grid (TMPG bytes), digest, created_at, owner ("" or session id)
     maps                   set   keys of the shared (not inline) maps, for the map limit
-    mapusers:{tenant}:{id} set   ids of the sessions on a map (pruned lazily)
+    mapusers:{tenant}:{id} set   ids of the sessions on a map (pruned on reads and creates)
     sess:{id}              hash  tenant, map_id, owned, rec (TMPS bytes), version, touched_at
     sessions               zset  session id -> touched_at (limit, idle sweep)
     lock:{id}              str   the mutation lock: a random token, PX expiry, renewed while held
@@ -277,14 +277,22 @@ return n
 """
 
 # KEYS: sess, sessions, map, mapusers
-# ARGV: max_sessions, live cutoff, ttl_ms, sid, touched_at, owned, channel, event, fields...
+# ARGV: max_sessions, live cutoff, ttl_ms, sid, touched_at, owned, channel, event, prefix,
+# fields...
 _ADD_SESSION = """
 if redis.call('EXISTS', KEYS[3]) == 0 then return -2 end
 if redis.call('ZCOUNT', KEYS[2], '(' .. ARGV[2], '+inf') >= tonumber(ARGV[1]) then return -1 end
 if redis.call('EXISTS', KEYS[1]) == 1 then return -3 end
-redis.call('HSET', KEYS[1], 'touched_at', ARGV[5], unpack(ARGV, 9))
+redis.call('HSET', KEYS[1], 'touched_at', ARGV[5], unpack(ARGV, 10))
 redis.call('PEXPIRE', KEYS[1], ARGV[3])
 redis.call('ZADD', KEYS[2], ARGV[5], ARGV[4])
+-- An expired session's id stays in the set (its hash, which named the map, is gone):
+-- each new session drops up to 8 such ids, so the set stays near its live count.
+for _, other in ipairs(redis.call('SRANDMEMBER', KEYS[4], 8)) do
+  if redis.call('EXISTS', ARGV[9] .. 'sess:' .. other) == 0 then
+    redis.call('SREM', KEYS[4], other)
+  end
+end
 redis.call('SADD', KEYS[4], ARGV[4])
 if ARGV[6] == '1' then
   redis.call('PEXPIRE', KEYS[3], ARGV[3])
@@ -567,7 +575,7 @@ class RedisStore(SessionStore):
             [
                 self.max_sessions, repr(now - self.session_ttl_s), self._ttl_ms, state.id,
                 repr(now), "1" if owned == state.id.encode() else "0", self._k("ev", state.id),
-                self._event("created", state.version, None),
+                self._event("created", state.version, None), self.prefix,
                 "tenant", state.tenant, "map_id", state.map_id,
                 "owned", "1" if owned == state.id.encode() else "0",
                 "version", state.version, "rec", blob,

@@ -660,3 +660,25 @@ def test_subscribers_cancelled_at_any_moment_leave_no_channel_or_task(
         assert a._hub.queues == {}
 
     run(with_stores(redis_server, 1, body, max_sessions=100))
+
+
+@pytest.mark.redis
+def test_expired_sessions_do_not_pile_up_in_an_uploaded_maps_user_set(
+    redis_server: RedisServer,
+) -> None:
+    # Regression (a soak audit): each expired session on an uploaded map left its id in
+    # mapusers (500 -> 1000 -> 1500 with no session alive); only a read of the map pruned.
+    async def body(a: RedisStore) -> None:
+        grid = GridMap.from_rows(ROWS)
+        rec = await a.put_map("t", grid)
+        users = f"planner:mapusers:t:{rec.id}"
+        for _ in range(5):
+            batch = [state_on(grid, "t", rec.id) for _ in range(20)]
+            for s in batch:
+                await a.add_session(s)
+            for s in batch:  # expired: the hash is gone, its id is still in the set
+                await a.client.delete(f"planner:sess:{s.id}")
+        assert await a.client.scard(users) <= 30  # 100 sessions came and went
+        assert await a.map_usage("t", rec.id) == 0
+
+    run(with_stores(redis_server, 1, body, max_sessions=1000))
