@@ -52,6 +52,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             max_sessions=settings.max_sessions,
             max_maps=settings.max_maps,
             session_ttl_s=settings.session_ttl_s,
+            max_session_cells=settings.max_session_cells,
         )
         auth = Authenticator.from_settings(settings, redis_client=getattr(store, "client", None))
         if auth.open:

@@ -26,6 +26,7 @@ class Settings(BaseSettings):
     max_cells: Annotated[int, Field(ge=1, le=50_000_000)] = 4_000_000
     max_maps: Annotated[int, Field(ge=1)] = 1000
     max_sessions: Annotated[int, Field(ge=1)] = 1000
+    max_session_cells: Annotated[int, Field(ge=1)] = 64_000_000  # the memory store's sessions
     session_ttl_s: Annotated[float, Field(gt=0)] = 3600.0
     max_body_bytes: Annotated[int, Field(ge=1024, le=1 << 30)] = 16 << 20
     max_iterations_per_request: Annotated[int, Field(ge=1)] = 1_000_000

@@ -217,8 +217,18 @@ async def _to_the_end(fn: Callable[[SessionState], T], state: SessionState) -> t
 class MemoryStore(SessionStore):
     """Everything in this process; per-session ``asyncio.Lock``s serialise the changes."""
 
-    def __init__(self, *, max_sessions: int, max_maps: int, session_ttl_s: float) -> None:
+    def __init__(
+        self,
+        *,
+        max_sessions: int,
+        max_maps: int,
+        session_ttl_s: float,
+        max_session_cells: int | None = None,
+    ) -> None:
         super().__init__(max_sessions=max_sessions, max_maps=max_maps, session_ttl_s=session_ttl_s)
+        # The sessions' networks live in this process: bounded by their cells, since a
+        # converged one holds ~37 bytes a cell (a 2000² session ~150 MB).
+        self.max_session_cells = max_session_cells
         self._maps: dict[str, MapRecord] = {}
         self._sessions: dict[str, SessionState] = {}
         self._locks: dict[str, asyncio.Lock] = {}
@@ -267,6 +277,14 @@ class MemoryStore(SessionStore):
         await self.expire_idle()
         if len(self._sessions) >= self.max_sessions:
             raise TooManySessions(f"the store holds its limit of {self.max_sessions} sessions")
+        if self.max_session_cells is not None:
+            held = sum(st.network.grid.n_cells for st in self._sessions.values())
+            cells = state.network.grid.n_cells
+            if held + cells > self.max_session_cells:
+                raise TooManySessions(
+                    f"the sessions hold {held} cells, and {cells} more would pass the limit "
+                    f"of {self.max_session_cells} (PLANNER_MAX_SESSION_CELLS)"
+                )
         await self.get_map(state.tenant, state.map_id)
         self._sessions[state.id] = state
         self._locks[state.id] = asyncio.Lock()
@@ -396,11 +414,22 @@ def _offer(q: asyncio.Queue[SessionEvent | None], item: SessionEvent | None) -> 
                 q.get_nowait()
 
 
-def open_store(url: str, *, max_sessions: int, max_maps: int, session_ttl_s: float) -> SessionStore:
-    """The store named by ``url`` (``memory://`` or ``redis://``)."""
+def open_store(
+    url: str,
+    *,
+    max_sessions: int,
+    max_maps: int,
+    session_ttl_s: float,
+    max_session_cells: int | None = None,
+) -> SessionStore:
+    """The store named by ``url`` (``memory://`` or ``redis://``). ``max_session_cells``
+    bounds the memory store only: with Redis the networks live in Redis, between calls."""
     if url.startswith("memory://"):
         return MemoryStore(
-            max_sessions=max_sessions, max_maps=max_maps, session_ttl_s=session_ttl_s
+            max_sessions=max_sessions,
+            max_maps=max_maps,
+            session_ttl_s=session_ttl_s,
+            max_session_cells=max_session_cells,
         )
     if url.startswith(("redis://", "rediss://")):
         from .redis_store import RedisStore

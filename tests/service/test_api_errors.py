@@ -322,6 +322,22 @@ def test_limits_and_conflicts_name_the_field_and_the_value(
             assert err["type"] == "error" and err["errors"][0]["loc"] == loc, err
 
 
+def test_the_memory_store_bounds_its_sessions_cells(
+    make_client: Callable[..., TestClient],
+) -> None:
+    # A soak audit: a 96-byte body makes a 2000² session of ~150 MB, and only the number
+    # of sessions was bounded (1000 of them would need ~150 GB).
+    c = make_client(max_session_cells=100)
+    big = {"map": {"width": 8, "height": 8, "obstacles": []}, "start": [0, 0], "goal": [7, 7]}
+    first = c.post("/v1/sessions", json=big)
+    assert first.status_code == 201
+    err = problem(c.post("/v1/sessions", json=big), 429, "TooManySessions")
+    assert "64 cells" in err["detail"] and "PLANNER_MAX_SESSION_CELLS" in err["detail"]
+    assert session(c, map={"rows": ["...."] * 9}, goal=[3, 8]).status_code == 201  # 36 fit
+    assert c.delete(f"/v1/sessions/{first.json()['id']}").status_code == 204
+    assert c.post("/v1/sessions", json=big).status_code == 201  # room again
+
+
 def test_too_many_sessions(make_client: Callable[..., TestClient]) -> None:
     c = make_client(max_sessions=2)
     assert session(c).status_code == 201
