@@ -86,6 +86,9 @@ class StoreUnavailableError(StoreUnavailable):
     """Redis could not be reached (or answered too late); rendered as 503 StoreUnavailable."""
 
 
+_REDO = -4  # a commit refused for a lost lock: nothing stored, do the change again
+
+
 def new_token() -> str:
     """128 random bits, hex."""
     return secrets.token_hex(16)
@@ -316,10 +319,12 @@ end
 return redis.call('HGETALL', KEYS[1])
 """
 
-# KEYS: sess, sessions, map; ARGV: expected version, new version, ttl_ms, touched_at, sid,
-# channel, event ("" none), owned, commit token, fields... -> 1 done, 0 version moved on,
-# -1 gone. The token makes the commit idempotent: a commit sent again because its reply
-# was lost finds its own write and answers 1, not 0 (which would apply the change twice).
+# KEYS: sess, sessions, map, lock; ARGV: expected version, new version, ttl_ms, touched_at,
+# sid, channel, event ("" none), owned, commit token, lock token ("" a read: no lock),
+# fields... -> 1 done, 0 version moved on, -1 gone, -4 lock lost. The commit token makes the
+# commit idempotent: one sent again because its reply was lost finds its own write and
+# answers 1, not 0 (which would apply the change twice). The lock token fences it: once
+# its holder has released the lock, a commit Redis runs late is refused.
 _COMMIT = """
 local v = redis.call('HGET', KEYS[1], 'version')
 if not v then return -1 end
@@ -327,8 +332,9 @@ if v ~= ARGV[1] then
   if v == ARGV[2] and redis.call('HGET', KEYS[1], 'commit') == ARGV[9] then return 1 end
   return 0
 end
+if ARGV[10] ~= '' and redis.call('GET', KEYS[4]) ~= ARGV[10] then return -4 end
 redis.call('HSET', KEYS[1], 'version', ARGV[2], 'touched_at', ARGV[4], 'commit', ARGV[9],
-           unpack(ARGV, 10))
+           unpack(ARGV, 11))
 redis.call('PEXPIRE', KEYS[1], ARGV[3])
 redis.call('ZADD', KEYS[2], ARGV[4], ARGV[5])
 if ARGV[8] == '1' then redis.call('PEXPIRE', KEYS[3], ARGV[3]) end
@@ -616,35 +622,46 @@ class RedisStore(SessionStore):
         before: int,
         event: EventKind | None,
         origin: str | None,
+        lock: str = "",
     ) -> int:
+        """Store ``state`` if the session is still at ``before`` (and, with ``lock``, while
+        this caller holds the lock, whose token it is): 1 done, 0 the version moved on,
+        -1 gone, ``_REDO`` not done and safe to do again on fresh state."""
         blob = await anyio.to_thread.run_sync(encode_session, state)
         now = time.time()
         state.touched_at = now
         owned = fields.get(b"owned") == b"1"
         key, token = self._k("sess", state.id), new_token()
+        lock_key = self._k("lock", state.id)
         try:
             r = await self._script(
                 "commit",
-                [key, self._k("sessions"), self._k("map", state.tenant, state.map_id)],
+                [key, self._k("sessions"), self._k("map", state.tenant, state.map_id), lock_key],
                 [
                     before, state.version, self._ttl_ms, repr(now), state.id,
                     self._k("ev", state.id),
                     "" if event is None else self._event(event, state.version, origin),
-                    "1" if owned else "0", token, "rec", blob,
+                    "1" if owned else "0", token, lock, "rec", blob,
                 ],
             )  # fmt: skip
         except StoreUnavailableError:
-            # The reply was lost, not necessarily the write: if it landed, it is done.
+            # The reply was lost, not necessarily the write. Released, the lock refuses a
+            # commit Redis would run late, so the look-up after it is the final answer:
+            # done, or not done and safe to do again.
             with contextlib.suppress(StoreUnavailableError):
+                released = bool(lock) and bool(await self._script("release", [lock_key], [lock]))
                 got = await self._call("get", self.client.hmget(key, "version", "commit"))
                 if got == [str(state.version).encode(), token.encode()]:
                     return 1
+                if released:
+                    return _REDO
             raise
         return int(r)
 
     @contextlib.asynccontextmanager
-    async def _locked(self, session_id: str) -> AsyncIterator[None]:
-        """Hold ``lock:{id}`` (SET NX PX, renewed while held; compare-and-delete on release)."""
+    async def _locked(self, session_id: str) -> AsyncIterator[str]:
+        """Hold ``lock:{id}`` (SET NX PX, renewed while held; compare-and-delete on release);
+        yields the lock's token."""
         key, token = self._k("lock", session_id), new_token()
         ttl_ms = max(1, int(self.lock_ttl_s * 1000))
         deadline, pause = time.monotonic() + self.lock_wait_s, 0.002
@@ -665,7 +682,7 @@ class RedisStore(SessionStore):
 
         renewer = asyncio.create_task(renew())
         try:
-            yield
+            yield token
         finally:
             await cancel_and_wait(renewer)
             with contextlib.suppress(StoreUnavailableError):
@@ -685,7 +702,7 @@ class RedisStore(SessionStore):
         if event is None:
             return await self._read(tenant, session_id, fn, offload=offload)
         for _ in range(5):
-            async with self._locked(session_id):
+            async with self._locked(session_id) as lock:
                 fields, grid = await self._load(tenant, session_id)
                 version = int(fields[b"version"])
                 if expected_version is not None and expected_version != version:
@@ -709,11 +726,14 @@ class RedisStore(SessionStore):
                         result = fn(state)
                 except Unchanged as nothing:
                     return cast(T, nothing.result)  # nothing to store or to publish
-                r = await self._commit(state, fields, version, event, origin)
+                r = await self._commit(state, fields, version, event, origin, lock)
             if r == 1:
                 return result
             if r == -1:
                 raise SessionNotFound(f"session {session_id!r} has expired")
+            if r == _REDO:
+                log.warning("session %s: a change was not stored (lock lost); again", session_id)
+                continue
             if expected_version is not None:  # the lock expired and someone else committed
                 raise VersionConflict(f"session {session_id!r} moved on from {expected_version}")
             log.warning("session %s: lock lost during a change; retrying", session_id)

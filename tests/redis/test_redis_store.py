@@ -589,9 +589,7 @@ def test_a_session_whose_stored_parameters_are_now_rejected_is_gone(
 
 @pytest.mark.redis
 @pytest.mark.parametrize("lost", ["sent-again", "unanswered"])
-def test_a_commit_whose_reply_is_lost_is_applied_once(
-    redis_server: RedisServer, lost: str
-) -> None:
+def test_a_commit_whose_reply_is_lost_is_applied_once(redis_server: RedisServer, lost: str) -> None:
     # Regression (an audit): a Redis stall of just over the socket timeout lost a commit's
     # reply; redis-py sent the commit again, the version had moved (by that very commit),
     # and the change was applied a second time: one POST /step moved the vehicle twice.
@@ -617,7 +615,9 @@ def test_a_commit_whose_reply_is_lost_is_applied_once(
         a._scripts["commit"] = real
         assert calls == [2] and version == 2
         assert await a.mutate("t", s.id, lambda st: (st.version, st.network.position)) == (
-            2, position)
+            2,
+            position,
+        )
 
     run(with_stores(redis_server, 1, body))
 
@@ -645,9 +645,7 @@ def test_subscribers_cancelled_at_any_moment_leave_no_channel_or_task(
         for delay in (0.0, 0.001, 0.003, 0.005, 0.02):
             tasks = [asyncio.create_task(listen(sid)) for sid in sids]
             await asyncio.sleep(delay)
-            await asyncio.wait_for(
-                asyncio.gather(*(cancel_and_wait(t) for t in tasks)), timeout=10
-            )
+            await asyncio.wait_for(asyncio.gather(*(cancel_and_wait(t) for t in tasks)), timeout=10)
             assert all(t.done() for t in tasks)
         sync = redis.Redis(port=redis_server.port)
         try:
@@ -682,3 +680,47 @@ def test_expired_sessions_do_not_pile_up_in_an_uploaded_maps_user_set(
         assert await a.map_usage("t", rec.id) == 0
 
     run(with_stores(redis_server, 1, body, max_sessions=1000))
+
+
+@pytest.mark.redis
+def test_a_commit_redis_runs_after_its_timeout_is_refused_and_the_change_done_once(
+    redis_server: RedisServer,
+) -> None:
+    # Regression (an audit): during 2.5 s stalls a change answered 503 could land after
+    # the token look-up (14 such 503s): a client retrying it applied it twice. Releasing
+    # the lock before the look-up fences the late commit off, so the change is redone
+    # on fresh state instead, and stored once.
+    async def body(a: RedisStore) -> None:
+        _, _, s = await stored_session(a)
+        real, release = a._scripts["commit"], a._scripts["release"]
+        late: list[Any] = []
+
+        async def stalled_once(keys: list[str], args: list[Any]) -> Any:
+            if not late:  # Redis will run this one only after the caller gave up on it
+                late.append((keys, args))
+                raise RedisTimeoutError("Timeout reading from socket")
+            return await real(keys=keys, args=args)
+
+        async def release_then_run_the_late_commit(keys: list[str], args: list[Any]) -> Any:
+            out = await release(keys=keys, args=args)
+            if len(late) == 1:  # at the worst moment: the version has not moved yet
+                late.append(await real(keys=late[0][0], args=late[0][1]))
+            return out
+
+        a._scripts["commit"] = stalled_once
+        a._scripts["release"] = release_then_run_the_late_commit
+        calls = []
+
+        def apply(state: SessionState) -> int:
+            calls.append(state.version)
+            state.network.upsert_obstacle(f"o{len(calls)}", [(0, 4)])
+            return state.version
+
+        assert await a.mutate("t", s.id, apply, event="obstacles") == 2
+        assert late[1] == -4  # the late commit: refused, its lock was released
+        a._scripts["commit"], a._scripts["release"] = real, release
+        assert calls == [2, 2]
+        stored = await a.mutate("t", s.id, lambda st: (st.version, sorted(st.network.obstacles)))
+        assert stored == (2, ["o2"])
+
+    run(with_stores(redis_server, 1, body))
