@@ -604,7 +604,14 @@ class RedisStore(SessionStore):
         if not flat:
             raise SessionNotFound(f"session {session_id!r} does not exist (or has expired)")
         fields = dict(zip(flat[::2], flat[1::2], strict=True))
-        return fields, await self._grid(tenant, fields[b"map_id"].decode())
+        try:
+            return fields, await self._grid(tenant, fields[b"map_id"].decode())
+        except MapNotFound:
+            # A map in use cannot be deleted, and an inline one goes with its session: the
+            # session was deleted between the two reads (an audit saw MapNotFound here).
+            raise SessionNotFound(
+                f"session {session_id!r} does not exist (or has expired)"
+            ) from None
 
     @staticmethod
     def _decode(fields: dict[bytes, bytes], grid: GridMap) -> SessionState:

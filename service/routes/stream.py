@@ -98,8 +98,8 @@ class _Stream:
         # (on another replica, say) is then still pushed.
         events = self.planner.store.subscribe(self.tenant, self.sid, since=state.version)
         watcher = asyncio.create_task(self.watch(events, state.version))
-        await self.send("state", state)
         try:
+            await self.send("state", state)  # the client may be gone already
             await self.read()
         finally:
             # The client is gone: nobody is left to tell, so stop both at once.

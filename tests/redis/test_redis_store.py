@@ -724,3 +724,23 @@ def test_a_commit_redis_runs_after_its_timeout_is_refused_and_the_change_done_on
         assert stored == (2, ["o2"])
 
     run(with_stores(redis_server, 1, body))
+
+
+@pytest.mark.redis
+def test_a_session_deleted_between_its_two_reads_is_not_found(
+    redis_server: RedisServer, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # Regression (an audit): the session hash was read, then its inline map, deleted with
+    # the session in between: 404 MapNotFound (7 of 75 GETs racing a delete), and a stream
+    # opening then closed with 1013 instead of 4404.
+    async def body(a: RedisStore) -> None:
+        _, _, s = await stored_session(a)
+
+        async def deleted_meanwhile(tenant: str, map_id: str) -> GridMap:
+            raise MapNotFound(f"map {map_id!r} does not exist")
+
+        monkeypatch.setattr(a, "_grid", deleted_meanwhile)
+        with pytest.raises(SessionNotFound):
+            await a.mutate("t", s.id, lambda st: st.version)
+
+    run(with_stores(redis_server, 1, body))

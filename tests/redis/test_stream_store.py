@@ -305,3 +305,29 @@ def test_cancel_and_wait_lets_the_callers_own_cancellation_through() -> None:
         return bool(done) and outer.cancelled()
 
     assert asyncio.run(main())
+
+
+def test_a_client_gone_before_its_first_state_leaves_no_subscription(
+    store_client: TestClient, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # Regression (an audit): a stream reset right after its handshake raised on its first
+    # send, before the block that stops the watcher: 200 such streams left 200 channels
+    # subscribed and 200 watchers polling Redis for as long as their sessions lived.
+    from service.routes import stream as stream_module
+
+    sid = new_session(store_client)
+    store = planner_of(store_client).store
+
+    async def gone(self: Any, kind: str, *_: Any, **__: Any) -> None:
+        raise WebSocketDisconnect(1006)
+
+    monkeypatch.setattr(stream_module._Stream, "send", gone)
+    with store_client.websocket_connect(f"/v1/sessions/{sid}/stream"):
+        pass
+    subscribers = getattr(store, "_subs", None)
+    if subscribers is None:
+        subscribers = store._hub.queues  # type: ignore[attr-defined]
+    deadline = time.monotonic() + 5
+    while subscribers and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not subscribers
