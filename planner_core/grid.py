@@ -51,6 +51,7 @@ from typing import Any, Final, NoReturn, TypeAlias
 import numpy as np
 import yaml
 from numpy.typing import ArrayLike, NDArray
+from scipy import ndimage
 from scipy.spatial import cKDTree
 
 from planner_core._images import decode_image
@@ -893,12 +894,7 @@ class GridMap:
             b = self._blocked
             if not b.any():
                 return np.full(len(xs), np.inf)
-            free = np.pad(~b, 1, constant_values=False)
-            h, w = b.shape
-            near_free = np.zeros_like(b)
-            for dy in (-1, 0, 1):
-                for dx in (-1, 0, 1):
-                    near_free |= free[1 + dy : 1 + dy + h, 1 + dx : 1 + dx + w]
+            near_free = ndimage.binary_dilation(~b, structure=np.ones((3, 3), bool))
             ey, ex = np.nonzero(b & near_free)
             if ey.size == 0:  # every cell blocked: a free cell to ask about cannot exist
                 ey, ex = np.nonzero(b)

@@ -1005,7 +1005,6 @@ class Network:
         """
         far = near < 0
         if far.any():
-            rest = np.full(int(far.sum()), np.inf)
             rest = self._grid._distance_to_blocked(xs[far], ys[far])
             moving = [c for o in self._obstacles.values() for c in o.cells]
             if moving:

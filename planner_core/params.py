@@ -255,13 +255,7 @@ class Params:
 
     def _distances(self) -> list[float]:
         """Lengths of the lateral connections within the radius, in cells."""
-        r = int(math.floor(self.radius))
-        return [
-            math.hypot(dx, dy)
-            for dx in range(-r, r + 1)
-            for dy in range(-r, r + 1)
-            if (dx or dy) and math.hypot(dx, dy) <= self.radius + 1e-9
-        ]
+        return [math.hypot(dx, dy) for dx, dy in _offsets(self.radius)]
 
     def _weight_sum(self) -> float:
         return sum(self.weight(d) for d in self._distances())
@@ -293,6 +287,17 @@ class Params:
         return dataclasses.replace(self, **changes)
 
 
+def _offsets(radius: float) -> list[tuple[int, int]]:
+    """The (dx, dy) of the lateral connections within ``radius`` cells."""
+    r = int(math.floor(radius))
+    return [
+        (dx, dy)
+        for dx in range(-r, r + 1)
+        for dy in range(-r, r + 1)
+        if (dx or dy) and math.hypot(dx, dy) <= radius + 1e-9
+    ]
+
+
 @functools.lru_cache(maxsize=64)
 def _peak_input(gamma: float, beta: float, radius: float) -> float:
     """The largest input ``sum_j w_ij x_j`` of a cell other than the target, on an open
@@ -305,12 +310,7 @@ def _peak_input(gamma: float, beta: float, radius: float) -> float:
     patch of 8 connection radii holds everything that matters.
     """
     r = int(math.floor(radius))
-    links = [
-        (dx, dy, math.exp(-gamma * (dx * dx + dy * dy)))
-        for dx in range(-r, r + 1)
-        for dy in range(-r, r + 1)
-        if (dx or dy) and math.hypot(dx, dy) <= radius + 1e-9
-    ]
+    links = [(dx, dy, math.exp(-gamma * (dx * dx + dy * dy))) for dx, dy in _offsets(radius)]
     half = 8 * r
     n = 2 * half + 1
     target = np.zeros((n + 2 * r, n + 2 * r))

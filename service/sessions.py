@@ -218,11 +218,8 @@ class Planner:
         if ips != "converge" and int(ips) > cap:
             # Every step would then be refused (413): refuse the session instead.
             msg = f"iterations_per_step={ips} exceeds the limit of {cap} iterations per request"
-            raise ValidationFailed(
-                msg,
-                errors=[{"loc": ["body", "params", "iterations_per_step"], "msg": msg,
-                         "input": shown(ips)}],
-            )  # fmt: skip
+            where = _item(("body", "params", "iterations_per_step"), msg, ips)
+            raise ValidationFailed(msg, errors=[where])
         if await self.store.count_sessions() >= self.store.max_sessions:
             await self.store.expire_idle()
         if await self.store.count_sessions() >= self.store.max_sessions:
@@ -234,7 +231,7 @@ class Planner:
             try:
                 rec: MapRecord | None = await self.store.get_map(tenant, body.map_id)
             except MapNotFound as exc:
-                where = {"loc": ["body", "map_id"], "msg": exc.detail, "input": shown(body.map_id)}
+                where = _item(("body", "map_id"), exc.detail, body.map_id)
                 raise MapNotFound(exc.detail, errors=[where]) from None
             assert rec is not None
             if rec.owner_session is not None:
@@ -244,8 +241,7 @@ class Planner:
                     f"map {body.map_id!r} is the inline map of session {rec.owner_session!r}; "
                     "upload it with POST /v1/maps to share it between sessions"
                 )
-                where = {"loc": ["body", "map_id"], "msg": msg, "input": shown(body.map_id)}
-                raise MapNotShared(msg, errors=[where])
+                raise MapNotShared(msg, errors=[_item(("body", "map_id"), msg, body.map_id)])
             grid = rec.grid
         else:
             assert body.map is not None
