@@ -51,8 +51,12 @@ class RequestLog:
                 status = 403  # closed during the handshake: the client sees a 403
             await send(message)
 
+        failed = False
         try:
             await self.app(scope, receive, send_wrapper)
+        except BaseException:
+            failed = True
+            raise
         finally:
             sid = (scope.get("path_params") or {}).get("session_id")
             if sid is not None:
@@ -67,7 +71,12 @@ class RequestLog:
                 level, "%s %s %d", method, scope["path"], status,
                 extra={**logs.context(), "status": status, "duration_ms": ms},
             )  # fmt: skip
-            logs.end_scope(token)
+            # An unexpected error is logged, with its traceback, by Starlette's outermost
+            # middleware, after this one: the request's context stays for it. (Reset, it
+            # would be the context this task started with, which on a kept-alive
+            # connection is the previous request's.) The task ends with the request.
+            if not failed:
+                logs.end_scope(token)
 
 
 class BodyLimit:

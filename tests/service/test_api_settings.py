@@ -23,6 +23,7 @@ from fastapi.testclient import TestClient
 from service_support import ROOT, SMALL, free_port
 
 from service import logs
+from service.app import create_app
 from service.middleware import REQUEST_ID
 from service.settings import Settings
 
@@ -264,6 +265,33 @@ def test_handler_logs_carry_the_request_id(make_client: Callable[..., TestClient
     assert rec["request_id"] == "inner-1" and rec["msg"] == "inside the handler"
     assert rec["path"] == "/boom" and rec["level"] == "warning"
     assert logs.context() == {}  # nothing leaks out of the request
+
+
+def test_a_bug_is_logged_with_its_own_request_id() -> None:
+    # An audit: the traceback of a 500 (logged by Starlette's outermost middleware, after
+    # the request log's) carried the previous request's id, method and path on a kept-alive
+    # connection, or none.
+    app = create_app(Settings(warm_up=False))
+    out = io.StringIO()
+    handler = logging.StreamHandler(out)
+    handler.setFormatter(logs.JsonFormatter())
+    errors = logging.getLogger("service.errors")
+    errors.addHandler(handler)
+
+    async def bug() -> None:
+        raise RuntimeError("a bug")
+
+    app.router.add_api_route("/bug", bug)
+    try:
+        with TestClient(app, raise_server_exceptions=False) as c:
+            assert c.get("/healthz", headers={REQUEST_ID: "before-1"}).status_code == 200
+            r = c.get("/bug", headers={REQUEST_ID: "bug-1"})
+    finally:
+        errors.removeHandler(handler)
+    assert r.status_code == 500 and r.json()["code"] == "InternalError"
+    (rec,) = [json.loads(line) for line in out.getvalue().splitlines()]
+    assert rec["msg"] == "unhandled error on GET /bug" and "RuntimeError: a bug" in rec["exc"]
+    assert (rec["request_id"], rec["path"], rec["method"]) == ("bug-1", "/bug", "GET")
 
 
 def test_settings_reject_bad_values() -> None:
