@@ -31,6 +31,7 @@ __all__ = [
     "PlannerInputError",
     "ServiceError",
     "SessionNotFound",
+    "StoreFull",
     "StoreUnavailable",
     "TooBig",
     "TooManyMaps",
@@ -107,6 +108,13 @@ class SessionBusy(ServiceError):
 
     status, code, title = 503, "SessionBusy", "Session busy"
     headers = {"Retry-After": "1"}
+
+
+class StoreFull(ServiceError):
+    """Redis refused a write at its ``maxmemory`` (noeviction): nothing was stored. Deletes
+    and reads still work, so that clients can make room."""
+
+    status, code, title = 507, "StoreFull", "Store full"
 
 
 class ValidationFailed(ServiceError):
@@ -319,7 +327,7 @@ async def _handle(request: Request, exc: Exception) -> JSONResponse:
             value = core.shown(request.path_params[name])
             exc.errors = [{"loc": ["path", name], "msg": exc.detail, "input": value}]
     method = request.scope.get("method", "WS")  # a WebSocket has none
-    if isinstance(exc, StoreUnavailable | SessionBusy):  # expected, not bugs: no traceback
+    if isinstance(exc, StoreUnavailable | SessionBusy | StoreFull):  # expected: no traceback
         cause = exc.__cause__ or exc.__context__
         log.warning("%s on %s %s: %s%s", exc.code, method, request.url.path, exc.detail,
                     f" ({cause})" if cause is not None else "")  # fmt: skip

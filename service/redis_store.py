@@ -39,6 +39,7 @@ import redis.asyncio as aioredis
 from redis.asyncio.retry import Retry
 from redis.backoff import NoBackoff
 from redis.exceptions import ConnectionError as RedisConnectionError
+from redis.exceptions import OutOfMemoryError as RedisOutOfMemoryError
 from redis.exceptions import TimeoutError as RedisTimeoutError
 
 from planner_core.errors import StateFormatError
@@ -50,6 +51,7 @@ from .errors import (
     MapNotFound,
     SessionBusy,
     SessionNotFound,
+    StoreFull,
     StoreUnavailable,
     TooManyMaps,
     TooManySessions,
@@ -305,8 +307,14 @@ redis.call('PUBLISH', ARGV[7], ARGV[8])
 return 1
 """
 
+# A script flagged allow-oom runs while Redis is at maxmemory (noeviction). Loading a
+# session (which rewrites its touch time), taking and dropping its lock, and deleting it
+# are flagged, so that reads and deletes still work when the store is full: clients can
+# make room. Everything that grows the store is refused there (StoreFull). Script flags
+# need Redis 7.0.
+
 # KEYS: sess, sessions; ARGV: tenant, ttl_ms, touched_at, sid, prefix -> the hash, or nil
-_LOAD = """
+_LOAD = """#!lua flags=allow-oom
 local f = redis.call('HMGET', KEYS[1], 'tenant', 'map_id', 'owned')
 if not f[1] or f[1] ~= ARGV[1] then return false end
 redis.call('HSET', KEYS[1], 'touched_at', ARGV[3])
@@ -344,7 +352,7 @@ return 1
 
 # KEYS: sess, sessions, lock; ARGV: sid, expected version ("" any), prefix, channel, kind,
 # idle cutoff ("" none: delete) -> 1 dropped, 0 kept (busy / not idle), -1 gone, -2 conflict
-_DROP = """
+_DROP = """#!lua flags=allow-oom
 if ARGV[6] ~= '' and redis.call('EXISTS', KEYS[3]) == 1 then return 0 end
 local f = redis.call('HMGET', KEYS[1], 'tenant', 'map_id', 'owned', 'version', 'touched_at')
 if not f[1] then
@@ -366,6 +374,11 @@ redis.call('SREM', ARGV[3] .. 'mapusers:' .. f[1] .. ':' .. f[2], ARGV[1])
 if f[3] == '1' then redis.call('DEL', mk, ARGV[3] .. 'mapusers:' .. f[1] .. ':' .. f[2]) end
 redis.call('PUBLISH', ARGV[4], '{"kind":"' .. ARGV[5] .. '","version":' .. f[4] .. '}')
 return 1
+"""
+
+# KEYS: lock; ARGV: token, ttl_ms -> OK, or nil when another holds it
+_LOCK = """#!lua flags=allow-oom
+return redis.call('SET', KEYS[1], ARGV[1], 'NX', 'PX', ARGV[2])
 """
 
 _RENEW = """
@@ -408,6 +421,7 @@ class RedisStore(SessionStore):
         self.metrics = metrics or StoreMetrics()
         self._grids: OrderedDict[tuple[str, str], GridMap] = OrderedDict()
         self._grid_cache = grid_cache
+        self._version_ok = False
         self._hub = _Hub(self)
         self._scripts = {
             name: client.register_script(src)
@@ -418,6 +432,7 @@ class RedisStore(SessionStore):
                 ("load", _LOAD),
                 ("commit", _COMMIT),
                 ("drop", _DROP),
+                ("lock", _LOCK),
                 ("renew", _RENEW),
                 ("release", _RELEASE),
             )
@@ -466,6 +481,14 @@ class RedisStore(SessionStore):
             self.metrics.observe(op, time.perf_counter() - t0, type(exc).__name__)
             # The driver's message names the Redis host and port: logged, not sent.
             raise StoreUnavailableError(f"session store unreachable ({op})") from exc
+        except RedisOutOfMemoryError as exc:
+            # noeviction at maxmemory: the script stopped at its first write, so nothing
+            # was stored.
+            self.metrics.observe(op, time.perf_counter() - t0, type(exc).__name__)
+            raise StoreFull(
+                f"the session store is full ({op}): delete sessions or maps, or give "
+                "Redis more memory (maxmemory)"
+            ) from exc
         except Exception as exc:
             self.metrics.observe(op, time.perf_counter() - t0, type(exc).__name__)
             raise
@@ -476,7 +499,15 @@ class RedisStore(SessionStore):
         return await self._call(name, self._scripts[name](keys=keys, args=args))
 
     async def ping(self) -> None:
-        await self._call("ping", self.client.ping())
+        """Reachable, and new enough for the scripts' flags (Redis 7.0): checked once."""
+        if self._version_ok:
+            await self._call("ping", self.client.ping())
+            return
+        info = await self._call("ping", self.client.info("server"))
+        found = str(info.get("redis_version", "0"))
+        if int(found.split(".")[0]) < 7:
+            raise StoreUnavailableError(f"Redis {found} is too old: 7.0 or newer is needed")
+        self._version_ok = True
 
     async def close(self) -> None:
         await self._hub.close()
@@ -672,7 +703,7 @@ class RedisStore(SessionStore):
         key, token = self._k("lock", session_id), new_token()
         ttl_ms = max(1, int(self.lock_ttl_s * 1000))
         deadline, pause = time.monotonic() + self.lock_wait_s, 0.002
-        while not await self._call("lock", self.client.set(key, token, nx=True, px=ttl_ms)):
+        while not await self._script("lock", [key], [token, ttl_ms]):
             if time.monotonic() > deadline:
                 raise SessionBusy(
                     f"session {session_id!r} stayed locked by other changes for "
@@ -764,7 +795,9 @@ class RedisStore(SessionStore):
             it = int(state.network.iteration)
             result = fn(state)
         if int(state.network.iteration) != it:
-            with contextlib.suppress(StoreUnavailableError):
+            # Keeping the work is a saving, not the read's purpose: a store that is away or
+            # full does not fail the read.
+            with contextlib.suppress(StoreUnavailableError, StoreFull):
                 await self._commit(state, fields, state.version, None, None)
         return result
 

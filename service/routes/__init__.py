@@ -20,6 +20,8 @@ _WHY = {
     429: "the key's rate limit (RateLimited, with Retry-After) or a limit of the store reached",
     503: "store unreachable (StoreUnavailable), or the session held by other changes for "
     "longer than the wait (SessionBusy, with Retry-After)",
+    507: "the Redis store is at its maxmemory (StoreFull): nothing was stored; reads and "
+    "deletes still work",
 }
 _HEADERS = {
     401: {"WWW-Authenticate": {"description": "Bearer", "schema": {"type": "string"}}},

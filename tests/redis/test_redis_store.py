@@ -744,3 +744,79 @@ def test_a_session_deleted_between_its_two_reads_is_not_found(
             await a.mutate("t", s.id, lambda st: st.version)
 
     run(with_stores(redis_server, 1, body))
+
+
+def test_a_full_redis_refuses_growth_with_507_and_still_reads_and_deletes(
+    redis_server: RedisServer,
+) -> None:
+    # An audit: at maxmemory (noeviction) every write was a 500, and a client could not
+    # even delete a session to make room (taking its lock is a write).
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=".*httpx2.*")
+        from fastapi.testclient import TestClient
+
+    from service.app import create_app
+    from service.settings import Settings
+
+    rows = ["." * 40] * 30
+    with TestClient(create_app(Settings(store_url=redis_server.url, warm_up=False))) as c:
+        map_id = c.post("/v1/maps", json={"rows": rows}).json()["id"]
+        body = {"map_id": map_id, "start": [0, 0], "goal": [39, 29]}
+        kept, dropped = (c.post("/v1/sessions", json=body).json()["id"] for _ in range(2))
+        r = redis.Redis(port=redis_server.port)
+        r.config_set("maxmemory-policy", "noeviction")
+        r.config_set("maxmemory", 1)  # every write that can grow the store is refused
+        try:
+            refused = {
+                "create map": c.post("/v1/maps", json={"rows": rows}),
+                "create session": c.post("/v1/sessions", json=body),
+                "step": c.post(f"/v1/sessions/{kept}/step", json={}),
+                "obstacles": c.post(f"/v1/sessions/{kept}/obstacles",
+                                    json={"upsert": [{"id": "car", "cells": [[5, 5]]}]}),
+                "goal": c.put(f"/v1/sessions/{kept}/goal", json={"goal": [20, 20]}),
+            }  # fmt: skip
+            for what, resp in refused.items():
+                assert resp.status_code == 507, (what, resp.status_code, resp.text)
+                assert resp.headers["content-type"] == "application/problem+json"
+                assert resp.json()["code"] == "StoreFull", what
+            # Reads work (the path's convergence is just not kept), and so do deletes.
+            state = c.get(f"/v1/sessions/{kept}")
+            assert state.status_code == 200 and state.json()["version"] == 1
+            path = c.get(f"/v1/sessions/{kept}/path")
+            assert path.status_code == 200 and path.json()["path"][-1] == [39, 29]
+            assert c.delete(f"/v1/sessions/{dropped}").status_code == 204
+            assert c.get(f"/v1/sessions/{dropped}").status_code == 404
+            with c.websocket_connect(f"/v1/sessions/{kept}/stream") as ws:
+                assert ws.receive_json()["type"] == "state"
+                ws.send_json({"type": "step", "id": 1})
+                err = ws.receive_json()
+                assert (err["type"], err["code"], err["id"]) == ("error", "StoreFull", 1)
+        finally:
+            r.config_set("maxmemory", 0)
+        step = c.post(f"/v1/sessions/{kept}/step", json={})
+        assert step.status_code == 200 and step.json()["version"] == 2  # nothing half-done
+        assert c.post("/v1/sessions", json=body).status_code == 201
+
+
+def test_ping_refuses_a_redis_too_old_for_the_scripts(
+    redis_server: RedisServer, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    async def body() -> None:
+        a = make_store(redis_server)
+        try:
+            await a.ping()  # the real server (7.x) passes
+            b = make_store(redis_server)
+
+            async def old_info(section: str) -> dict[str, str]:
+                return {"redis_version": "6.2.14"}
+
+            monkeypatch.setattr(b.client, "info", old_info)
+            with pytest.raises(StoreUnavailableError, match=r"Redis 6\.2\.14 is too old"):
+                await b.ping()
+            await b.close()
+        finally:
+            await a.close()
+
+    run(body())
