@@ -47,6 +47,7 @@ from numba.extending import intrinsic
 NEG = -np.inf
 OBSTACLE = 2
 GOAL = 1
+BAND = 3  # free, in a soft margin's band: see planner_core.landscape.Connections.build
 
 # Workspace flag bits.
 DONE = np.uint8(1)  # popped in phase 1 of this run
@@ -72,16 +73,23 @@ def _connected(x, y, k, W, H, kind, cdx, cdy, mptr, mdx, mdy):
     j = _offset(x, y, k, W, H, cdx, cdy)
     if j < 0:
         return -1
-    # A diagonal step is cut only between two blocked cells, a longer connection by any.
+    # A diagonal step is cut only between two blocked cells, a longer connection by any
+    # blocked or band cell.
     diagonal = abs(cdx[k]) == 1 and abs(cdy[k]) == 1
     blocked = 0
     for m in range(mptr[k], mptr[k + 1]):
         mx = x + mdx[m]
         my = y + mdy[m]
-        if mx < 0 or my < 0 or mx >= W or my >= H or kind[my * W + mx] == OBSTACLE:
+        if mx < 0 or my < 0 or mx >= W or my >= H:
+            kd = OBSTACLE
+        else:
+            kd = kind[my * W + mx]
+        if kd == OBSTACLE:
             if not diagonal:
                 return -1
             blocked += 1
+        elif kd == BAND and not diagonal:
+            return -1
     return -1 if blocked == 2 else j
 
 

@@ -12,8 +12,10 @@ Only the positive part of the activity propagates (``g`` clips at 0 in eq. (4); 
 the shunting equation), so obstacle cells carry ``L = -inf``. The negative valleys of the
 shunting model (Fig. 5B) are reported by :func:`obstacle_values`, never propagated.
 
-Cell kinds are :data:`FREE` (input 0), :data:`GOAL` (input ``+E``) and :data:`OBSTACLE`
-(input ``-E``: static, moving and, in hard mode, virtual obstacles).
+Cell kinds are :data:`FREE` (input 0), :data:`GOAL` (input ``+E``), :data:`OBSTACLE`
+(input ``-E``: static, moving and, in hard mode, virtual obstacles) and :data:`BAND` (input
+0: a free cell in a soft margin's band, which a connection longer than one step cannot
+cross).
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ from ._kernels import LINEAR_SPAN
 from .params import Params
 
 __all__ = [
+    "BAND",
     "FREE",
     "GOAL",
     "OBSTACLE",
@@ -41,6 +44,7 @@ __all__ = [
 FREE = np.uint8(0)
 GOAL = np.uint8(1)
 OBSTACLE = np.uint8(2)
+BAND = np.uint8(3)
 
 FloatGrid = NDArray[np.float64]
 KindGrid = NDArray[np.uint8]
@@ -58,8 +62,9 @@ class Connections:
         ``log w`` of each connection (eq. (2), or ``log(mu / d)`` for the shunting model).
     mid_ptr : ndarray of int64, shape (K + 1,)
         Connection ``k`` is cut when any of the cells ``mid_dx/mid_dy[mid_ptr[k]:mid_ptr[k+1]]``
-        (offsets from the same neuron) is an obstacle; a diagonal step, whose cells are its
-        two orthogonal cells, only when both are. This is the corner-cutting rule.
+        (offsets from the same neuron) is an obstacle or, for a connection longer than one
+        step, in a soft margin's band; a diagonal step, whose cells are its two orthogonal
+        cells, only when both are obstacles. This is the corner-cutting rule.
     mid_dx, mid_dy : ndarray of int64
     """
 
@@ -84,6 +89,12 @@ class Connections:
         cutting only cells whose interior the segment crosses count, so the 8 neighbours
         use the paper's literal weights while a longer connection still cannot jump over a
         wall.
+
+        In soft mode a longer connection must not cross the margin's band either (cells of
+        kind :data:`BAND`). Over the band it would carry activity past the attenuated
+        cells, and a cell beside the band could then be more active than every neighbour
+        it can step to: the vehicle deadlocked on most maps at a soft margin of 2 and a
+        radius of 2. The 8 neighbours still connect through the band, attenuated.
         """
         r = params.radius
         ri = math.floor(r + 1e-9)
@@ -193,17 +204,21 @@ def _lateral(L: FloatGrid, kind: KindGrid, conn: Connections) -> FloatGrid:
     pad = int(max(np.abs(conn.dx).max(), np.abs(conn.dy).max()))
     Lp = np.pad(L, pad, constant_values=-np.inf)
     blocked = np.pad(kind == OBSTACLE, pad, constant_values=True)
+    banded = np.pad(kind == BAND, pad, constant_values=False) | blocked
     terms = np.full((len(conn),) + L.shape, -np.inf)
     for k in range(len(conn)):
         dx, dy = int(conn.dx[k]), int(conn.dy[k])
         term = Lp[pad + dy : pad + dy + h, pad + dx : pad + dx + w] + conn.log_w[k]
+        # a diagonal step is cut between two blocked cells, a longer connection by any
+        # blocked or band cell
+        step = abs(dx) == abs(dy) == 1
+        cells = blocked if step else banded
         mids = []
         for m in range(int(conn.mid_ptr[k]), int(conn.mid_ptr[k + 1])):
             mx, my = int(conn.mid_dx[m]), int(conn.mid_dy[m])
-            mids.append(blocked[pad + my : pad + my + h, pad + mx : pad + mx + w])
+            mids.append(cells[pad + my : pad + my + h, pad + mx : pad + mx + w])
         if mids:
-            # a diagonal step is cut between two blocked cells, a longer connection by any
-            rule = np.logical_and if abs(dx) == abs(dy) == 1 else np.logical_or
+            rule = np.logical_and if step else np.logical_or
             cut = rule.reduce(mids)
             term = np.where(cut, -np.inf, term)
         terms[k] = term

@@ -47,7 +47,15 @@ from .errors import (
     shown,
 )
 from .grid import GridMap
-from .landscape import FREE, GOAL, OBSTACLE, Connections, model_constants, obstacle_values
+from .landscape import (
+    BAND,
+    FREE,
+    GOAL,
+    OBSTACLE,
+    Connections,
+    model_constants,
+    obstacle_values,
+)
 from .navigation import PathResult, Status, StepResult, choose_move, step_metrics
 from .obstacles import DynamicObstacle, ObstacleSet
 from .params import MAX_COUNT, Params
@@ -73,9 +81,10 @@ _BLANK_SCAN = 64  # cells of the map per seed: see Network._seeds
 # change for the same inputs. 2: a long connection needs its whole rectangle free, and
 # the log domain runs where the linear form cannot hold the activity. 3: a diagonal is
 # cut only between two blocked orthogonal cells (docs/decisions/0004). 4: soft mode's
-# attenuation grows with the square of the depth into the band. A state from another
-# solver is re-settled from its landscape on the next converge.
-_SOLVER = 4
+# attenuation grows with the square of the depth into the band. 5: in soft mode a long
+# connection does not cross the band. A state from another solver is re-settled from its
+# landscape on the next converge.
+_SOLVER = 5
 
 
 @dataclass(frozen=True)
@@ -980,13 +989,16 @@ class Network:
         gx, gy = self._goal
         if y0 <= gy < y1 and x0 <= gx < x1 and not real[gy - y0, gx - x0]:
             kind[gy - y0, gx - x0] = GOAL
-        changed = kind != self._kind[y0:y1, x0:x1]
-        self._kind[y0:y1, x0:x1] = kind
         if self._pen is not None:
             assert self._depth is not None
             pen = (self._depth[y0:y1, x0:x1] * self._params.attenuation).astype(np.float32)
-            changed |= pen != self._pen[y0:y1, x0:x1]
+            kind[(pen > 0) & (kind == FREE)] = BAND
+            changed = pen != self._pen[y0:y1, x0:x1]
             self._pen[y0:y1, x0:x1] = pen
+        else:
+            changed = np.zeros(kind.shape, dtype=bool)
+        changed |= kind != self._kind[y0:y1, x0:x1]
+        self._kind[y0:y1, x0:x1] = kind
         ys, xs = np.nonzero(changed)
         if ys.size:
             self._pending.append((ys + y0).astype(np.int64) * self._grid.width + xs + x0)

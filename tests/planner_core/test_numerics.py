@@ -293,11 +293,16 @@ def test_converged_landscape_is_the_reference_fixed_point_across_the_parameter_r
 
 @pytest.mark.parametrize("model", ["discrete", "shunting"])
 @pytest.mark.parametrize("cc", [False, True], ids=["nocut", "cut"])
-def test_soft_margin_converge_and_step_equal_reference(model, cc):
-    # The soft margin's attenuation goes through the kernels' log-domain paths only.
+@pytest.mark.parametrize("radius", [math.sqrt(2), 2.3], ids=["r8", "r2.3"])
+def test_soft_margin_converge_and_step_equal_reference(model, cc, radius):
+    # The soft margin's attenuation goes through the kernels' log-domain paths only, and
+    # with long connections so does the rule that they do not cross the band.
     rng = np.random.default_rng(zlib.crc32(repr(("soft", model, cc)).encode()))
     for margin in (1, 2):
-        params = Params(model=model, safety_margin=margin, safety_mode="soft", corner_cutting=cc)
+        params = Params(
+            model=model, safety_margin=margin, safety_mode="soft", corner_cutting=cc,
+            radius=radius,
+        )  # fmt: skip
         blocked, start, goal = random_map(rng, int(rng.integers(6, 18)), int(rng.integers(6, 18)))
         net = Network(GridMap.from_array(blocked), goal, start, params)
         # soft mode: band cells stay free (net.virtual() lists them, _kind would block them)

@@ -407,3 +407,38 @@ def test_a_fresh_network_does_not_visit_its_virtual_cells(params, monkeypatch):
     monkeypatch.undo()
     a.step(12)
     assert np.array_equal(a.activity(), b.activity())
+
+
+def test_a_long_connection_does_not_cross_a_soft_band():
+    # An audit: over the band a connection of length 2 lit (0, 3) from the goal past the
+    # attenuated cells between, more than every neighbour it could step to, and the
+    # vehicle deadlocked there; so it did on 74 of 110 random maps (soft margin 2, radius
+    # 2.3) and in the four-doors room (margin 3, radius 2).
+    from planner_core.scenarios import four_doors_room
+
+    grid = GridMap.from_rows(["....", "....", "..#.", "...#"])
+    net = Network(grid, (2, 3), (0, 0), Params(radius=2.0, safety_margin=2, safety_mode="soft"))
+    assert net.plan_path().path == [(0, 0), (0, 1), (1, 2), (2, 3)]
+    room = four_doors_room()
+    params = Params(radius=2.0, safety_margin=3, safety_mode="soft")
+    res = Network(room.grid, room.goal, room.start, params).plan_path()
+    assert res.status == Status.ARRIVED, res.reason
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    st.integers(0, 2**32 - 1), st.sampled_from([1, 2, 3]), st.sampled_from([2.0, 2.3, 3.0]),
+    st.booleans(),
+)  # fmt: skip
+def test_soft_margins_with_long_connections_arrive_when_connected(seed, margin, radius, cc):
+    # Soft mode blocks nothing, so the discrete model must arrive wherever the map connects
+    # the start to the goal, whatever the receptive field.
+    rng = np.random.default_rng(seed)
+    blocked, start, goal = random_map(rng, int(rng.integers(8, 30)), int(rng.integers(8, 30)), 0.25)
+    params = Params(radius=radius, safety_margin=margin, safety_mode="soft", corner_cutting=cc)
+    res = Network(GridMap.from_array(blocked), goal, start, params).plan_path()
+    if np.isfinite(octile_dijkstra(blocked, goal, corner_cutting=cc)[start[1], start[0]]):
+        assert res.status == Status.ARRIVED, res.reason
+        check_path(blocked, res.path, start, goal, corner_cutting=cc)
+    else:
+        assert res.status == Status.UNREACHABLE
