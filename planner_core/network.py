@@ -801,6 +801,13 @@ class Network:
                 # neighbours too), so the next converge settles on this solver's point.
                 net._pending.append(np.flatnonzero(np.isfinite(net._L.reshape(-1))))
             net._check_activity()
+            lit = np.flatnonzero(np.isfinite(net._L) & (net._kind == OBSTACLE))
+            if lit.size:
+                # Not converged (checked above): written before an obstacle's activity was
+                # zeroed as it appeared (session 19). Zeroed now, and seeded, so that the
+                # neighbours that read it are computed again.
+                net._L.reshape(-1)[lit] = -np.inf
+                net._pending.append(lit)
         except StateFormatError:
             raise
         except PlannerError as exc:  # a value the constructors refuse: a goal off the map...
@@ -997,11 +1004,27 @@ class Network:
             self._pen[y0:y1, x0:x1] = pen
         else:
             changed = np.zeros(kind.shape, dtype=bool)
-        changed |= kind != self._kind[y0:y1, x0:x1]
+        was = self._kind[y0:y1, x0:x1]
+        changed |= kind != was
+        L = self._L[y0:y1, x0:x1]
+        # An obstacle's activity is 0 from the moment it is one (eq. (4) clips it, and the
+        # kernels read none from it), not one iteration later: so a step from here is the
+        # reference step of this landscape. A goal uncovered again takes back at once the
+        # least its input gives it (all of it in the discrete model, where g saturates), so
+        # that an obstacle passing over it between converges costs no rebuild.
+        L[kind == OBSTACLE] = -np.inf
+        L[(kind == GOAL) & (was == OBSTACLE)] = self._target_floor()
         self._kind[y0:y1, x0:x1] = kind
         ys, xs = np.nonzero(changed)
         if ys.size:
             self._pending.append((ys + y0).astype(np.int64) * self._grid.width + xs + x0)
+
+    def _target_floor(self) -> float:
+        """The target's log-activity from its input ``E`` alone (eq. (4), or B E / (A + E))."""
+        p = self._params
+        if p.model == "discrete":
+            return 0.0  # E >= 1 (Params): g saturates
+        return math.log(p.B * p.e_input / (p.A + p.e_input))
 
     def _pen_arg(self) -> NDArray[np.float32] | None:
         return None if self._pen is None else self._pen.reshape(-1)

@@ -374,6 +374,35 @@ def test_the_real_time_mode_lets_the_old_landscape_decay_after_a_goal_move():
     assert_same_landscape(net, fresh_like(net))
 
 
+@pytest.mark.parametrize("model", ["discrete", "shunting"])
+@pytest.mark.parametrize("params", [{}, {"safety_margin": 1}], ids=["plain", "hard-margin"])
+def test_the_real_time_mode_after_an_obstacle_is_the_reference_step(model, params):
+    # An audit: an obstacle placed on a lit cell kept its activity until the next step, so
+    # that step (whose kernels read nothing from an obstacle) and the reference step of
+    # the landscape as shown differed: -30.4 against -15.2 beside it on a 1x7 corridor.
+    # Under a hard margin the obstacle's band, and a moved goal's old exemptions, too.
+    rng = np.random.default_rng(11)
+    for _ in range(5):
+        blocked, start, goal = random_map(rng, 14, 14, 0.15)
+        net = Network(GridMap.from_array(blocked), goal, start, Params(model=model, **params))
+        net.converge()
+        lit = [(x, y) for y, x in np.argwhere(np.isfinite(net.activity())) if (x, y) != goal]
+        cell = lit[int(rng.integers(len(lit)))]
+        if cell == start:
+            continue
+        net.upsert_obstacle("car", [cell], now=0.0)
+        L = net.activity()
+        assert L[cell[1], cell[0]] == -np.inf  # no activity from the moment it is placed
+        net.step(3, now=0.0)
+        conn = Connections.build(net.params)
+        for _ in range(3):
+            L = reference_step(L, net._kind, None, conn, net.params)
+        got = net.activity()
+        assert np.array_equal(np.isneginf(got), np.isneginf(L))
+        f = np.isfinite(L)
+        assert np.abs(got[f] - L[f]).max() <= 1e-10
+
+
 def test_a_goal_covered_only_between_converges_keeps_its_landscape():
     blocked, start, goal = random_map(np.random.default_rng(7), 40, 40, 0.2)
     net = Network(GridMap.from_array(blocked), goal, start)
@@ -392,7 +421,9 @@ def test_a_goal_covered_only_between_converges_keeps_its_landscape():
     assert net.plan_path(now=0.0).status == Status.UNREACHABLE
     net.remove_obstacle("car")
     net.converge(now=0.0)
-    np.testing.assert_array_equal(net.activity(), before)
+    # The uncovered goal holds its activity before the converge, so the rebuild starts
+    # from its neighbours: the same fixed point, not the same pass order.
+    np.testing.assert_allclose(net.activity(), before, rtol=1e-12)
 
 
 def test_upsert_out_of_bounds_names_the_cell():

@@ -318,6 +318,28 @@ def test_a_state_from_another_solver_is_settled_again():
     assert "solver" in _state.unpack(old.to_bytes())[0]
 
 
+def test_a_lit_obstacle_of_an_unconverged_state_is_zeroed_and_its_neighbours_redone():
+    # Before session 19 an obstacle kept its activity until the next iteration, so states
+    # written between an upsert and a converge hold it. An audit crafted one whose pending
+    # cells did not include the obstacle: the landscape stayed lit there for good.
+    grid = GridMap.from_rows([".......", ".......", "......."])
+    net = Network(grid, (6, 1), (0, 1))
+    net.converge()
+    old = net.activity()
+    net.upsert_obstacle("car", [(3, 1)], now=0.0)
+    header, arrays = _state.unpack(net.to_bytes())
+    arrays["L"] = old  # as the obstacle's cell was written then
+    arrays["pending"] = np.array([20], dtype=np.int64)  # a cell far from it
+    restored = Network.from_bytes(_state.pack(header, arrays))
+    assert restored.activity()[1, 3] == -np.inf
+    restored.converge(now=0.0)
+    net.converge(now=0.0)
+    np.testing.assert_allclose(restored.activity(), net.activity(), rtol=1e-9)
+    arrays["pending"] = np.empty(0, dtype=np.int64)  # claims to be converged
+    with pytest.raises(StateFormatError, match="converged state holds activity"):
+        Network.from_bytes(_state.pack(header, arrays))
+
+
 def test_a_state_whose_parameters_are_now_rejected_raises_stale_state():
     grid = GridMap.from_rows(["......", "......"])
     net = Network(grid, (5, 1), (0, 0), Params(model="shunting", radius=2.3, mu=0.5))
