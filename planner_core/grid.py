@@ -189,8 +189,17 @@ def _origin_from_pose(pose: Mapping[str, Any], field: str) -> Origin:
                     v,
                 )
             q.append(float(v))
-        qx, qy, qz, qw = q
-        yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz)) + 0.0
+        # Scaled by its largest component first: huge finite components (1e200) would
+        # overflow to inf - inf = NaN. The form below does not need a unit quaternion.
+        scale = max(abs(v) for v in q)
+        if scale == 0.0:
+            _bad(
+                f"{field}.orientation is the zero quaternion, which is no rotation",
+                f"{field}.orientation",
+                orientation,
+            )
+        qx, qy, qz, qw = (v / scale for v in q)
+        yaw = math.atan2(2.0 * (qw * qz + qx * qy), qw * qw + qx * qx - qy * qy - qz * qz) + 0.0
     return (coords[0], coords[1], yaw)
 
 

@@ -153,6 +153,39 @@ def test_from_occupancy_grid_ros_pose_origin_and_overrides() -> None:
 
 
 @pytest.mark.parametrize(
+    ("q", "yaw"),
+    [
+        # An audit: huge finite components overflowed to a NaN yaw, which the map kept
+        # (and a Redis-stored map then failed to load: a 500 on every call).
+        ({"x": 1e200, "y": 1e200, "z": -1e200, "w": 1e200}, 0.0),
+        ({"z": 1e-310, "w": 1e-310}, math.pi / 2),
+        # Not a unit quaternion: the yaw of its direction, 2 atan2(z, w).
+        ({"z": 2.0, "w": 1.0}, 2 * math.atan2(2.0, 1.0)),
+        ({"z": -3.0, "w": 0.0}, math.pi),
+    ],
+)
+def test_an_occupancy_grid_quaternion_of_any_scale_gives_its_yaw(q, yaw) -> None:
+    pose = {"position": {"x": 0, "y": 0}, "orientation": q}
+    msg = {"info": {"width": 1, "height": 1, "origin": pose}, "data": [0]}
+    assert GridMap.from_occupancy_grid(msg).origin[2] == pytest.approx(yaw)
+
+
+def test_the_zero_quaternion_is_refused() -> None:
+    zero = {"x": 0, "y": 0, "z": 0, "w": 0}
+    msg = {
+        "info": {
+            "width": 1,
+            "height": 1,
+            "origin": {"position": {"x": 0, "y": 0}, "orientation": zero},
+        },
+        "data": [0],
+    }
+    with pytest.raises(InvalidMapError) as exc:
+        GridMap.from_occupancy_grid(msg)
+    assert exc.value.field == "info.origin.orientation"
+
+
+@pytest.mark.parametrize(
     "obj",
     [
         {"rows": ["#.", ".."], "resolution": 0.5, "origin": [1, 2, 0]},
@@ -239,7 +272,8 @@ def test_load_refuses_a_regular_file_too_big_without_reading_it(tmp_path: Path) 
     assert GridMap.load(path, max_cells=100).shape == (10, 10)
     obstacles = [[x, y] for x in range(10) for y in range(10) if (x, y) != (0, 0)]
     (tmp_path / "m.json").write_text(
-        json.dumps({"width": 10, "height": 10, "obstacles": obstacles}, indent=4))
+        json.dumps({"width": 10, "height": 10, "obstacles": obstacles}, indent=4)
+    )
     assert GridMap.load(tmp_path / "m.json", max_cells=100).shape == (10, 10)
 
 
