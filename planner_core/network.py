@@ -262,6 +262,12 @@ class Network:
     def obstacles(self) -> Mapping[str, DynamicObstacle]:
         return self._obstacles
 
+    @property
+    def obstacle_cells(self) -> int:
+        """The cells of all moving obstacles together, an obstacle without any counted as
+        one (see :meth:`update_obstacles`' ``max_cells``)."""
+        return self._obstacles.size
+
     def activity(self) -> NDArray[np.float64]:
         """Log-activity, shape (height, width); ``-inf`` where the activity is 0."""
         return self._L.copy()
@@ -308,6 +314,43 @@ class Network:
         """
         changed = self._obstacles.upsert(oid, cells, ttl, _now(now))
         self._obstacles_changed(changed)
+
+    def update_obstacles(
+        self,
+        upsert: Iterable[tuple[str, Iterable[Cell], float | None]] = (),
+        remove: Iterable[str] = (),
+        *,
+        clear: bool = False,
+        now: float | None = None,
+        max_cells: int | None = None,
+    ) -> list[str]:
+        """Change several moving obstacles at once, all of it or none.
+
+        Every obstacle is cleared first (``clear``), then the ids ``remove`` are removed,
+        then each ``(id, cells, ttl)`` of ``upsert`` is created or moved, as
+        :meth:`upsert_obstacle` would. When any input is refused, nothing has changed.
+        ``max_cells`` bounds :attr:`obstacle_cells` after the change.
+
+        Returns
+        -------
+        list of str
+            The ids of ``remove`` that named no obstacle.
+
+        Raises
+        ------
+        OutOfBoundsError
+            A cell outside the map (``field="upsert[i].cells[j]"``).
+        InvalidParameterError
+            An id that is no non-empty string (``"upsert[i].id"``, ``"remove[i]"``), a
+            time-to-live that is no number of seconds > 0 (``"upsert[i].ttl"``), a cell
+            covered by more obstacles than a cell can count (65,535), or more than
+            ``max_cells`` cells (``"upsert"``, the value the count it would reach).
+        """
+        changed, missing = self._obstacles.update(
+            upsert, remove, clear=clear, now=_now(now), max_size=max_cells
+        )
+        self._obstacles_changed(changed)
+        return missing
 
     def remove_obstacle(self, oid: str) -> bool:
         """Remove ``oid``; False when there was no such obstacle."""

@@ -11,12 +11,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Iterator, Mapping
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
 
 from ._values import int_pair, is_finite, is_number
-from .errors import InvalidParameterError, OutOfBoundsError, shown
+from .errors import InvalidParameterError, OutOfBoundsError, PlannerError, shown
 
 __all__ = ["DynamicObstacle", "ObstacleSet"]
 
@@ -45,6 +46,7 @@ class ObstacleSet(Mapping[str, DynamicObstacle]):
         self._h = height
         self._items: dict[str, DynamicObstacle] = {}
         self.count = np.zeros((height, width), dtype=np.uint16)
+        self.size = 0  # the cells of all obstacles together, an empty one counted as one
 
     def __getitem__(self, oid: str) -> DynamicObstacle:
         return self._items[oid]
@@ -55,12 +57,13 @@ class ObstacleSet(Mapping[str, DynamicObstacle]):
     def __len__(self) -> int:
         return len(self._items)
 
-    def _cells(self, cells: Iterable[object]) -> tuple[Cell, ...]:
+    def _cells(self, cells: Iterable[object]) -> dict[Cell, int]:
+        """The cells, each with the index it was first given at (duplicates dropped)."""
         if isinstance(cells, str | bytes | Mapping) or not isinstance(cells, Iterable):
             raise InvalidParameterError(
                 f"cells={shown(cells)} must be a list of (x, y) cells", field="cells", value=cells
             )
-        out: list[Cell] = []
+        out: dict[Cell, int] = {}
         for i, c in enumerate(cells):
             pair = int_pair(c)
             if pair is None:
@@ -76,71 +79,114 @@ class ObstacleSet(Mapping[str, DynamicObstacle]):
                     field=f"cells[{i}]",
                     value=[x, y],
                 )
-            out.append((x, y))
-        return tuple(dict.fromkeys(out))
+            out.setdefault((x, y), i)
+        return out
 
-    def _cover(self, cells: tuple[Cell, ...], delta: int) -> list[Cell]:
-        """Add ``delta`` to the coverage of ``cells``; return those whose blocked state flips."""
-        flipped = []
-        for x, y in cells:
-            before = int(self.count[y, x])
-            if delta < 0 and before == 0:
+    def update(
+        self,
+        upsert: Iterable[tuple[object, Iterable[object], object]] = (),
+        remove: Iterable[object] = (),
+        *,
+        clear: bool = False,
+        now: float = 0.0,
+        batch: bool = True,
+        max_size: int | None = None,
+    ) -> tuple[list[Cell], list[str]]:
+        """Clear, then remove ids, then upsert ``(id, cells, ttl)``: all of it or, when an
+        input is refused, none of it.
+
+        Returns the cells whose blocked state changed and the removed ids that named no
+        obstacle. ``batch``: errors name the input as ``upsert[i].cells[j]`` or
+        ``remove[i]`` (else as ``cells[j]``, ``ttl``, ``id``, for one obstacle).
+        ``max_size``: the most cells all obstacles may cover together (:attr:`size`).
+        """
+        final: dict[str, DynamicObstacle | None] = dict.fromkeys(self._items) if clear else {}
+        missing: list[str] = []
+        for i, oid in enumerate(remove):
+            with _within(f"remove[{i}]" if batch else None, whole=True):
+                name = _check_id(oid)
+            if (final[name] if name in final else self._items.get(name)) is None:
+                missing.append(name)
+            final[name] = None
+        given: list[tuple[str, dict[Cell, int]]] = []
+        for i, (oid, cells, ttl) in enumerate(upsert):
+            with _within(f"upsert[{i}]" if batch else None):
+                name = _check_id(oid)
+                new = self._cells(cells)
+                expires = _expiry(ttl, now)
+            given.append((name, new))
+            final.pop(name, None)  # set again last, as an upsert always has been
+            final[name] = DynamicObstacle(tuple(new), expires)
+        # The coverage after the batch, counted where it changes, and refused past the
+        # counter's range before anything changed.
+        left: dict[Cell, int] = {}  # coverage given up
+        delta: dict[Cell, int] = {}
+        for oid, ob in final.items():
+            old = self._items.get(oid)
+            if old is ob:
                 continue
-            if delta > 0 and before == np.iinfo(np.uint16).max:
-                raise InvalidParameterError(
-                    f"cell ({x}, {y}) is covered by too many obstacles", field="cells", value=[x, y]
-                )
-            self.count[y, x] = before + delta
-            if (before == 0) != (self.count[y, x] == 0):
+            for c in old.cells if old is not None else ():
+                left[c] = left.get(c, 0) + 1
+                delta[c] = delta.get(c, 0) - 1
+            for c in ob.cells if ob is not None else ():
+                delta[c] = delta.get(c, 0) + 1
+        size = self.size + sum(_size(ob) - _size(self._items.get(oid)) for oid, ob in final.items())
+        if max_size is not None and size > max_size:
+            raise InvalidParameterError(
+                f"the moving obstacles would cover {size} cells, over the limit of {max_size}",
+                field="upsert",
+                value=size,
+            )
+        top = int(np.iinfo(self.count.dtype).max)
+        for (x, y), d in delta.items():
+            if d > 0 and int(self.count[y, x]) + d > top:
+                # Name the upsert that takes the cell past the limit.
+                n = int(self.count[y, x]) - left.get((x, y), 0)
+                for i, (_, cs) in enumerate(given):
+                    n += (x, y) in cs
+                    if n > top:
+                        field = f"cells[{cs[(x, y)]}]"
+                        raise InvalidParameterError(
+                            f"cell ({x}, {y}) would be covered by more than {top} obstacles",
+                            field=f"upsert[{i}].{field}" if batch else field,
+                            value=[x, y],
+                        )
+        flipped = []
+        for (x, y), d in delta.items():
+            before = int(self.count[y, x])
+            self.count[y, x] = before + d
+            if (before == 0) != (before + d == 0):
                 flipped.append((x, y))
-        return flipped
+        for oid, ob in final.items():
+            self._items.pop(oid, None)
+            if ob is not None:
+                self._items[oid] = ob
+        self.size = size
+        return flipped, missing
 
     def upsert(
         self, oid: str, cells: Iterable[object], ttl: float | None, now: float
     ) -> list[Cell]:
         """Set obstacle ``oid`` to cover ``cells``; returns cells whose blocked state changed."""
-        if ttl is not None and not (is_number(ttl) and ttl > 0):  # a bool is no time
-            raise InvalidParameterError(
-                f"ttl={shown(ttl)} must be a number of seconds > 0", field="ttl", value=ttl
-            )
-        if ttl is None:
-            expires = None
-        elif is_finite(ttl):
-            expires = now + float(ttl)
-        else:  # inf, or an int too large for a float: never expires
-            expires = math.inf
-        return self.put(oid, cells, expires)
+        return self.update([(oid, cells, ttl)], now=now, batch=False)[0]
 
     def put(self, oid: str, cells: Iterable[object], expires_at: float | None) -> list[Cell]:
         """Set ``oid`` with an absolute expiry time (used when restoring a state)."""
-        _check_id(oid)
-        new = self._cells(cells)
-        flipped: dict[Cell, None] = {}
-        old = self._items.pop(oid, None)
-        if old is not None:
-            flipped.update(dict.fromkeys(self._cover(old.cells, -1)))
-        for c in self._cover(new, +1):
-            # A cell left and re-entered in the same update did not change.
-            if c in flipped:
-                del flipped[c]
-            else:
-                flipped[c] = None
-        self._items[oid] = DynamicObstacle(new, expires_at)
-        return list(flipped)
+        flipped = self.update([(oid, cells, None)], batch=False)[0]
+        self._items[oid] = DynamicObstacle(self._items[oid].cells, expires_at)
+        return flipped
 
     def remove(self, oid: str) -> list[Cell] | None:
         """Remove ``oid``; returns the restored cells, or None if there was no such obstacle."""
-        _check_id(oid)
-        old = self._items.pop(oid, None)
-        if old is None:
-            return None
-        return self._cover(old.cells, -1)
+        flipped, missing = self.update(remove=[oid], batch=False)
+        return None if missing else flipped
 
     def clear(self) -> list[Cell]:
         """Remove every obstacle; returns the restored cells."""
         ys, xs = np.nonzero(self.count)
         self._items.clear()
         self.count[:] = 0
+        self.size = 0
         return list(zip(xs.tolist(), ys.tolist(), strict=True))
 
     def expire(self, now: float) -> tuple[list[str], list[Cell]]:
@@ -154,8 +200,38 @@ class ObstacleSet(Mapping[str, DynamicObstacle]):
         return gone, restored
 
 
-def _check_id(oid: object) -> None:
+def _size(ob: DynamicObstacle | None) -> int:
+    return 0 if ob is None else max(1, len(ob.cells))
+
+
+def _expiry(ttl: object, now: float) -> float | None:
+    """The absolute expiry of a time-to-live given at ``now`` (None: never expires)."""
+    if ttl is None:
+        return None
+    if not (is_number(ttl) and ttl > 0):  # a bool is no time
+        raise InvalidParameterError(
+            f"ttl={shown(ttl)} must be a number of seconds > 0", field="ttl", value=ttl
+        )
+    if is_finite(ttl):
+        return now + float(ttl)
+    return math.inf  # inf, or an int too large for a float: never expires
+
+
+@contextmanager
+def _within(item: str | None, *, whole: bool = False) -> Iterator[None]:
+    """Name the errors raised inside as fields of the batch's ``item`` (``whole``: as the
+    item itself; None: as they are)."""
+    try:
+        yield
+    except PlannerError as exc:
+        if item is not None:
+            exc.field = item if whole or not exc.field else f"{item}.{exc.field}"
+        raise
+
+
+def _check_id(oid: object) -> str:
     if not isinstance(oid, str) or not oid:
         raise InvalidParameterError(
             f"obstacle id {shown(oid)} must be a non-empty string", field="id", value=oid
         )
+    return oid

@@ -13,9 +13,11 @@ from oracle import random_map, step_allowed
 import planner_core.network as network_module
 from planner_core import (
     GridMap,
+    InvalidParameterError,
     Network,
     OutOfBoundsError,
     Params,
+    PlannerError,
     StartOccupiedError,
     StartOutsideMapError,
     Status,
@@ -490,3 +492,42 @@ def test_the_refinement_ends_at_the_reference_fixed_point(rows, goal, start, par
     f = np.isfinite(ref)
     assert np.array_equal(f, np.isfinite(L))
     assert np.abs(L[f] - ref[f]).max() <= 1e-10
+
+
+def _snapshot(net: Network) -> tuple[object, ...]:
+    obstacles = {oid: net.obstacles[oid] for oid in net.obstacles}
+    return obstacles, net.blocked_now().copy(), net.activity(), net.converged
+
+
+def test_a_refused_obstacle_update_changes_nothing():
+    # An audit: an upsert refused for a cell's coverage count had already taken the
+    # obstacle off its old cells without restoring them, so the route there stayed blocked
+    # with no obstacle left to remove.
+    net = Network(GridMap.from_rows([".....", "####."]), (4, 0), (0, 0))
+    net.update_obstacles([(f"o{i}", [(4, 1)], None) for i in range(65535)], now=0.0)
+    net.upsert_obstacle("A", [(2, 0)], now=0.0)
+    net.converge(now=0.0)
+    before = _snapshot(net)
+    with pytest.raises(InvalidParameterError, match="covered by more than 65535") as exc:
+        net.upsert_obstacle("A", [(4, 1)], now=0.0)
+    assert (exc.value.field, exc.value.value) == ("cells[0]", [4, 1])
+    refused = [
+        ([("A", [(4, 1)], None)], [], "upsert[0].cells[0]"),
+        ([("B", [(0, 0)], None), ("C", [(1, 0), (9, 9)], None)], ["A"], "upsert[1].cells[1]"),
+        ([("B", [(0, 0)], -1.0)], [], "upsert[0].ttl"),
+        ([("", [(0, 0)], None)], [], "upsert[0].id"),
+        ([("B", [(0, 0)], None)], ["A", 7], "remove[1]"),
+    ]
+    for upsert, remove, field in refused:
+        with pytest.raises(PlannerError) as exc:
+            net.update_obstacles(upsert, remove, clear=field == "upsert[0].ttl", now=0.0)
+        assert exc.value.field == field
+        after = _snapshot(net)
+        assert after[0] == before[0] and after[3] == before[3]
+        np.testing.assert_array_equal(after[1], before[1])
+        np.testing.assert_array_equal(after[2], before[2])
+    # What a batch within the limit does: o7 freed a place on (4, 1) for D.
+    missing = net.update_obstacles([("D", [(4, 1)], None)], ["o7", "nope"], now=0.0)
+    assert missing == ["nope"] and "D" in net.obstacles and "o7" not in net.obstacles
+    net.clear_obstacles()
+    assert net.plan_path(now=0.0).path[-1] == (4, 0)
