@@ -75,6 +75,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         version=__version__,
         description=DESCRIPTION,
         lifespan=lifespan,
+        # A path with a trailing slash is not found (a problem naming it), not a bare 307
+        # to a Location built from the Host header.
+        redirect_slashes=False,
     )
     errors.install(app)
     for module in (maps, sessions, stream, health):

@@ -6,6 +6,7 @@ import re
 from typing import Annotated, cast
 
 from fastapi import Depends, Header
+from pydantic.json_schema import SkipJsonSchema
 from starlette.requests import HTTPConnection
 
 from .auth import DEFAULT_TENANT, require_tenant
@@ -58,10 +59,11 @@ get_tenant = require_tenant
 
 async def get_if_match(
     if_match: Annotated[
-        str | None,
+        str | SkipJsonSchema[None],  # a header is a string or absent, never null
         Header(
             description="the session version the change expects; 409 VersionConflict if stale",
             pattern=_VERSION,
+            json_schema_extra={"pattern": _VERSION},  # dropped from the spec with the None
         ),
     ] = None,
 ) -> int | None:

@@ -117,6 +117,10 @@ class StoreFull(ServiceError):
     status, code, title = 507, "StoreFull", "Store full"
 
 
+class _NoRoute(ServiceError):
+    status, code, title = 404, "NotFound", "Not found"
+
+
 class ValidationFailed(ServiceError):
     status, code, title = 422, "ValidationError", "Validation error"
 
@@ -151,12 +155,21 @@ _CORE: dict[type[core.PlannerError], tuple[int, str]] = {
 }
 
 
+_PART = re.compile(r"([^.\[\]]+)|\[(\d+)\]")
+
+
+def _segments(field: str) -> list[str | int]:
+    """planner_core's dotted field name as FastAPI's locations:
+    ``"upsert[2].cells[0]"`` -> ``["upsert", 2, "cells", 0]``."""
+    return [int(index) if index else name for name, index in _PART.findall(field)]
+
+
 class PlannerInputError(ServiceError):
     """A planner_core error raised while handling the input found at ``loc``."""
 
     def __init__(self, exc: core.PlannerError, loc: Loc = ()) -> None:
         status, title = next(_CORE[k] for k in type(exc).__mro__ if k in _CORE)
-        where = list(loc) + ([exc.field] if exc.field else [])
+        where = list(loc) + (_segments(exc.field) if exc.field else [])
         errs = (
             [{"loc": where, "msg": exc.message, "input": core.shown(exc.value)}] if where else None
         )
@@ -252,8 +265,10 @@ def problem_body(exc: BaseException) -> dict[str, Any]:
         errs = _validation_errors(exc.cause.errors(), tagged=True)
         return _problem(422, "ValidationError", "Validation error", _summary(errs), errs)
     if isinstance(exc, StarletteHTTPException) and exc.status_code == 400:
-        # FastAPI's "error parsing the body" (e.g. not UTF-8): invalid JSON, as json_invalid.
-        errs = [{"loc": ["body"], "msg": str(exc.detail), "type": "json_invalid"}]
+        # FastAPI's "error parsing the body" (e.g. not UTF-8): invalid JSON, as json_invalid,
+        # with the parser's reason (nested too deep, an integer of too many digits).
+        why = f": {exc.__cause__}" if exc.__cause__ is not None else ""
+        errs = [{"loc": ["body"], "msg": f"{exc.detail}{why}", "type": "json_invalid"}]
         return _problem(422, "ValidationError", "Validation error", _summary(errs), errs)
     if isinstance(exc, StarletteHTTPException):
         code, title = _HTTP_CODES.get(exc.status_code, (f"HTTP{exc.status_code}", "HTTP error"))
@@ -304,6 +319,18 @@ def _is_json(content_type: str) -> bool:
 
 
 async def _handle(request: Request, exc: Exception) -> JSONResponse:
+    parse_error = isinstance(exc, StarletteHTTPException) and exc.status_code == 400
+    encoding = request.headers.get("content-encoding", "identity").strip().lower()
+    if (parse_error or isinstance(exc, RequestValidationError)) and encoding != "identity":
+        sent = request.headers.get("content-encoding")
+        exc = UnsupportedMediaType(
+            f"send the body uncompressed: Content-Encoding {core.shown(sent)} is not decoded",
+            errors=[{
+                "loc": ["header", "content-encoding"],
+                "msg": "expected no Content-Encoding (identity)",
+                "input": core.shown(sent),
+            }],
+        )  # fmt: skip
     if isinstance(exc, RequestValidationError):
         # FastAPI does not parse a body sent without a JSON Content-Type (curl -d sends a
         # form type), and the field errors it then reports would blame the body's content.
@@ -320,6 +347,13 @@ async def _handle(request: Request, exc: Exception) -> JSONResponse:
     if isinstance(exc, VersionConflict) and exc.errors is None:
         sent = request.headers.get("if-match")
         exc.errors = [{"loc": ["header", "if-match"], "msg": exc.detail, "input": core.shown(sent)}]
+    if type(exc) is StarletteHTTPException and exc.status_code == 404:
+        # No route matched (an id holding "/", a trailing slash): name the path.
+        path = core.shown(request.url.path)
+        exc = _NoRoute(
+            f"no resource at {path}",
+            errors=[{"loc": ["path"], "msg": "no route matches", "input": path}],
+        )
     if isinstance(exc, SessionNotFound | MapNotFound) and exc.errors is None:
         # Raised deep in a store, which does not know where the id came from: the path.
         name = "session_id" if isinstance(exc, SessionNotFound) else "map_id"

@@ -4,7 +4,17 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Discriminator,
+    Field,
+    Tag,
+    field_validator,
+    model_validator,
+)
+from pydantic.json_schema import SkipJsonSchema
+from pydantic_core import PydanticCustomError
 
 __all__ = [
     "Activity",
@@ -220,11 +230,24 @@ class SessionCreate(_In):
         json_schema_extra={"oneOf": [{"required": ["map"]}, {"required": ["map_id"]}]}
     )
 
-    map: MapIn | None = Field(default=None, description="an inline map (stored for this session)")
-    map_id: MapId | None = Field(default=None, description="a map uploaded with POST /v1/maps")
+    # Absent, not null: the spec says so, and the validator below refuses a null.
+    map: MapIn | SkipJsonSchema[None] = Field(
+        default=None, description="an inline map (stored for this session)"
+    )
+    map_id: MapId | SkipJsonSchema[None] = Field(
+        default=None, description="a map uploaded with POST /v1/maps"
+    )
     start: Cell
     goal: Cell
     params: ParamsIn = ParamsIn()
+
+    @field_validator("map", "map_id", mode="before")
+    @classmethod
+    def _not_null(cls, value: Any) -> Any:
+        # Only a value sent runs this: a null, but not an absent key.
+        if value is None:
+            raise PydanticCustomError("null_map", "leave the key out rather than send null")
+        return value
 
     @model_validator(mode="after")
     def _one_map(self) -> SessionCreate:

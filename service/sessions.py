@@ -24,7 +24,6 @@ from planner_core.errors import (
     GoalOutsideMapError,
     InvalidMapError,
     NoPathError,
-    OutOfBoundsError,
     PlannerError,
     shown,
 )
@@ -292,23 +291,13 @@ class Planner:
     ) -> s.ObstacleUpdateOut:
         def apply(st: SessionState) -> s.ObstacleUpdateOut:
             net, now = st.network, time.time()
-            # Validate everything first, so a bad update changes nothing.
-            g = net.grid
-            for i, ob in enumerate(body.upsert):
-                for j, c in enumerate(ob.cells):
-                    if not g.in_bounds(_cell(c)):
-                        size = f"{g.width}x{g.height}"
-                        msg = f"cell {c} of obstacle {ob.id!r} is outside the {size} map"
-                        raise PlannerInputError(
-                            OutOfBoundsError(msg, value=c), ("body", "upsert", i, "cells", j)
-                        )
             net.expire(now=now)
-            if body.clear:
-                net.clear_obstacles()
-            for oid in body.remove:
-                net.remove_obstacle(oid)
-            for ob in body.upsert:
-                net.upsert_obstacle(ob.id, [_cell(c) for c in ob.cells], ob.ttl_s, now=now)
+            upsert = [(ob.id, [_cell(c) for c in ob.cells], ob.ttl_s) for ob in body.upsert]
+            with located("body"):  # all of it or nothing: a bad update changes nothing
+                net.update_obstacles(
+                    upsert, body.remove, clear=body.clear, now=now,
+                    max_cells=self.settings.max_obstacle_cells,
+                )  # fmt: skip
             return s.ObstacleUpdateOut(version=st.version, obstacles=len(net.obstacles))
 
         return await self.store.mutate(

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import base64
+import gzip
 from collections.abc import Callable
 from typing import Any
 
@@ -31,8 +32,8 @@ def session(client: TestClient, **overrides: Any) -> Any:
 @pytest.mark.parametrize(
     ("overrides", "code", "loc"),
     [
-        ({"map": {"rows": ["...", ".x."]}}, "InvalidMap", ["body", "map", "rows[1]"]),
-        ({"map": {"rows": ["....", ".."]}}, "InvalidMap", ["body", "map", "rows[1]"]),
+        ({"map": {"rows": ["...", ".x."]}}, "InvalidMap", ["body", "map", "rows", 1]),
+        ({"map": {"rows": ["....", ".."]}}, "InvalidMap", ["body", "map", "rows", 1]),
         ({"start": [8, 0]}, "StartOutsideMap", ["body", "start"]),
         ({"start": [-1, 0]}, "StartOutsideMap", ["body", "start"]),
         ({"goal": [0, 5]}, "GoalOutsideMap", ["body", "goal"]),
@@ -76,7 +77,6 @@ def test_errors_name_the_value_that_was_sent(
     assert shown in body["detail"], body
 
 
-
 @pytest.mark.parametrize(
     ("body", "loc", "shown"),
     [
@@ -99,7 +99,6 @@ def test_a_map_is_checked_as_the_kind_its_keys_say(
     problem_ = problem(client.post("/v1/maps", json=body), 422, "ValidationError")
     assert len(problem_["errors"]) == 1 and problem_["errors"][0]["loc"] == loc, problem_
     assert shown in problem_["detail"], problem_
-
 
 
 def test_unknown_ids_and_images_name_their_field(client: TestClient) -> None:
@@ -134,7 +133,7 @@ def test_lone_surrogate_in_a_row_is_invalid_map(client: TestClient) -> None:
     raw = '{"rows": ["...", ".\\ud800."]}'
     headers = {"content-type": "application/json"}
     body = problem(client.post("/v1/maps", content=raw, headers=headers), 422, "InvalidMap")
-    assert body["errors"][0]["loc"] == ["body", "rows[1]"]
+    assert body["errors"][0]["loc"] == ["body", "rows", 1]
     assert "unknown character" in body["detail"]
 
 
@@ -167,8 +166,9 @@ def test_no_valid_path(client: TestClient) -> None:
 
 
 def test_validation_error_replaces_fastapi_default(client: TestClient) -> None:
-    body = problem(client.post("/v1/sessions", json={"start": [0], "goal": "x"}), 422,
-                   "ValidationError")
+    body = problem(
+        client.post("/v1/sessions", json={"start": [0], "goal": "x"}), 422, "ValidationError"
+    )
     locs = [e["loc"] for e in body["errors"]]
     assert ["body", "start"] in locs and ["body", "goal"] in locs
     assert all(set(e) >= {"loc", "msg"} for e in body["errors"])
@@ -176,8 +176,9 @@ def test_validation_error_replaces_fastapi_default(client: TestClient) -> None:
 
 
 def test_bad_json_is_validation_error(client: TestClient) -> None:
-    resp = client.post("/v1/sessions", content=b"{not json",
-                       headers={"content-type": "application/json"})
+    resp = client.post(
+        "/v1/sessions", content=b"{not json", headers={"content-type": "application/json"}
+    )
     body = problem(resp, 422, "ValidationError")
     # Regression (an audit): the location was ["body", 1] and the input "{}", not sent.
     assert body["errors"] == [{
@@ -190,9 +191,7 @@ def test_bad_json_is_validation_error(client: TestClient) -> None:
 def test_locations_name_fields_not_the_branches_of_a_union(client: TestClient) -> None:
     # Regression (an audit): ["body", "params", "iterations_per_step", "constrained-int"].
     body = problem(session(client, params={"iterations_per_step": -1}), 422, "ValidationError")
-    assert {tuple(e["loc"]) for e in body["errors"]} == {
-        ("body", "params", "iterations_per_step")
-    }
+    assert {tuple(e["loc"]) for e in body["errors"]} == {("body", "params", "iterations_per_step")}
     assert body["detail"].startswith("body.params.iterations_per_step: ")
 
 
@@ -207,8 +206,11 @@ def test_a_body_not_sent_as_json_is_unsupported_media_type(
     assert body["errors"][0]["loc"] == ["header", "content-type"]
     assert body["errors"][0]["input"] == repr(content_type)
     sid = session(client).json()["id"]
-    problem(client.post(f"/v1/sessions/{sid}/step", content=b"{}", headers=headers),
-            415, "UnsupportedMediaType")
+    problem(
+        client.post(f"/v1/sessions/{sid}/step", content=b"{}", headers=headers),
+        415,
+        "UnsupportedMediaType",
+    )
     # An empty body is still a step with the defaults, and +json types are JSON.
     assert client.post(f"/v1/sessions/{sid}/step", headers=headers).status_code == 200
     merge = {"content-type": "application/merge-patch+json"}
@@ -216,16 +218,27 @@ def test_a_body_not_sent_as_json_is_unsupported_media_type(
 
 
 def test_both_or_neither_map(client: TestClient) -> None:
-    problem(client.post("/v1/sessions", json={"start": [0, 0], "goal": [1, 1]}), 422,
-            "ValidationError")
+    problem(
+        client.post("/v1/sessions", json={"start": [0, 0], "goal": [1, 1]}), 422, "ValidationError"
+    )
 
 
 def test_session_not_found(client: TestClient) -> None:
-    for method, path in [("GET", ""), ("DELETE", ""), ("POST", "/step"), ("GET", "/path"),
-                         ("GET", "/activity"), ("POST", "/obstacles"), ("PUT", "/goal")]:
+    for method, path in [
+        ("GET", ""),
+        ("DELETE", ""),
+        ("POST", "/step"),
+        ("GET", "/path"),
+        ("GET", "/activity"),
+        ("POST", "/obstacles"),
+        ("PUT", "/goal"),
+    ]:
         body: dict[str, Any] | None = {"goal": [1, 1]} if path == "/goal" else {}
-        resp = client.request(method, f"/v1/sessions/nope{path}",
-                              json=body if method != "GET" and method != "DELETE" else None)
+        resp = client.request(
+            method,
+            f"/v1/sessions/nope{path}",
+            json=body if method != "GET" and method != "DELETE" else None,
+        )
         problem(resp, 404, "SessionNotFound")
 
 
@@ -243,23 +256,31 @@ def test_map_not_found_and_in_use(client: TestClient) -> None:
 def test_version_conflict(client: TestClient) -> None:
     s = session(client).json()
     sid, v = s["id"], s["version"]
-    ok = client.post(f"/v1/sessions/{sid}/obstacles", json={"upsert": []},
-                     headers={"If-Match": str(v)})
+    ok = client.post(
+        f"/v1/sessions/{sid}/obstacles", json={"upsert": []}, headers={"If-Match": str(v)}
+    )
     assert ok.status_code == 200 and ok.json()["version"] == v + 1
     assert ok.headers["etag"] == f'"{v + 1}"'
-    stale = client.post(f"/v1/sessions/{sid}/obstacles", json={"upsert": []},
-                        headers={"If-Match": f'"{v}"'})
+    stale = client.post(
+        f"/v1/sessions/{sid}/obstacles", json={"upsert": []}, headers={"If-Match": f'"{v}"'}
+    )
     problem(stale, 409, "VersionConflict")
-    problem(client.put(f"/v1/sessions/{sid}/goal", json={"goal": [7, 0]},
-                       headers={"If-Match": "1"}), 409, "VersionConflict")
-    problem(client.delete(f"/v1/sessions/{sid}", headers={"If-Match": "1"}), 409,
-            "VersionConflict")
-    problem(client.post(f"/v1/sessions/{sid}/step", json={}, headers={"If-Match": "abc"}), 422,
-            "ValidationError")
+    problem(
+        client.put(f"/v1/sessions/{sid}/goal", json={"goal": [7, 0]}, headers={"If-Match": "1"}),
+        409,
+        "VersionConflict",
+    )
+    problem(client.delete(f"/v1/sessions/{sid}", headers={"If-Match": "1"}), 409, "VersionConflict")
+    problem(
+        client.post(f"/v1/sessions/{sid}/step", json={}, headers={"If-Match": "abc"}),
+        422,
+        "ValidationError",
+    )
     assert client.get(f"/v1/sessions/{sid}").json()["version"] == v + 1
     # Regression: the header's pattern refused the wildcard before it was read as "any".
-    star = client.post(f"/v1/sessions/{sid}/obstacles", json={"upsert": []},
-                       headers={"If-Match": "*"})
+    star = client.post(
+        f"/v1/sessions/{sid}/obstacles", json={"upsert": []}, headers={"If-Match": "*"}
+    )
     assert star.status_code == 200 and star.json()["version"] == v + 2
     assert client.delete(f"/v1/sessions/{sid}", headers={"If-Match": "*"}).status_code == 204
 
@@ -274,8 +295,11 @@ def test_too_big_body(make_client: Callable[..., TestClient]) -> None:
         for _ in range(10):
             yield b" " * 1000
 
-    problem(c.post("/v1/maps", content=chunks(), headers={"content-type": "application/json"}),
-            413, "TooBig")
+    problem(
+        c.post("/v1/maps", content=chunks(), headers={"content-type": "application/json"}),
+        413,
+        "TooBig",
+    )
 
 
 def test_too_big_map(make_client: Callable[..., TestClient]) -> None:
@@ -289,10 +313,10 @@ def test_too_big_map(make_client: Callable[..., TestClient]) -> None:
 def test_too_many_iterations(make_client: Callable[..., TestClient]) -> None:
     c = make_client(max_iterations_per_request=50)
     sid = session(c).json()["id"]
-    problem(c.post(f"/v1/sessions/{sid}/step", json={"moves": 2, "iterations": 30}), 413,
-            "TooBig")
-    assert c.post(f"/v1/sessions/{sid}/step", json={"moves": 1, "iterations": 30}).status_code \
-        == 200
+    problem(c.post(f"/v1/sessions/{sid}/step", json={"moves": 2, "iterations": 30}), 413, "TooBig")
+    assert (
+        c.post(f"/v1/sessions/{sid}/step", json={"moves": 1, "iterations": 30}).status_code == 200
+    )
 
 
 def test_limits_and_conflicts_name_the_field_and_the_value(
@@ -301,22 +325,30 @@ def test_limits_and_conflicts_name_the_field_and_the_value(
     # Regression (an audit): these 413s and 409s named no field.
     c = make_client(max_iterations_per_request=50, max_moves_per_request=5)
     sid = session(c).json()["id"]
-    for body, loc, value in [({"moves": 6}, ["body", "moves"], "6"),
-                             ({"moves": 2, "iterations": 30}, ["body", "iterations"], "30")]:
+    for body, loc, value in [
+        ({"moves": 6}, ["body", "moves"], "6"),
+        ({"moves": 2, "iterations": 30}, ["body", "iterations"], "30"),
+    ]:
         err = problem(c.post(f"/v1/sessions/{sid}/step", json=body), 413, "TooBig")
         assert err["errors"][0]["loc"] == loc and err["errors"][0]["input"] == value, err
-    err = problem(c.post(f"/v1/sessions/{sid}/step", json={}, headers={"If-Match": '"7"'}),
-                  409, "VersionConflict")
-    assert err["errors"] == [{"loc": ["header", "if-match"], "msg": err["detail"],
-                              "input": "'\"7\"'"}], err
+    err = problem(
+        c.post(f"/v1/sessions/{sid}/step", json={}, headers={"If-Match": '"7"'}),
+        409,
+        "VersionConflict",
+    )
+    assert err["errors"] == [
+        {"loc": ["header", "if-match"], "msg": err["detail"], "input": "'\"7\"'"}
+    ], err
     # An unbalanced quote is no version (it was read as 1).
     resp = c.post(f"/v1/sessions/{sid}/step", json={}, headers={"If-Match": '"1'})
     assert problem(resp, 422, "ValidationError")["errors"][0]["loc"] == ["header", "if-match"]
     with c.websocket_connect(f"/v1/sessions/{sid}/stream") as ws:
         ws.receive_json()
-        for message, loc in [({"type": "step", "version": 99}, ["version"]),
-                             ({"type": "goal", "goal": [99, 0]}, ["goal"]),
-                             ({"type": "step", "moves": 6}, ["moves"])]:
+        for message, loc in [
+            ({"type": "step", "version": 99}, ["version"]),
+            ({"type": "goal", "goal": [99, 0]}, ["goal"]),
+            ({"type": "step", "moves": 6}, ["moves"]),
+        ]:
             ws.send_json(message)
             err = ws.receive_json()
             assert err["type"] == "error" and err["errors"][0]["loc"] == loc, err
@@ -347,12 +379,58 @@ def test_too_many_sessions(make_client: Callable[..., TestClient]) -> None:
 
 def test_obstacle_outside_map_changes_nothing(client: TestClient) -> None:
     sid = session(client).json()["id"]
-    resp = client.post(f"/v1/sessions/{sid}/obstacles", json={"upsert": [
-        {"id": "a", "cells": [[1, 1]]}, {"id": "b", "cells": [[0, 0], [99, 0]]}]})
+    resp = client.post(
+        f"/v1/sessions/{sid}/obstacles",
+        json={"upsert": [{"id": "a", "cells": [[1, 1]]}, {"id": "b", "cells": [[0, 0], [99, 0]]}]},
+    )
     body = problem(resp, 422, "OutOfBounds")
     assert body["errors"][0]["loc"] == ["body", "upsert", 1, "cells", 1]
     s = client.get(f"/v1/sessions/{sid}").json()
     assert s["obstacles"] == 0 and s["version"] == 1
+
+
+def test_an_obstacle_update_refused_for_coverage_changes_nothing(
+    make_client: Callable[..., TestClient],
+) -> None:
+    # An audit (memory store): the refused update had taken obstacle A off (2, 0) without
+    # unblocking it, and 65,535 of 65,536 upserts in one request were kept.
+    c = make_client(max_body_bytes=8 << 20)
+    body = {"map": {"rows": [".....", "####."]}, "start": [0, 0], "goal": [4, 0]}
+    sid = c.post("/v1/sessions", json=body).json()["id"]
+    url = f"/v1/sessions/{sid}/obstacles"
+    many = [{"id": f"o{i}", "cells": [[4, 1]]} for i in range(65536)]
+    err = problem(c.post(url, json={"upsert": many}), 422, "ValidationError")
+    assert err["errors"][0]["loc"] == ["body", "upsert", 65535, "cells", 0]
+    assert c.get(f"/v1/sessions/{sid}").json()["obstacles"] == 0
+    assert c.post(url, json={"upsert": [{"id": "A", "cells": [[2, 0]]}]}).status_code == 200
+    assert c.post(url, json={"upsert": many[:-1]}).status_code == 200
+    err = problem(c.post(url, json={"upsert": [{"id": "A", "cells": [[4, 1]]}]}), 422,
+                  "ValidationError")  # fmt: skip
+    assert err["errors"][0]["loc"] == ["body", "upsert", 0, "cells", 0]
+    state = c.get(f"/v1/sessions/{sid}").json()
+    assert state["obstacles"] == 65536 and state["version"] == 3
+    assert c.post(url, json={"clear": True}).json()["obstacles"] == 0
+    path = c.get(f"/v1/sessions/{sid}/path")
+    assert path.status_code == 200 and path.json()["path"][-1] == [4, 0]
+
+
+def test_moving_obstacles_are_bounded_per_session(make_client: Callable[..., TestClient]) -> None:
+    # An audit: nothing bounded them; on Redis 200,000 obstacles made every request on the
+    # session take 3 s.
+    c = make_client(max_obstacle_cells=10)
+    sid = session(c).json()["id"]
+    url = f"/v1/sessions/{sid}/obstacles"
+    car = {"id": "car", "cells": [[0, 3], [1, 3], [2, 3], [3, 3]]}
+    assert c.post(url, json={"upsert": [car, {**car, "id": "van"}]}).json()["obstacles"] == 2
+    more = [{"id": "bus", "cells": [[0, 1], [1, 1], [1, 1]]}]  # 8 + 2 cells: the limit
+    assert c.post(url, json={"upsert": more}).status_code == 200
+    err = problem(c.post(url, json={"upsert": [{"id": "bike", "cells": []}]}), 422,
+                  "ValidationError")  # fmt: skip
+    assert err["errors"][0]["loc"] == ["body", "upsert"] and err["errors"][0]["input"] == "11"
+    assert "limit of 10" in err["detail"]
+    # Moving or replacing obstacles within the limit is fine.
+    moved = {"upsert": [{"id": "bike", "cells": [[5, 0]]}], "remove": ["bus"]}
+    assert c.post(url, json=moved).json()["obstacles"] == 3
 
 
 def test_goal_errors(client: TestClient) -> None:
@@ -378,14 +456,17 @@ def test_websocket_errors_are_problems(client: TestClient) -> None:
         assert ws.receive_json()["type"] == "state"
         # Nesting past the parser's recursion limit and an integer past Python's digit
         # limit used to escape the handler and close the socket.
-        for bad, code in [("{oops", "ValidationError"), ('{"type": "fly"}', "ValidationError"),
-                          ("[" * 100_000 + "]" * 100_000, "ValidationError"),
-                          ('{"type": "step", "moves": ' + "9" * 5000 + "}", "ValidationError"),
-                          ('{"type": "goal", "goal": [99, 99]}', "GoalOutsideMap"),
-                          ('{"type": "step", "version": 999}', "VersionConflict"),
-                          # Regression: a lone surrogate id ran the step, then its reply
-                          # could not be encoded and the socket dropped without a frame.
-                          ('{"type": "step", "id": "\\ud800"}', "ValidationError")]:
+        for bad, code in [
+            ("{oops", "ValidationError"),
+            ('{"type": "fly"}', "ValidationError"),
+            ("[" * 100_000 + "]" * 100_000, "ValidationError"),
+            ('{"type": "step", "moves": ' + "9" * 5000 + "}", "ValidationError"),
+            ('{"type": "goal", "goal": [99, 99]}', "GoalOutsideMap"),
+            ('{"type": "step", "version": 999}', "VersionConflict"),
+            # Regression: a lone surrogate id ran the step, then its reply
+            # could not be encoded and the socket dropped without a frame.
+            ('{"type": "step", "id": "\\ud800"}', "ValidationError"),
+        ]:
             ws.send_text(bad)
             msg = ws.receive_json()
             assert msg["type"] == "error" and msg["code"] == code, msg
@@ -398,9 +479,11 @@ def test_websocket_errors_are_problems(client: TestClient) -> None:
     # ": Input tag ...", and every other location began with the message's type.
     with client.websocket_connect(f"/v1/sessions/{sid}/stream") as ws:
         ws.receive_json()
-        for message, loc, shown in [({"type": "fly"}, ["type"], "'fly'"),
-                                    ({"type": "goal", "goal": [1]}, ["goal"], "[1]"),
-                                    ({"type": "step", "id": {}}, ["id"], "{}")]:
+        for message, loc, shown in [
+            ({"type": "fly"}, ["type"], "'fly'"),
+            ({"type": "goal", "goal": [1]}, ["goal"], "[1]"),
+            ({"type": "step", "id": {}}, ["id"], "{}"),
+        ]:
             ws.send_json(message)
             err = ws.receive_json()
             assert err["errors"][0]["loc"] == loc and err["errors"][0]["input"] == shown, err
@@ -413,13 +496,15 @@ def test_websocket_validation_errors_echo_a_valid_id(client: TestClient) -> None
     sid = session(client).json()["id"]
     with client.websocket_connect(f"/v1/sessions/{sid}/stream") as ws:
         ws.receive_json()
-        for message, echoed in [({"type": "step", "id": "bad", "moves": 0}, "bad"),
-                                ({"type": "bogus", "id": 3}, 3),
-                                ({"type": "subscribe", "id": "s", "hz": 0}, "s"),
-                                ({"type": "subscribe", "id": "t", "hz": 1e-320}, "t"),
-                                ({"type": "step", "id": True}, None),
-                                ({"type": "step", "id": "x" * 129}, None),
-                                ({"type": "step", "id": [1]}, None)]:
+        for message, echoed in [
+            ({"type": "step", "id": "bad", "moves": 0}, "bad"),
+            ({"type": "bogus", "id": 3}, 3),
+            ({"type": "subscribe", "id": "s", "hz": 0}, "s"),
+            ({"type": "subscribe", "id": "t", "hz": 1e-320}, "t"),
+            ({"type": "step", "id": True}, None),
+            ({"type": "step", "id": "x" * 129}, None),
+            ({"type": "step", "id": [1]}, None),
+        ]:
             ws.send_json(message)
             err = ws.receive_json()
             assert err["type"] == "error" and err["code"] == "ValidationError", err
@@ -446,3 +531,51 @@ def test_websocket_unknown_session(client: TestClient) -> None:
     with client.websocket_connect("/v1/sessions/nope/stream") as ws:
         msg = ws.receive_json()
         assert msg["type"] == "error" and msg["code"] == "SessionNotFound"
+
+
+# -- found by a fuzzer run from the spec (schemathesis) and by hand ------------------------
+
+
+@pytest.mark.parametrize("path", ["/v1/sessions/{sid}/", "/v1/sessions/a%2Fb", "/v1/maps/a%2Fb"])
+def test_a_path_no_route_matches_is_a_problem_naming_it(client: TestClient, path: str) -> None:
+    # A trailing slash was a bare 307 to a Location taken from the Host header; an id with
+    # an encoded slash a 404 that named nothing.
+    sid = session(client).json()["id"]
+    resp = client.get(path.format(sid=sid), follow_redirects=False)
+    body = problem(resp, 404, "NotFound")
+    assert body["errors"][0]["loc"] == ["path"]
+    assert body["errors"][0]["input"].strip("'") == resp.request.url.path.replace("%2F", "/")
+
+
+def test_a_body_that_cannot_be_parsed_says_why(client: TestClient) -> None:
+    json_type = {"content-type": "application/json"}
+    deep = problem(client.post("/v1/maps", content=b"[" * 100_000, headers=json_type), 422,
+                   "ValidationError")  # fmt: skip
+    assert "recursion" in deep["errors"][0]["msg"] and deep["errors"][0]["loc"] == ["body"]
+    digits = b'{"rows": [".."], "resolution": ' + b"1" * 5000 + b"}"
+    long = problem(client.post("/v1/maps", content=digits, headers=json_type), 422,
+                   "ValidationError")  # fmt: skip
+    assert "4300 digits" in long["detail"]
+    gzipped = client.post(
+        "/v1/maps", content=gzip.compress(b'{"rows": [".."]}'),
+        headers={**json_type, "content-encoding": "gzip"},
+    )  # fmt: skip
+    err = problem(gzipped, 415, "UnsupportedMediaType")["errors"][0]
+    assert err["loc"] == ["header", "content-encoding"] and err["input"] == "'gzip'"
+
+
+def test_null_where_the_spec_allows_no_null(client: TestClient) -> None:
+    # The spec let map, map_id and If-Match be null; the server refused them (map) or
+    # could not be sent one (a header is a string).
+    for key in ("map", "map_id"):
+        body = {"map": {"rows": SMALL}, "start": [0, 0], "goal": [7, 4], key: None}
+        err = problem(client.post("/v1/sessions", json=body), 422, "ValidationError")
+        assert err["errors"][0]["loc"] == ["body", key]
+    spec = client.get("/openapi.json").json()
+    props = spec["components"]["schemas"]["SessionCreate"]["properties"]
+    assert "anyOf" not in props["map"] and props["map_id"]["type"] == "string"
+    (if_match,) = [
+        p for p in spec["paths"]["/v1/sessions/{session_id}/step"]["post"]["parameters"]
+        if p["name"] == "if-match"
+    ]  # fmt: skip
+    assert if_match["schema"]["type"] == "string" and "pattern" in if_match["schema"]
