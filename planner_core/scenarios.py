@@ -33,6 +33,7 @@ from types import MappingProxyType
 
 import numpy as np
 
+from ._values import is_int
 from .errors import InvalidParameterError, MapTooLargeError, shown
 from .grid import DEFAULT_MAX_CELLS, GridMap
 
@@ -250,6 +251,15 @@ def four_doors_room() -> Scenario:
     )
 
 
+def _count(name: str, value: object, low: int) -> int:
+    # A Python int from here, so that numpy integers cannot overflow the map's size.
+    if not is_int(value) or value < low:
+        raise InvalidParameterError(
+            f"{name}={shown(value)} must be an integer >= {low}", field=name, value=value
+        )
+    return int(value)
+
+
 def city_grid(
     blocks: int = 4,
     block_size: int = 6,
@@ -279,7 +289,7 @@ def city_grid(
     car_length : int
         Cells per car, 1..side.
     seed : int
-        Seed of the cars' streets, lanes, directions and positions.
+        Seed of the cars' streets, lanes, directions and positions, >= 0.
 
     Returns
     -------
@@ -289,7 +299,7 @@ def city_grid(
     Raises
     ------
     InvalidParameterError
-        A size below its minimum.
+        A size or the seed not an integer, or below its minimum.
 
     Example
     -------
@@ -300,17 +310,12 @@ def city_grid(
     >>> len(car.cells(5))
     2
     """
-    for name, value, low in (
-        ("blocks", blocks, 1),
-        ("block_size", block_size, 1),
-        ("street_width", street_width, 1),
-        ("n_cars", n_cars, 0),
-        ("car_length", car_length, 1),
-    ):
-        if isinstance(value, bool) or not isinstance(value, int) or value < low:
-            raise InvalidParameterError(
-                f"{name}={shown(value)} must be an integer >= {low}", field=name, value=value
-            )
+    blocks = _count("blocks", blocks, 1)
+    block_size = _count("block_size", block_size, 1)
+    street_width = _count("street_width", street_width, 1)
+    n_cars = _count("n_cars", n_cars, 0)
+    car_length = _count("car_length", car_length, 1)
+    seed = _count("seed", seed, 0)
     pitch = block_size + street_width
     side = blocks * pitch + street_width
     if side * side > DEFAULT_MAX_CELLS:  # refused before numpy tries to allocate it

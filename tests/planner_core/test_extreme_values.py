@@ -75,6 +75,7 @@ ENTRY_POINTS: dict[str, Callable[[Any], object]] = {
     "plan_path start": lambda v: _net().plan_path((v, 0)),
     "plan_path max_length": lambda v: _net().plan_path((3, 2), max_length=v),
     "city_grid blocks": lambda v: pc.city_grid(v),
+    "city_grid seed": lambda v: pc.city_grid(n_cars=1, seed=v),
 }
 
 

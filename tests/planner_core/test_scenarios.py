@@ -143,12 +143,23 @@ def test_city_cars_drive_a_network() -> None:
 @pytest.mark.parametrize(
     ("kwargs", "field"),
     [({"blocks": 0}, "blocks"), ({"street_width": 0}, "street_width"),
-     ({"n_cars": -1}, "n_cars"), ({"car_length": 1000}, "car_length")],
+     ({"n_cars": -1}, "n_cars"), ({"car_length": 1000}, "car_length"),
+     # Regressions: the seed was not checked (numpy's bare ValueError or TypeError).
+     ({"seed": -1}, "seed"), ({"seed": "a"}, "seed"), ({"seed": 1.5}, "seed"),
+     ({"seed": True}, "seed"), ({"blocks": np.True_}, "blocks")],
 )  # fmt: skip
-def test_city_grid_rejects_bad_sizes(kwargs: dict[str, int], field: str) -> None:
+def test_city_grid_rejects_bad_sizes(kwargs: dict[str, object], field: str) -> None:
     with pytest.raises(InvalidParameterError) as info:
-        city_grid(**kwargs)
+        city_grid(**kwargs)  # type: ignore[arg-type]
     assert info.value.field == field
+    assert repr(kwargs[field]) in info.value.message
+
+
+def test_city_grid_takes_numpy_integers() -> None:
+    # Regression: isinstance(value, int) refused them, as no other check does.
+    sc = city_grid(blocks=np.int64(2), n_cars=np.int32(3), seed=np.uint8(7))
+    assert sc == city_grid(blocks=2, n_cars=3, seed=7)
+    assert all(type(v) is int for v in sc.goal)
 
 
 def test_scenarios_are_frozen() -> None:
