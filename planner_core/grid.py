@@ -46,7 +46,7 @@ import stat
 import struct
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
-from typing import Any, Final, NoReturn, TypeAlias
+from typing import Any, Final, NoReturn, TypeAlias, TypeGuard
 
 import numpy as np
 import yaml
@@ -137,10 +137,18 @@ def _read_text(path: Path, limit: int) -> str:
         _bad(f"{str(path)!r} is not UTF-8 text ({where})", "path", str(path))
 
 
+def _is_vector(value: object) -> TypeGuard[Sequence[Any] | NDArray[Any]]:
+    """Whether ``value`` can hold a pair or triple of numbers: a list, a tuple or a 1-d
+    array, not a string, nor a 0-d array (which has no ``len()``)."""
+    if isinstance(value, np.ndarray):
+        return value.ndim == 1
+    return isinstance(value, Sequence) and not isinstance(value, str | bytes)
+
+
 def _check_origin(value: object, field: str = "origin") -> Origin:
     if isinstance(value, Mapping):
         return _origin_from_pose(value, field)
-    if isinstance(value, str | bytes) or not isinstance(value, Sequence | np.ndarray):
+    if not _is_vector(value):
         _bad(f"{field} must be [x, y, yaw] (metres, radians), got {shown(value)}", field, value)
     items = list(value)
     if len(items) not in (2, 3) or not all(is_number(v) for v in items):
@@ -254,12 +262,7 @@ def _has_bool(items: object) -> bool:
 
 
 def _cell_of(cell: object, field: str) -> Cell:
-    if (
-        isinstance(cell, str | bytes)
-        or not isinstance(cell, Sequence | np.ndarray)
-        or len(cell) != 2
-        or not all(is_int(v) for v in cell)
-    ):
+    if not _is_vector(cell) or len(cell) != 2 or not all(is_int(v) for v in cell):
         raise InvalidParameterError(
             f"{field} must be an (x, y) pair of integers, got {shown(cell)}",
             field=field,
@@ -995,12 +998,7 @@ class GridMap:
         OutOfBoundsError
             ``field="point"``: not a finite (x, y) pair, or outside the map.
         """
-        if (
-            isinstance(point, str | bytes)
-            or not isinstance(point, Sequence | np.ndarray)
-            or len(point) != 2
-            or not all(is_finite(v) for v in point)
-        ):
+        if not _is_vector(point) or len(point) != 2 or not all(is_finite(v) for v in point):
             raise OutOfBoundsError(
                 f"point must be a finite (x, y) pair in metres, got {shown(point)}",
                 field="point",
@@ -1167,12 +1165,7 @@ def _parse_cells(
     if arr.ndim != 2 or arr.shape[1] != 2 or arr.dtype.kind not in "iu" or _has_bool(items):
         # Slow path only to name the first malformed entry.
         for i, c in enumerate(items):
-            if (
-                isinstance(c, str | bytes)
-                or not isinstance(c, Sequence | np.ndarray)
-                or len(c) != 2
-                or not all(is_int(v) for v in c)
-            ):
+            if not _is_vector(c) or len(c) != 2 or not all(is_int(v) for v in c):
                 _bad(
                     f"{field}[{i}] must be an [x, y] pair of integers, got {shown(c)}",
                     f"{field}[{i}]",

@@ -587,6 +587,15 @@ ERROR_CASES: list[Any] = [
         "(1.0,)",
         id="origin-short",
     ),
+    # Regressions: a 0-d array passed as a sequence, and list() or len() raised a bare
+    # TypeError (here and in the cell and point checks below).
+    pytest.param(
+        lambda: GridMap.from_rows(["."], origin=np.array(1.0)),
+        InvalidMapError,
+        "origin",
+        "array(1.)",
+        id="origin-0d-array",
+    ),
     pytest.param(
         lambda: GridMap.from_rows(["."], origin=(0, float("nan"), 0)),
         InvalidMapError,
@@ -871,6 +880,13 @@ ERROR_CASES += [
         id="cell-bool",
     ),
     pytest.param(
+        lambda: GridMap.from_cells(4, 3, [(0, 0), np.array(1)]),
+        InvalidMapError,
+        "obstacles[1]",
+        "array(1)",
+        id="cell-0d-array",
+    ),
+    pytest.param(
         lambda: GridMap.from_json({"width": 4, "height": 3, "obstacles": [[10**23, 1]]}),
         InvalidMapError,
         "obstacles[0]",
@@ -975,7 +991,7 @@ def test_cell_queries_and_bounds() -> None:
         assert "4x2" in info.value.message
         with pytest.raises(OutOfBoundsError):
             g.cell_to_world(cell)
-    for bad in [(0.5, 0), (0,), "ab", (True, 0)]:
+    for bad in [(0.5, 0), (0,), "ab", (True, 0), np.array(1)]:
         with pytest.raises(InvalidParameterError) as pinfo:
             g.in_bounds(bad)  # type: ignore[arg-type]
         assert pinfo.value.field == "cell"
@@ -986,7 +1002,7 @@ def test_world_conversions_without_resolution_use_one() -> None:
     assert g.cell_to_world((2, 1)) == (12.5, -3.5)
     assert g.world_to_cell((12.99, -3.01)) == (2, 1)
     assert g.world_to_cell((10.0, -5.0)) == (0, 0)
-    for bad in [(float("nan"), 0.0), (1.0,), "xy"]:
+    for bad in [(float("nan"), 0.0), (1.0,), "xy", np.array(1.0)]:
         with pytest.raises(OutOfBoundsError) as info:
             g.world_to_cell(bad)  # type: ignore[arg-type]
         assert info.value.field == "point"
