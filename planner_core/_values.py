@@ -35,13 +35,16 @@ def is_finite(value: object) -> TypeGuard[Number]:
 
 
 def int_pair(value: object) -> tuple[int, int] | None:
-    """``value`` as an (x, y) pair of integers (integral floats count, bools do not), or
-    None when it is not one. A set or a mapping is none: its order is not x, y."""
+    """``value`` as an (x, y) pair of integers (integral floats count, bools, numpy's
+    included, do not), or None when it is not one. A set or a mapping is none: its order
+    is not x, y."""
     if isinstance(value, set | frozenset | Mapping):
         return None
     try:
         cx, cy = cast(tuple[Any, Any], value)
-        if isinstance(cx, bool) or isinstance(cy, bool) or int(cx) != cx or int(cy) != cy:
+        if isinstance(cx, bool | np.bool_) or isinstance(cy, bool | np.bool_):
+            return None
+        if int(cx) != cx or int(cy) != cy:
             return None
         return int(cx), int(cy)
     except (TypeError, ValueError, OverflowError):  # not a pair, not numbers, int(inf)

@@ -45,6 +45,7 @@ import os
 import stat
 import struct
 from collections.abc import Iterable, Mapping, Sequence
+from itertools import chain
 from pathlib import Path
 from typing import Any, Final, NoReturn, TypeAlias, TypeGuard
 
@@ -244,21 +245,28 @@ def _check_unit_interval(value: object, field: str) -> float:
     return float(value)
 
 
+_BOOL_TYPES: Final = frozenset({bool, np.bool_})
+
+
 def _has_bool(items: object) -> bool:
-    """Whether a list (of pairs) holds a Python bool, which numpy would take for 0 or 1."""
+    """Whether a list (of pairs) holds a bool, Python's or numpy's, which numpy would take
+    for 0 or 1 beside integers."""
     if isinstance(items, np.ndarray):
         return bool(items.dtype == np.bool_)
     # set(map(type, ...)) runs in C: ~10x faster than a loop over 16M occupancy values
     kinds = set(map(type, items))  # type: ignore[call-overload]
-    if bool in kinds:
+    if not kinds.isdisjoint(_BOOL_TYPES):
+        return True
+    if np.ndarray in kinds and any(
+        item.dtype == np.bool_
+        for item in items  # type: ignore[attr-defined]
+        if isinstance(item, np.ndarray)
+    ):
         return True
     if not kinds & {list, tuple}:
         return False
-    return any(
-        bool in set(map(type, item))
-        for item in items  # type: ignore[attr-defined]
-        if isinstance(item, list | tuple)
-    )
+    pairs = (item for item in items if isinstance(item, list | tuple))  # type: ignore[attr-defined]
+    return not _BOOL_TYPES.isdisjoint(set(map(type, chain.from_iterable(pairs))))
 
 
 def _cell_of(cell: object, field: str) -> Cell:
@@ -982,6 +990,8 @@ class GridMap:
         ------
         OutOfBoundsError
             ``field="cell"``: outside the map.
+        InvalidParameterError
+            ``field="cell"``: not a pair of integers.
         """
         x, y = self._checked(cell)
         r = 1.0 if self._resolution is None else self._resolution

@@ -879,6 +879,21 @@ ERROR_CASES += [
         "True",
         id="cell-bool",
     ),
+    # Regression: numpy's bools, too, slipped through as 1 and 0.
+    pytest.param(
+        lambda: GridMap.from_cells(4, 3, [(0, 0), (np.True_, 1)]),
+        InvalidMapError,
+        "obstacles[1]",
+        "np.True_",
+        id="cell-numpy-bool",
+    ),
+    pytest.param(
+        lambda: GridMap.from_cells(4, 3, [np.array([0, 0]), np.array([True, False])]),
+        InvalidMapError,
+        "obstacles[1]",
+        "True",
+        id="cell-numpy-bool-array",
+    ),
     pytest.param(
         lambda: GridMap.from_cells(4, 3, [(0, 0), np.array(1)]),
         InvalidMapError,
@@ -901,6 +916,15 @@ ERROR_CASES += [
         "data[3]",
         "True",
         id="occupancy-bool",
+    ),
+    pytest.param(
+        lambda: GridMap.from_occupancy_grid(
+            {"info": {"width": 2, "height": 2}, "data": [0, 0, 0, np.True_]}
+        ),
+        InvalidMapError,
+        "data[3]",
+        "np.True_",
+        id="occupancy-numpy-bool",
     ),
     # Regression: a lone surrogate (JSON allows "\ud800") failed to encode, a bare
     # UnicodeEncodeError and a 500 in the service.
@@ -984,6 +1008,8 @@ def test_cell_queries_and_bounds() -> None:
     g = GridMap.from_rows(["#...", "...."])
     assert g.in_bounds((3, 1)) and not g.in_bounds((4, 1)) and not g.in_bounds((-1, 0))
     assert g.in_bounds((np.int64(0), np.int32(0)))
+    assert g.cell_to_world((np.int64(1), np.uint8(0))) == g.cell_to_world((1, 0))
+    assert g.is_blocked(np.array([1, 0])) == g.is_blocked((1, 0))
     for cell in [(4, 0), (0, 2), (-1, 0)]:
         with pytest.raises(OutOfBoundsError) as info:
             g.is_blocked(cell)
@@ -991,10 +1017,11 @@ def test_cell_queries_and_bounds() -> None:
         assert "4x2" in info.value.message
         with pytest.raises(OutOfBoundsError):
             g.cell_to_world(cell)
-    for bad in [(0.5, 0), (0,), "ab", (True, 0), np.array(1)]:
-        with pytest.raises(InvalidParameterError) as pinfo:
-            g.in_bounds(bad)  # type: ignore[arg-type]
-        assert pinfo.value.field == "cell"
+    for bad in [(0.5, 0), (0,), "ab", (True, 0), (np.True_, 0), np.array(1)]:
+        for query in (g.in_bounds, g.is_blocked, g.cell_to_world):
+            with pytest.raises(InvalidParameterError) as pinfo:
+                query(bad)  # type: ignore[arg-type]
+            assert pinfo.value.field == "cell"
 
 
 def test_world_conversions_without_resolution_use_one() -> None:

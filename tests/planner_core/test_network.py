@@ -17,7 +17,7 @@ from oracle import (
     random_map,
 )
 
-from planner_core import GridMap, Network, Params, Status
+from planner_core import GridMap, Network, OutOfBoundsError, Params, Status
 from planner_core.navigation import choose_move
 
 # Issue 2 asks for 1.015, the price of a diagonal in the model's single best path. Two things
@@ -519,3 +519,27 @@ def test_flat_long_weights_can_still_strand_the_vehicle():
     assert Network(grid, (1, 4), (5, 0), Params(model="shunting")).plan_path().status == (
         Status.ARRIVED
     )
+
+
+def _small_net() -> Network:
+    return Network(GridMap.from_rows(["...", "..."]), goal=(2, 1))
+
+
+CELL_ENTRIES = {
+    "goal": lambda c: Network(GridMap.from_rows(["...", "..."]), goal=c),
+    "start": lambda c: Network(GridMap.from_rows(["...", "..."]), (2, 1), start=c),
+    "plan_path": lambda c: _small_net().plan_path(c),
+    "set_goal": lambda c: _small_net().set_goal(c),
+    "set_position": lambda c: _small_net().set_position(c),
+    "upsert_obstacle": lambda c: _small_net().upsert_obstacle("car", [c]),
+}
+
+
+@pytest.mark.parametrize("entry", CELL_ENTRIES)
+def test_cells_refuse_numpy_bools_as_python_bools_and_take_numpy_integers(entry: str) -> None:
+    # Regression: int_pair refused True but took np.True_ for 1.
+    for cell in [(True, 0), (np.True_, np.False_), np.array([True, False])]:
+        with pytest.raises(OutOfBoundsError, match=r"not an \(x, y\) pair of integers"):
+            CELL_ENTRIES[entry](cell)
+    CELL_ENTRIES[entry]((np.int64(1), np.uint8(0)))
+    CELL_ENTRIES[entry](np.array([1, 0], dtype=np.int32))
