@@ -147,7 +147,10 @@ def decode_image(data: bytes, *, max_pixels: int | None = None) -> DecodedImage:
 
 # ---------------------------------------------------------------------------- PGM
 
-_PGM_TOKEN = re.compile(rb"(?:\s|#[^\r\n]*)*(\S+)")
+# In the header a comment runs from "#" to the next CR or LF, even inside what looks like a
+# token (netpbm's pm_getc), so "2#b" is the width 2 and then a comment.
+_PGM_COMMENT = re.compile(rb"#[^\r\n]*")
+_PGM_TOKEN = re.compile(rb"(?:\s|#[^\r\n]*)*([^\s#]+)")
 
 
 def decode_pgm(data: bytes, *, max_pixels: int | None = None) -> DecodedImage:
@@ -157,7 +160,8 @@ def decode_pgm(data: bytes, *, max_pixels: int | None = None) -> DecodedImage:
     ----------
     data : bytes
         The whole file; ``#`` comments are allowed in the header (and, for P2, between
-        samples).
+        samples). As in netpbm, a comment runs to the next CR or LF even when glued to a
+        value (``2#b``), and after maxval the CR or LF ending it delimits the raster.
     max_pixels : int, optional
         Refuse images with more pixels than this.
 
@@ -199,6 +203,9 @@ def decode_pgm(data: bytes, *, max_pixels: int | None = None) -> DecodedImage:
     _check_size(width, height, max_pixels)
     n = width * height
     if magic == b"P5":
+        # A comment glued to maxval ends at a CR or LF, which is then the one delimiter.
+        if (comment := _PGM_COMMENT.match(data, pos)) is not None:
+            pos = comment.end()
         if pos >= len(data) or not data[pos : pos + 1].isspace():
             raise _fail("PGM P5 header must end with one whitespace byte", data[pos : pos + 1])
         pos += 1
@@ -210,7 +217,7 @@ def decode_pgm(data: bytes, *, max_pixels: int | None = None) -> DecodedImage:
             raster, dtype=np.uint8 if maxval < 256 else ">u2"
         ).astype(np.int64)
     else:
-        body = re.sub(rb"#[^\r\n]*", b" ", data[pos:])
+        body = _PGM_COMMENT.sub(b" ", data[pos:])
         tokens = body.split()
         if len(tokens) < n:
             raise _fail(f"PGM P2 raster truncated: {len(tokens)} of {n} samples", len(tokens))

@@ -466,6 +466,7 @@ def test_pgm_p2_read_back_by_pillow() -> None:
         (b"P5\n0 2\n255\n", "empty", (0, 2)),
         (b"P5\n2", "truncated before height", "height"),
         (b"P5\n2 -2\n255\n", "height is not a decimal", b"-2"),
+        (b"P5\n2 2\n255#no raster", "one whitespace byte", b""),
         # Regressions: int() refused the 5000-digit header value (ValueError), and the
         # bulk cast of a 20-digit sample overflowed int64 (OverflowError, a 500 from the
         # service's POST /v1/maps).
@@ -480,6 +481,23 @@ def test_pgm_errors(data: bytes, reason: str, value: object) -> None:
     assert info.value.field == "image"
     assert reason in info.value.message
     assert info.value.value == value
+
+
+@pytest.mark.parametrize(
+    ("data", "expected"),
+    [
+        (b"P2\n2#b\n1\n15\n0 15", [[0, 15]]),
+        (b"P5 2 1 255#c\n..", [[46, 46]]),
+        (b"P5#m\n2#w\n1#h\n255#v\n\0\7", [[0, 7]]),
+        # The CR ending the comment is the one delimiter, so the LF is a sample (netpbm).
+        (b"P5 2 1 255#c\r\n.", [[10, 46]]),
+        # After the delimiter, a "#" is raster data, not a comment.
+        (b"P5 2 1 255\n#c", [[35, 99]]),
+    ],
+)
+def test_pgm_header_comment_glued_to_a_value(data: bytes, expected: list[list[int]]) -> None:
+    # Regression: the tokenizer took "2#b" for the width and refused it.
+    assert decode_pgm(data).pixels[:, :, 0].tolist() == expected
 
 
 def test_pgm_p2_leading_zeros_are_digits_not_size() -> None:
