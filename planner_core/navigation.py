@@ -149,7 +149,7 @@ def choose_move(
             best, best_v = n, v
     if best is None:
         return None, blocked_by_visit
-    if heading is not None and turn_tolerance > 0:
+    if heading is not None:  # with a tolerance of 0 an exact tie still keeps the heading
         ahead = (cell[0] + heading[0], cell[1] + heading[1])
         for v, n in candidates:
             if n == ahead and v >= best_v - turn_tolerance:

@@ -72,6 +72,25 @@ def test_plan_path_equals_the_python_rollout(seed, corner_cutting, turn_toleranc
         assert result.mean_clearance == pytest.approx(mean_c, rel=1e-12)
 
 
+def test_an_exact_tie_keeps_the_heading_in_both_rollouts_with_no_tolerance():
+    # An audit: with turn_tolerance=0 the compiled roll-out kept the heading on an exact
+    # tie and choose_move did not, so the path planned split from the path driven at
+    # (4, 6). A soft margin and the weighted rule make ties there.
+    rows = [
+        "........##..", ".#..##.###..", ".#....#.....", "...##...##..", "..#.#.#.#...",
+        "...#...##...", ".......###..", ".#.#........", ".#..#....#..", ".#.........#",
+        ".#.#.###...#", ".###.####...",
+    ]  # fmt: skip
+    grid = GridMap.from_rows(rows)
+    params = Params(safety_margin=2, safety_mode="soft", move_rule="weighted", turn_tolerance=0)
+    planned = Network(grid, (0, 10), (11, 3), params).plan_path()
+    driven = [(11, 3)] + [r.position for r in Network(grid, (0, 10), (11, 3), params).advance(200)]
+    assert planned.status == "arrived" and planned.path == driven
+    net = Network(grid, (0, 10), (11, 3), params)
+    net.converge()
+    assert _python_rollout(net, (11, 3)) == planned.path
+
+
 def test_a_path_longer_than_the_first_buffer_comes_back_whole():
     # The kernel starts with room for 4 (W + H) cells and doubles it as the path grows. One
     # corridor winding through 20 rows of 40 cells: 781 cells against the first 316 (819
