@@ -400,13 +400,18 @@ def _shunting_ahead_table(i, L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, 
     return _shunting_predict(i, k, li, top, above, below, pen, consts)
 
 
+# A change of a few ulps of L is rounding, not a change: under a tolerance below it the
+# shunting model's passes went on for ever (tolerance 1e-15 on a 40² map: the pass cap).
+_ROUNDING = 4 * 2.0**-52
+
+
 @nb.njit(cache=True, forceinline=True, _nrt=False)  # type: ignore[call-overload]
 def _significant(old, new, tol):
     if old == new:
         return False
     if old == NEG or new == NEG:
         return True
-    return abs(new - old) > tol
+    return abs(new - old) > max(tol, _ROUNDING * abs(old))
 
 
 # -- Jacobi iterations ---------------------------------------------------------------------

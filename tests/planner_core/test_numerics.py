@@ -458,3 +458,23 @@ def test_the_iteration_step_is_inlined_without_reference_counting():
     assert not calls, calls[:2]
     for kernel in (_kernels.jacobi, _kernels._step_value, _kernels._lateral8):
         assert kernel.targetoptions["_nrt"] is False
+
+
+@pytest.mark.parametrize("model", ["discrete", "shunting"])
+@pytest.mark.parametrize("tolerance", [1e-15, 1e-300])
+def test_a_tolerance_below_the_rounding_of_the_state_still_converges(model, tolerance):
+    # An audit: with the shunting model and a tolerance of 1e-15 values cycled at the
+    # rounding level of L and converge() ran to its cap of a million passes (42 s, 40²).
+    from planner_core import double_u
+
+    sc = double_u()
+    fine = Network(sc.grid, sc.goal, sc.start, Params(model=model, tolerance=tolerance,
+                                                       max_iterations=2000))  # fmt: skip
+    result = fine.converge()
+    assert result.converged and result.iterations < 200
+    default = Network(sc.grid, sc.goal, sc.start, Params(model=model))
+    default.converge()
+    got, ref = fine.activity(), default.activity()
+    f = np.isfinite(ref)
+    assert np.array_equal(f, np.isfinite(got))
+    assert np.abs(got[f] - ref[f]).max() <= 1e-9 * np.abs(ref[f]).max()
