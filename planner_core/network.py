@@ -1097,6 +1097,15 @@ class Network:
         gx, gy = self._goal
         if self._real[gy, gx]:  # only a moving obstacle can: the goal is checked free
             return "a moving obstacle covers the goal"
+        if self._params.corner_cutting and self._params.radius < math.sqrt(2) - 1e-9:
+            # The vehicle may cut a corner, but activity spreads to straight neighbours only.
+            label, _ = ndimage.label(self._kind != OBSTACLE, structure=np.ones((3, 3), bool))
+            if label[start[1], start[0]] == label[gy, gx]:
+                return (
+                    f"only diagonal steps between blocked cells join the start to the goal, "
+                    f"and activity does not cross them at radius {self._params.radius:g} "
+                    "(straight neighbours only); use a radius of at least sqrt(2)"
+                )
         if self._depth is None or self._params.safety_mode != "hard":
             return "no free route connects the start to the goal"
         # Without corner cutting a diagonal needs one of its orthogonal cells free, which

@@ -543,3 +543,18 @@ def test_cells_refuse_numpy_bools_as_python_bools_and_take_numpy_integers(entry:
             CELL_ENTRIES[entry](cell)
     CELL_ENTRIES[entry]((np.int64(1), np.uint8(0)))
     CELL_ENTRIES[entry](np.array([1, 0], dtype=np.int32))
+
+
+def test_unreachable_at_radius_1_with_corner_cutting_says_why():
+    # An audit: the vehicle may cut the corner at (2, 1)-(3, 2), but at radius 1 activity
+    # spreads to straight neighbours only, so the plan is unreachable; its reason said no
+    # free route existed.
+    grid = GridMap.from_rows(["...#", "...#", "..#.", "##.."])
+    res = Network(grid, (3, 3), (0, 0), Params(corner_cutting=True, radius=1.0)).plan_path()
+    assert res.status == Status.UNREACHABLE
+    assert "radius 1" in res.reason and "sqrt(2)" in res.reason
+    wide = Network(grid, (3, 3), (0, 0), Params(corner_cutting=True)).plan_path()
+    assert wide.status == Status.ARRIVED
+    closed = GridMap.from_rows(["..#.", "..#.", "..#."])
+    res = Network(closed, (3, 0), (0, 0), Params(corner_cutting=True, radius=1.0)).plan_path()
+    assert res.reason == "no free route connects the start to the goal"
