@@ -740,7 +740,13 @@ class Network:
             not the map the state was made on.
         StaleStateError
             A state from an earlier version whose parameters are no longer accepted.
+        InvalidMapError
+            A ``grid`` that is no :class:`GridMap` (as the constructor says of one).
         """
+        if grid is not None and not isinstance(grid, GridMap):
+            raise InvalidMapError(
+                f"grid must be a GridMap, got {type(grid).__name__}", field="grid", value=None
+            )
         header, arrays = _state.unpack(data)
         try:
             meta = header["map"]

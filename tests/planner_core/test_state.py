@@ -17,6 +17,7 @@ from test_dynamic import OPS, PARAMS, apply_ops
 
 from planner_core import (
     GridMap,
+    InvalidMapError,
     Network,
     Params,
     StaleStateError,
@@ -288,6 +289,8 @@ def test_wrong_or_missing_grid_raises_state_format_error():
         Network.from_bytes(data, other)
     with pytest.raises(StateFormatError):
         Network.from_bytes(net.to_bytes(), other)  # a map inside, but not this one
+    with pytest.raises(InvalidMapError, match="grid must be a GridMap, got str"):
+        Network.from_bytes(data, "x")  # type: ignore[arg-type]  # an AttributeError before
     shifted = GridMap.from_array(net.grid.blocked, resolution=0.5)  # same cells, other metadata
     with pytest.raises(StateFormatError):
         Network.from_bytes(data, shifted)
