@@ -4,17 +4,7 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import (
-    BaseModel,
-    ConfigDict,
-    Discriminator,
-    Field,
-    Tag,
-    field_validator,
-    model_validator,
-)
-from pydantic.json_schema import SkipJsonSchema
-from pydantic_core import PydanticCustomError
+from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, model_validator
 
 __all__ = [
     "Activity",
@@ -225,29 +215,22 @@ class ParamsOut(BaseModel):
 
 
 class SessionCreate(_In):
-    # What _one_map checks, for the spec's readers: exactly one of the two.
+    # What _one_map checks, for the spec's readers: exactly one of the two that is not
+    # null (a null counts as absent; a body with "map": null alone is refused).
     model_config = ConfigDict(
-        json_schema_extra={"oneOf": [{"required": ["map"]}, {"required": ["map_id"]}]}
+        json_schema_extra={
+            "oneOf": [
+                {"required": [key], "properties": {key: {"not": {"type": "null"}}}}
+                for key in ("map", "map_id")
+            ]
+        }
     )
 
-    # Absent, not null: the spec says so, and the validator below refuses a null.
-    map: MapIn | SkipJsonSchema[None] = Field(
-        default=None, description="an inline map (stored for this session)"
-    )
-    map_id: MapId | SkipJsonSchema[None] = Field(
-        default=None, description="a map uploaded with POST /v1/maps"
-    )
+    map: MapIn | None = Field(default=None, description="an inline map (stored for this session)")
+    map_id: MapId | None = Field(default=None, description="a map uploaded with POST /v1/maps")
     start: Cell
     goal: Cell
     params: ParamsIn = ParamsIn()
-
-    @field_validator("map", "map_id", mode="before")
-    @classmethod
-    def _not_null(cls, value: Any) -> Any:
-        # Only a value sent runs this: a null, but not an absent key.
-        if value is None:
-            raise PydanticCustomError("null_map", "leave the key out rather than send null")
-        return value
 
     @model_validator(mode="after")
     def _one_map(self) -> SessionCreate:

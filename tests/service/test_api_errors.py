@@ -564,16 +564,19 @@ def test_a_body_that_cannot_be_parsed_says_why(client: TestClient) -> None:
     assert err["loc"] == ["header", "content-encoding"] and err["input"] == "'gzip'"
 
 
-def test_null_where_the_spec_allows_no_null(client: TestClient) -> None:
-    # The spec let map, map_id and If-Match be null; the server refused them (map) or
-    # could not be sent one (a header is a string).
-    for key in ("map", "map_id"):
-        body = {"map": {"rows": SMALL}, "start": [0, 0], "goal": [7, 4], key: None}
-        err = problem(client.post("/v1/sessions", json=body), 422, "ValidationError")
-        assert err["errors"][0]["loc"] == ["body", key]
+def test_the_spec_says_which_nulls_the_server_takes(client: TestClient) -> None:
+    # The spec let If-Match be null (a header is a string or absent), and its oneOf took
+    # {"map": null} alone for a map given, which the server refuses.
+    alone = {"map": None, "start": [0, 0], "goal": [7, 4]}
+    problem(client.post("/v1/sessions", json=alone), 422, "ValidationError")
+    both = {"map": {"rows": SMALL}, "map_id": None, "start": [0, 0], "goal": [7, 4]}
+    assert client.post("/v1/sessions", json=both).status_code == 201  # a null is absent
     spec = client.get("/openapi.json").json()
-    props = spec["components"]["schemas"]["SessionCreate"]["properties"]
-    assert "anyOf" not in props["map"] and props["map_id"]["type"] == "string"
+    one_of = spec["components"]["schemas"]["SessionCreate"]["oneOf"]
+    assert one_of == [
+        {"required": [key], "properties": {key: {"not": {"type": "null"}}}}
+        for key in ("map", "map_id")
+    ]
     (if_match,) = [
         p for p in spec["paths"]["/v1/sessions/{session_id}/step"]["post"]["parameters"]
         if p["name"] == "if-match"

@@ -76,7 +76,7 @@ def test_every_response_that_sends_an_etag_declares_it(client: TestClient) -> No
 def test_the_spec_asks_for_exactly_one_of_map_and_map_id(client: TestClient) -> None:
     # Regression (an audit): bodies with both or neither matched the spec and got a 422.
     schema = spec()["components"]["schemas"]["SessionCreate"]  # type: ignore[index]
-    assert schema["oneOf"] == [{"required": ["map"]}, {"required": ["map_id"]}]
+    assert [branch["required"] for branch in schema["oneOf"]] == [["map"], ["map_id"]]
     base = {"start": [0, 0], "goal": [1, 0]}
     for body in (base, {**base, "map_id": "m", "map": {"rows": [".."]}}):
         assert client.post("/v1/sessions", json=body).status_code == 422
