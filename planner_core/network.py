@@ -77,6 +77,7 @@ _NO_LIMIT = 1 << 62
 # Shared by every empty list of cells (none is ever written to: it has no elements).
 _NO_CELLS = np.empty(0, np.int64)
 _BLANK_SCAN = 64  # cells of the map per seed: see Network._seeds
+_TILE = 64  # side of the tiles whose changed cells share one refreshed window
 # Written into every state. Bumped when the fixed point a landscape converges to can
 # change for the same inputs. 2: a long connection needs its whole rectangle free, and
 # the log domain runs where the linear form cannot hold the activity. 3: a diagonal is
@@ -961,11 +962,21 @@ class Network:
         self._real[ys, xs] = self._grid.blocked[ys, xs] | (self._obstacles.count[ys, xs] > 0)
         r = self._margin.reach if self._depth is not None else 0
         h, w = self._grid.shape
-        y0, y1 = max(0, int(ys.min()) - r), min(h, int(ys.max()) + r + 1)
-        x0, x1 = max(0, int(xs.min()) - r), min(w, int(xs.max()) + r + 1)
-        if self._depth is not None:
-            self._depth[y0:y1, x0:x1] = band_window(self._real, self._margin, y0, y1, x0, x1)
-        self._update([(y0, y1, x0, x1)])
+        # A window around the cells of each tile they fall in: the rectangle spanning a
+        # batch of far-apart obstacles would refresh most of the map (an audit: two cars at
+        # opposite corners of a 2048² map, 214 ms against 0.6 ms one at a time).
+        tile = (ys // _TILE) * (w // _TILE + 1) + xs // _TILE
+        order = np.argsort(tile, kind="stable")
+        starts = np.flatnonzero(np.diff(tile[order], prepend=-1))
+        windows = []
+        for group in np.split(order, starts[1:]):
+            gy, gx = ys[group], xs[group]
+            y0, y1 = max(0, int(gy.min()) - r), min(h, int(gy.max()) + r + 1)
+            x0, x1 = max(0, int(gx.min()) - r), min(w, int(gx.max()) + r + 1)
+            if self._depth is not None:
+                self._depth[y0:y1, x0:x1] = band_window(self._real, self._margin, y0, y1, x0, x1)
+            windows.append((y0, y1, x0, x1))
+        self._update(windows)
 
     def _refresh_exemptions(self) -> None:
         self._update([])

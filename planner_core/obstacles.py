@@ -13,10 +13,11 @@ import math
 from collections.abc import Iterable, Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
-from ._values import int_pair, is_finite, is_number
+from ._values import int_pair, is_finite, is_int, is_number
 from .errors import InvalidParameterError, OutOfBoundsError, PlannerError, shown
 
 __all__ = ["DynamicObstacle", "ObstacleSet"]
@@ -100,16 +101,29 @@ class ObstacleSet(Mapping[str, DynamicObstacle]):
         ``remove[i]`` (else as ``cells[j]``, ``ttl``, ``id``, for one obstacle).
         ``max_size``: the most cells all obstacles may cover together (:attr:`size`).
         """
+        if max_size is not None and not (is_int(max_size) and max_size >= 0):
+            raise InvalidParameterError(
+                f"max_cells={shown(max_size)} must be an integer >= 0",
+                field="max_cells",
+                value=max_size,
+            )
         final: dict[str, DynamicObstacle | None] = dict.fromkeys(self._items) if clear else {}
         missing: list[str] = []
-        for i, oid in enumerate(remove):
+        for i, oid in enumerate(_items(remove, "remove")):
             with _within(f"remove[{i}]" if batch else None, whole=True):
                 name = _check_id(oid)
             if (final[name] if name in final else self._items.get(name)) is None:
                 missing.append(name)
             final[name] = None
         given: list[tuple[str, dict[Cell, int]]] = []
-        for i, (oid, cells, ttl) in enumerate(upsert):
+        for i, item in enumerate(_items(upsert, "upsert")):
+            if not (isinstance(item, tuple | list) and len(item) == 3):
+                raise InvalidParameterError(
+                    f"upsert[{i}]={shown(item)} must be an (id, cells, ttl) triple",
+                    field=f"upsert[{i}]",
+                    value=item,
+                )
+            oid, cells, ttl = item
             with _within(f"upsert[{i}]" if batch else None):
                 name = _check_id(oid)
                 new = self._cells(cells)
@@ -131,7 +145,9 @@ class ObstacleSet(Mapping[str, DynamicObstacle]):
             for c in ob.cells if ob is not None else ():
                 delta[c] = delta.get(c, 0) + 1
         size = self.size + sum(_size(ob) - _size(self._items.get(oid)) for oid, ob in final.items())
-        if max_size is not None and size > max_size:
+        # Only a batch that adds cells is refused: one that removes some must get a set
+        # over a lowered limit back under it.
+        if max_size is not None and size > max_size and size > self.size:
             raise InvalidParameterError(
                 f"the moving obstacles would cover {size} cells, over the limit of {max_size}",
                 field="upsert",
@@ -140,10 +156,12 @@ class ObstacleSet(Mapping[str, DynamicObstacle]):
         top = int(np.iinfo(self.count.dtype).max)
         for (x, y), d in delta.items():
             if d > 0 and int(self.count[y, x]) + d > top:
-                # Name the upsert that takes the cell past the limit.
+                # Name the upsert that takes the cell past the limit (of an id upserted
+                # twice, only the last counts).
                 n = int(self.count[y, x]) - left.get((x, y), 0)
-                for i, (_, cs) in enumerate(given):
-                    n += (x, y) in cs
+                last = {name: i for i, (name, _) in enumerate(given)}
+                for i, (name, cs) in enumerate(given):
+                    n += last[name] == i and (x, y) in cs
                     if n > top:
                         field = f"cells[{cs[(x, y)]}]"
                         raise InvalidParameterError(
@@ -198,6 +216,15 @@ class ObstacleSet(Mapping[str, DynamicObstacle]):
         for oid in gone:
             restored.extend(self.remove(oid) or ())
         return gone, restored
+
+
+def _items(values: object, field: str) -> Iterable[Any]:
+    """A batch's list of items: any iterable but a string (whose characters are no ids)."""
+    if isinstance(values, str | bytes | Mapping) or not isinstance(values, Iterable):
+        raise InvalidParameterError(
+            f"{field}={shown(values)} must be a list", field=field, value=values
+        )
+    return values
 
 
 def _size(ob: DynamicObstacle | None) -> int:

@@ -531,3 +531,60 @@ def test_a_refused_obstacle_update_changes_nothing():
     assert missing == ["nope"] and "D" in net.obstacles and "o7" not in net.obstacles
     net.clear_obstacles()
     assert net.plan_path(now=0.0).path[-1] == (4, 0)
+
+
+def test_a_batch_of_far_apart_obstacles_refreshes_around_each(monkeypatch):
+    # An audit: one window spanned every changed cell, so two cars at opposite corners
+    # of a 2048² map refreshed all of it (214 ms with a margin, 0.6 ms one at a time).
+    n = 512
+    net = Network(GridMap.from_array(np.zeros((n, n), bool)), (n - 1, n - 1),
+                  params=Params(safety_margin=1))  # fmt: skip
+    net.update_obstacles([("a", [(5, 5)], None), ("b", [(n - 6, n - 6)], None)], now=0.0)
+    windows = []
+    refresh = Network._refresh_window
+
+    def spy(self, y0, y1, x0, x1):
+        windows.append((y1 - y0) * (x1 - x0))
+        refresh(self, y0, y1, x0, x1)
+
+    monkeypatch.setattr(Network, "_refresh_window", spy)
+    net.update_obstacles([("a", [(6, 5)], None), ("b", [(n - 5, n - 6)], None)], now=0.0)
+    assert sum(windows) < 100  # two 4x3 windows and the exempt cells, not 512²
+    monkeypatch.undo()
+    net.converge(now=0.0)
+    assert_same_landscape(net, fresh_like(net))
+
+
+def test_batch_inputs_that_are_not_lists_or_triples_are_named():
+    net = Network(GridMap.from_rows(["......"] * 3), (5, 2), (0, 0))
+    net.update_obstacles([("car", [(2, 0)], None), ("c", [(3, 0)], None)])
+    bad = [
+        ({"remove": "car"}, "remove"),  # its characters are no ids: "c" was removed
+        ({"remove": None}, "remove"),
+        ({"upsert": None}, "upsert"),
+        ({"upsert": [("x", [(1, 1)])]}, "upsert[0]"),
+        ({"max_cells": "5"}, "max_cells"),
+        ({"max_cells": float("nan")}, "max_cells"),
+        ({"max_cells": True}, "max_cells"),
+        ({"max_cells": -1}, "max_cells"),
+    ]
+    for kwargs, field in bad:
+        with pytest.raises(InvalidParameterError) as exc:
+            net.update_obstacles(**kwargs)
+        assert exc.value.field == field
+    assert sorted(net.obstacles) == ["c", "car"]
+    # Over a limit lowered since, a batch that adds nothing is taken; one that adds is not.
+    assert net.update_obstacles(remove=["zz"], max_cells=1) == ["zz"]
+    net.update_obstacles(max_cells=0)
+    with pytest.raises(InvalidParameterError) as exc:
+        net.update_obstacles([("d", [(4, 0)], None)], max_cells=1)
+    assert exc.value.field == "upsert" and exc.value.value == 3
+
+
+def test_the_overflow_names_the_upsert_that_takes_the_cell_past_the_count():
+    net = Network(GridMap.from_rows(["......"]), (5, 0), (0, 0))
+    net.update_obstacles([(f"o{i}", [(2, 0)], None) for i in range(65534)], now=0.0)
+    with pytest.raises(InvalidParameterError) as exc:  # the second "dup" replaces the first
+        net.update_obstacles([("dup", [(2, 0)], None), ("dup", [(2, 0)], None),
+                              ("z", [(2, 0)], None)])  # fmt: skip
+    assert exc.value.field == "upsert[2].cells[0]"
