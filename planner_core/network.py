@@ -795,14 +795,17 @@ class Network:
                 ) from None  # fmt: skip
             pos = header["position"]
             net = cls(grid, tuple(header["goal"]), None if pos is None else tuple(pos), params)
+            stored_obstacles = []
             for oid, cells, expires_at in header["obstacles"]:
                 if not (expires_at is None or is_number(expires_at) and not math.isnan(expires_at)):
                     raise StateFormatError(
                         f"obstacle {shown(oid)} expires at {shown(expires_at)}, not a time",
                         field="obstacles", value=expires_at,
                     )  # fmt: skip
-                expiry = None if expires_at is None else float(expires_at)
-                net._obstacles_changed(net._obstacles.put(oid, [tuple(c) for c in cells], expiry))
+                stored_obstacles.append((oid, [tuple(c) for c in cells], expires_at))
+            # One batch: one refresh per tile, not per obstacle (100,000 of them took 2.8 s).
+            changed, _ = net._obstacles.update(stored_obstacles, batch=False, absolute=True)
+            net._obstacles_changed(changed)
             net._L = L.astype(np.float64)
             net._visited = np.unpackbits(arrays["visited"], count=h * w).astype(bool).reshape(h, w)
             heading = header["heading"]

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Iterator, Mapping
-from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any
 
@@ -60,13 +59,21 @@ class ObstacleSet(Mapping[str, DynamicObstacle]):
 
     def _cells(self, cells: Iterable[object]) -> dict[Cell, int]:
         """The cells, each with the index it was first given at (duplicates dropped)."""
-        if isinstance(cells, str | bytes | Mapping) or not isinstance(cells, Iterable):
+        # A list or a tuple first: the abstract-class checks cost more than the cells do
+        # for the one-cell obstacles of a restored state with many.
+        if type(cells) not in (list, tuple) and (
+            isinstance(cells, str | bytes | Mapping) or not isinstance(cells, Iterable)
+        ):
             raise InvalidParameterError(
                 f"cells={shown(cells)} must be a list of (x, y) cells", field="cells", value=cells
             )
         out: dict[Cell, int] = {}
         for i, c in enumerate(cells):
-            pair = int_pair(c)
+            pair: Cell | None
+            if type(c) is tuple and len(c) == 2 and type(c[0]) is int and type(c[1]) is int:
+                pair = (c[0], c[1])  # the common case, without int_pair's checks
+            else:
+                pair = int_pair(c)
             if pair is None:
                 raise OutOfBoundsError(
                     f"cells[{i}]={shown(c)} is not an (x, y) pair of integers",
@@ -92,6 +99,7 @@ class ObstacleSet(Mapping[str, DynamicObstacle]):
         now: float = 0.0,
         batch: bool = True,
         max_size: int | None = None,
+        absolute: bool = False,
     ) -> tuple[list[Cell], list[str]]:
         """Clear, then remove ids, then upsert ``(id, cells, ttl)``: all of it or, when an
         input is refused, none of it.
@@ -100,6 +108,8 @@ class ObstacleSet(Mapping[str, DynamicObstacle]):
         obstacle. ``batch``: errors name the input as ``upsert[i].cells[j]`` or
         ``remove[i]`` (else as ``cells[j]``, ``ttl``, ``id``, for one obstacle).
         ``max_size``: the most cells all obstacles may cover together (:attr:`size`).
+        ``absolute``: each upsert's third item is its expiry time, checked by the caller
+        (restoring a state), not a time-to-live.
         """
         if max_size is not None and not (is_int(max_size) and max_size >= 0):
             raise InvalidParameterError(
@@ -110,8 +120,12 @@ class ObstacleSet(Mapping[str, DynamicObstacle]):
         final: dict[str, DynamicObstacle | None] = dict.fromkeys(self._items) if clear else {}
         missing: list[str] = []
         for i, oid in enumerate(_items(remove, "remove")):
-            with _within(f"remove[{i}]" if batch else None, whole=True):
+            try:
                 name = _check_id(oid)
+            except PlannerError as exc:
+                if batch:
+                    exc.field = f"remove[{i}]"
+                raise
             if (final[name] if name in final else self._items.get(name)) is None:
                 missing.append(name)
             final[name] = None
@@ -124,10 +138,14 @@ class ObstacleSet(Mapping[str, DynamicObstacle]):
                     value=item,
                 )
             oid, cells, ttl = item
-            with _within(f"upsert[{i}]" if batch else None):
+            try:
                 name = _check_id(oid)
                 new = self._cells(cells)
-                expires = _expiry(ttl, now)
+                expires = (None if ttl is None else float(ttl)) if absolute else _expiry(ttl, now)
+            except PlannerError as exc:
+                if batch:  # named as a field of the item (a context manager cost 10%)
+                    exc.field = f"upsert[{i}].{exc.field}" if exc.field else f"upsert[{i}]"
+                raise
             given.append((name, new))
             final.pop(name, None)  # set again last, as an upsert always has been
             final[name] = DynamicObstacle(tuple(new), expires)
@@ -189,10 +207,8 @@ class ObstacleSet(Mapping[str, DynamicObstacle]):
         return self.update([(oid, cells, ttl)], now=now, batch=False)[0]
 
     def put(self, oid: str, cells: Iterable[object], expires_at: float | None) -> list[Cell]:
-        """Set ``oid`` with an absolute expiry time (used when restoring a state)."""
-        flipped = self.update([(oid, cells, None)], batch=False)[0]
-        self._items[oid] = DynamicObstacle(self._items[oid].cells, expires_at)
-        return flipped
+        """Set ``oid`` with an absolute expiry time."""
+        return self.update([(oid, cells, expires_at)], batch=False, absolute=True)[0]
 
     def remove(self, oid: str) -> list[Cell] | None:
         """Remove ``oid``; returns the restored cells, or None if there was no such obstacle."""
@@ -242,18 +258,6 @@ def _expiry(ttl: object, now: float) -> float | None:
     if is_finite(ttl):
         return now + float(ttl)
     return math.inf  # inf, or an int too large for a float: never expires
-
-
-@contextmanager
-def _within(item: str | None, *, whole: bool = False) -> Iterator[None]:
-    """Name the errors raised inside as fields of the batch's ``item`` (``whole``: as the
-    item itself; None: as they are)."""
-    try:
-        yield
-    except PlannerError as exc:
-        if item is not None:
-            exc.field = item if whole or not exc.field else f"{item}.{exc.field}"
-        raise
 
 
 def _check_id(oid: object) -> str:

@@ -319,18 +319,6 @@ def _is_json(content_type: str) -> bool:
 
 
 async def _handle(request: Request, exc: Exception) -> JSONResponse:
-    parse_error = isinstance(exc, StarletteHTTPException) and exc.status_code == 400
-    encoding = request.headers.get("content-encoding", "identity").strip().lower()
-    if (parse_error or isinstance(exc, RequestValidationError)) and encoding != "identity":
-        sent = request.headers.get("content-encoding")
-        exc = UnsupportedMediaType(
-            f"send the body uncompressed: Content-Encoding {core.shown(sent)} is not decoded",
-            errors=[{
-                "loc": ["header", "content-encoding"],
-                "msg": "expected no Content-Encoding (identity)",
-                "input": core.shown(sent),
-            }],
-        )  # fmt: skip
     if isinstance(exc, RequestValidationError):
         # FastAPI does not parse a body sent without a JSON Content-Type (curl -d sends a
         # form type), and the field errors it then reports would blame the body's content.

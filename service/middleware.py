@@ -10,8 +10,10 @@ import time
 
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
+from planner_core.errors import shown
+
 from . import logs
-from .errors import TooBig, problem_response
+from .errors import TooBig, UnsupportedMediaType, problem_response
 from .metrics import Metrics
 
 __all__ = ["REQUEST_ID", "BodyLimit", "RequestLog", "RequestMetrics"]
@@ -107,6 +109,20 @@ class BodyLimit:
                 return
             if not message.get("more_body", False):
                 break
+        encoding = dict(scope["headers"]).get(b"content-encoding", b"").strip().lower()
+        if size and encoding not in (b"", b"identity"):
+            # Not decoded: the JSON parser would fail on it with a message of its own.
+            sent = shown(encoding.decode("latin-1"))
+            exc = UnsupportedMediaType(
+                f"send the body uncompressed: Content-Encoding {sent} is not decoded",
+                errors=[{
+                    "loc": ["header", "content-encoding"],
+                    "msg": "expected no Content-Encoding (identity)",
+                    "input": sent,
+                }],
+            )  # fmt: skip
+            await problem_response(exc)(scope, receive, send)
+            return
 
         async def replay() -> Message:
             return messages.pop(0) if messages else await receive()

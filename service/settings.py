@@ -31,7 +31,7 @@ class Settings(BaseSettings):
     max_body_bytes: Annotated[int, Field(ge=1024, le=1 << 30)] = 16 << 20
     max_iterations_per_request: Annotated[int, Field(ge=1)] = 1_000_000
     max_moves_per_request: Annotated[int, Field(ge=1)] = 10_000
-    max_obstacle_cells: Annotated[int, Field(ge=1)] = 100_000  # one session's moving obstacles
+    max_obstacle_cells: Annotated[int, Field(ge=1)] = 10_000  # one session's moving obstacles
     request_time_budget_s: Annotated[float, Field(gt=0, le=600)] = 10.0
     max_stream_hz: Annotated[float, Field(gt=0, le=1000)] = 100.0
 

@@ -41,9 +41,7 @@ def test_nearest_blocked_matches_the_distance_transform(seed, width, height, den
     height=st.integers(1, 60),
     density=st.sampled_from([0.0, 0.001, 0.01, 0.3, 0.9, 1.0]),
 )
-def test_the_map_s_distance_to_blocked_matches_the_distance_transform(
-    seed, width, height, density
-):
+def test_the_map_s_distance_to_blocked_matches_the_distance_transform(seed, width, height, density):
     # What the far clearance now asks instead of a whole-map transform per network.
     rng = np.random.default_rng(seed)
     blocked = rng.random((height, width)) < density

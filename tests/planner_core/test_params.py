@@ -90,7 +90,6 @@ def test_time_budgets_must_be_seconds(budget: Any, call: str) -> None:
     assert info.value.field == "time_budget"
 
 
-
 def test_input_errors_are_value_errors() -> None:
     # Regression (an audit): counts, budgets and clocks raised a bare PlannerError, not a
     # ValueError as every other input error; a bool was taken as a TTL of one second (or
@@ -151,15 +150,15 @@ def test_numpy_integers_are_counts() -> None:
 
 
 def test_numpy_scalars_and_large_ints_are_held_as_python_numbers() -> None:
-
     # Regressions: numpy scalars were refused as "not an integer" / "not a number", and
     # tolerance=2**80 passed validation, then the kernels raised a numba TypingError.
     p = Params(
         gamma=np.float32(3), safety_margin=np.int64(1), max_iterations=np.int64(10**6),
         corner_cutting=np.bool_(True), tolerance=2**80, turn_tolerance=np.float64(0.5),
     )  # fmt: skip
-    assert p == Params(gamma=3.0, safety_margin=1, corner_cutting=True, tolerance=2.0**80,
-                       turn_tolerance=0.5)
+    assert p == Params(
+        gamma=3.0, safety_margin=1, corner_cutting=True, tolerance=2.0**80, turn_tolerance=0.5
+    )
     assert type(p.gamma) is float and type(p.safety_margin) is int
     assert type(p.corner_cutting) is bool and type(p.tolerance) is float
     net = Network(GridMap.from_rows(["....", ".#..", "...."]), (3, 2), (0, 0), p)
@@ -250,8 +249,9 @@ def test_a_soft_attenuation_too_steep_for_float64_is_rejected() -> None:
             Params(safety_margin=1, safety_mode="soft", soft_attenuation=value)
         assert info.value.field == "soft_attenuation"
     grid = GridMap.from_rows(["......", "..##..", "......"])
-    net = Network(grid, (5, 2), (0, 0),
-                  Params(safety_margin=1, safety_mode="soft", soft_attenuation=1e6))
+    net = Network(
+        grid, (5, 2), (0, 0), Params(safety_margin=1, safety_mode="soft", soft_attenuation=1e6)
+    )
     assert net.plan_path().status == "arrived"
 
 

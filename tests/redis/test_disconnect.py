@@ -36,9 +36,7 @@ def test_a_client_dropped_mid_subscription_leaves_the_session_consistent(
     # side and not under test.
     with contextlib.suppress(OSError, ConnectionClosed), ws(a, s["id"]) as conn:
         recv(conn)
-        conn.send(
-            json.dumps({"type": "obstacles", "upsert": [{"id": "car", "cells": [[30, 0]]}]})
-        )
+        conn.send(json.dumps({"type": "obstacles", "upsert": [{"id": "car", "cells": [[30, 0]]}]}))
         recv(conn, until="ack")
         conn.send(json.dumps({"type": "subscribe", "hz": 20}))
         recv(conn, until="command")

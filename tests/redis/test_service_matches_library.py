@@ -51,8 +51,12 @@ def sessions(draw: st.DrawFn) -> dict[str, Any]:
     oid = st.sampled_from(["a", "b", "c"])
     op = st.one_of(
         # an obstacle with no time-to-live, or one that a tick or two expires
-        st.tuples(st.just("upsert"), oid, st.lists(cell, max_size=3),
-                  st.none() | st.sampled_from([0.5, 1.5])),  # fmt: skip
+        st.tuples(
+            st.just("upsert"),
+            oid,
+            st.lists(cell, max_size=3),
+            st.none() | st.sampled_from([0.5, 1.5]),
+        ),  # fmt: skip
         st.tuples(st.just("tick"), st.sampled_from([0.4, 1.0])),
         st.tuples(st.just("remove"), oid),
         st.tuples(st.just("clear")),
@@ -108,8 +112,11 @@ def lib_step(net: Network, moves: int, per_step: int | str, now: float) -> dict[
     return {"commands": commands, "status": status, "position": list(net.position or ())}
 
 
-@settings(max_examples=60, deadline=None,
-          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@settings(
+    max_examples=60,
+    deadline=None,
+    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
+)
 @given(case=sessions())
 def test_every_answer_is_the_librarys(
     store_client: TestClient, clock: Clock, case: dict[str, Any]

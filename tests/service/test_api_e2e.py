@@ -114,22 +114,24 @@ def test_async_stream(server: Server) -> None:
 def test_concurrent_updates_all_land(server: Server) -> None:
     async def main() -> None:
         async with AsyncPlannerClient(server.url) as api:
-            s = await api.create_session(map={"rows": ["." * 40] * 40}, start=[0, 0],
-                                         goal=[39, 39])
+            s = await api.create_session(map={"rows": ["." * 40] * 40}, start=[0, 0], goal=[39, 39])
             n = 40
-            outs = await asyncio.gather(*[
-                api.update_obstacles(s["id"], upsert=[{"id": f"o{i}", "cells": [[i, 20]]}])
-                for i in range(n)
-            ])
+            outs = await asyncio.gather(
+                *[
+                    api.update_obstacles(s["id"], upsert=[{"id": f"o{i}", "cells": [[i, 20]]}])
+                    for i in range(n)
+                ]
+            )
             assert sorted(o["version"] for o in outs) == list(range(2, n + 2))
             state = await api.get_session(s["id"])
             assert state["obstacles"] == n and state["version"] == n + 1
 
             # With If-Match on the same version exactly one wins.
             v = state["version"]
-            results = await asyncio.gather(*[
-                api.update_obstacles(s["id"], remove=[f"o{i}"], if_match=v) for i in range(10)
-            ], return_exceptions=True)
+            results = await asyncio.gather(
+                *[api.update_obstacles(s["id"], remove=[f"o{i}"], if_match=v) for i in range(10)],
+                return_exceptions=True,
+            )
             wins = [r for r in results if not isinstance(r, BaseException)]
             conflicts = [r for r in results if isinstance(r, ApiError)]
             assert len(wins) == 1 and len(conflicts) == 9

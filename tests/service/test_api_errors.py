@@ -394,7 +394,7 @@ def test_an_obstacle_update_refused_for_coverage_changes_nothing(
 ) -> None:
     # An audit (memory store): the refused update had taken obstacle A off (2, 0) without
     # unblocking it, and 65,535 of 65,536 upserts in one request were kept.
-    c = make_client(max_body_bytes=8 << 20)
+    c = make_client(max_body_bytes=8 << 20, max_obstacle_cells=100_000)
     body = {"map": {"rows": [".....", "####."]}, "start": [0, 0], "goal": [4, 0]}
     sid = c.post("/v1/sessions", json=body).json()["id"]
     url = f"/v1/sessions/{sid}/obstacles"
@@ -562,6 +562,21 @@ def test_a_body_that_cannot_be_parsed_says_why(client: TestClient) -> None:
     )  # fmt: skip
     err = problem(gzipped, 415, "UnsupportedMediaType")["errors"][0]
     assert err["loc"] == ["header", "content-encoding"] and err["input"] == "'gzip'"
+    # Decided by the header, once, for a body: not by whether the body happened to parse
+    # (a verification audit: a plain body labelled br was taken, a query error with the
+    # header and no body was a 415).
+    plain = b'{"rows": [".."]}'
+    labelled = client.post(
+        "/v1/maps", content=plain, headers={**json_type, "content-encoding": "br"}
+    )
+    problem(labelled, 415, "UnsupportedMediaType")
+    empty = client.post("/v1/maps", content=plain, headers={**json_type, "content-encoding": ""})
+    assert empty.status_code == 201  # an empty value is identity
+    sid = session(client).json()["id"]
+    query = client.get(
+        f"/v1/sessions/{sid}/activity?format=xyz", headers={"content-encoding": "gzip"}
+    )
+    assert problem(query, 422, "ValidationError")["errors"][0]["loc"] == ["query", "format"]
 
 
 def test_the_spec_says_which_nulls_the_server_takes(client: TestClient) -> None:

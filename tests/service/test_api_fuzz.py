@@ -16,9 +16,15 @@ pytestmark = pytest.mark.slow
 
 
 @schema.parametrize()
-@settings(max_examples=40, deadline=None,
-          suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much,
-                                 HealthCheck.data_too_large])
+@settings(
+    max_examples=40,
+    deadline=None,
+    suppress_health_check=[
+        HealthCheck.too_slow,
+        HealthCheck.filter_too_much,
+        HealthCheck.data_too_large,
+    ],
+)
 def test_api_conforms_to_its_spec(case: schemathesis.Case, server: Server) -> None:
     # Semantic checks beyond the schema (a corrupt PGM, parameters that make the model
     # diverge) rightly answer 422 to schema-valid bodies, so that one check is left out.

@@ -31,13 +31,28 @@ def pgm(rows: list[str]) -> bytes:
     "body",
     [
         {"rows": SMALL, "resolution": 0.5, "origin": [1.0, 2.0]},
-        {"width": 8, "height": 5, "resolution": 0.5, "origin": [1.0, 2.0, 0.0],
-         "obstacles": [[2, 1], [3, 1], [2, 2], [3, 2], [6, 2], [6, 3]]},
-        {"info": {"width": 8, "height": 5, "resolution": 0.5,
-                  "origin": {"position": {"x": 1.0, "y": 2.0}}},
-         "data": [100 if c == "#" else 0 for row in SMALL for c in row]},
-        {"image_data": base64.b64encode(pgm(SMALL)).decode(), "image": "small.pgm",
-         "resolution": 0.5, "origin": [1.0, 2.0, 0.0]},
+        {
+            "width": 8,
+            "height": 5,
+            "resolution": 0.5,
+            "origin": [1.0, 2.0, 0.0],
+            "obstacles": [[2, 1], [3, 1], [2, 2], [3, 2], [6, 2], [6, 3]],
+        },
+        {
+            "info": {
+                "width": 8,
+                "height": 5,
+                "resolution": 0.5,
+                "origin": {"position": {"x": 1.0, "y": 2.0}},
+            },
+            "data": [100 if c == "#" else 0 for row in SMALL for c in row],
+        },
+        {
+            "image_data": base64.b64encode(pgm(SMALL)).decode(),
+            "image": "small.pgm",
+            "resolution": 0.5,
+            "origin": [1.0, 2.0, 0.0],
+        },
     ],
     ids=["rows", "cells", "occupancy", "ros"],
 )
@@ -94,7 +109,6 @@ def test_inline_map_is_freed_with_its_session(api: PlannerClient) -> None:
         api.get_map(s["map"]["id"])
 
 
-
 def test_an_inline_map_is_not_shared_with_another_session(api: PlannerClient) -> None:
     # Regression (an audit): a second session created on the first one's inline map lost
     # it when the first was deleted (memory store: the map was gone while in use; Redis:
@@ -123,11 +137,13 @@ def test_iterations_per_step_beyond_the_request_limit_is_refused(api: PlannerCli
 
 def test_obstacles_replace_cells_and_steer(api: PlannerClient) -> None:
     s = api.create_session(map={"rows": ["......"] * 3}, start=[0, 1], goal=[5, 1])
-    out = api.update_obstacles(s["id"], upsert=[{"id": "car-7", "cells": [[2, 1]]},
-                                                {"id": "car-3", "cells": [[4, 0]]}])
+    out = api.update_obstacles(
+        s["id"], upsert=[{"id": "car-7", "cells": [[2, 1]]}, {"id": "car-3", "cells": [[4, 0]]}]
+    )
     assert out == {"version": 2, "obstacles": 2}
-    out = api.update_obstacles(s["id"], upsert=[{"id": "car-7", "cells": [[3, 1], [3, 0]]}],
-                               remove=["car-3"])
+    out = api.update_obstacles(
+        s["id"], upsert=[{"id": "car-7", "cells": [[3, 1], [3, 0]]}], remove=["car-3"]
+    )
     assert out == {"version": 3, "obstacles": 1}
     path = api.path(s["id"])["path"]
     assert [3, 1] not in path and [3, 0] not in path
@@ -196,8 +212,9 @@ def test_move_rule_weighted(api: PlannerClient) -> None:
 
 
 def test_real_time_mode(api: PlannerClient) -> None:
-    s = api.create_session(map={"rows": ["." * 20]}, start=[0, 0], goal=[19, 0],
-                           params={"iterations_per_step": 1})
+    s = api.create_session(
+        map={"rows": ["." * 20]}, start=[0, 0], goal=[19, 0], params={"iterations_per_step": 1}
+    )
     assert s["params"]["iterations_per_step"] == 1
     first = api.step(s["id"])
     assert first["status"] == "waiting" and first["position"] == [0, 0]  # no activity yet
@@ -250,11 +267,14 @@ def test_health_and_metrics(client: TestClient, api: PlannerClient) -> None:
     api.step(s["id"])
     text = client.get("/metrics").text
     assert "planner_sessions 1" in text
-    assert 'planner_http_requests_total{method="POST",route="/v1/sessions/{session_id}/step",' \
-           'status="200"} 1' in text
+    assert (
+        'planner_http_requests_total{method="POST",route="/v1/sessions/{session_id}/step",'
+        'status="200"} 1' in text
+    )
     assert "planner_convergence_seconds_count 1" in text
-    iterations = next(line for line in text.splitlines()
-                      if line.startswith("planner_iterations_total"))
+    iterations = next(
+        line for line in text.splitlines() if line.startswith("planner_iterations_total")
+    )
     assert int(iterations.split()[1]) > 0
     # Regression (an audit): each made-up method added ~17 series, before any key check.
     lines = len(client.get("/metrics").text.splitlines())

@@ -21,8 +21,13 @@ def test_calls_over_the_stream(client: TestClient) -> None:
         assert state["type"] == "state" and state["id"] == state["session_id"] == sid
         assert state["version"] == 1
         ws.send_json({"type": "obstacles", "upsert": [{"id": "c", "cells": [[1, 1]]}], "id": 1})
-        assert ws.receive_json() == {"type": "ack", "for": "obstacles", "version": 2,
-                                     "obstacles": 1, "id": 1}
+        assert ws.receive_json() == {
+            "type": "ack",
+            "for": "obstacles",
+            "version": 2,
+            "obstacles": 1,
+            "id": 1,
+        }
         ws.send_json({"type": "path"})
         path = ws.receive_json()
         assert path["type"] == "path" and [1, 1] not in path["path"]
@@ -44,8 +49,9 @@ def test_http_updates_are_pushed(client: TestClient) -> None:
     sid = new_session(client)
     with client.websocket_connect(f"/v1/sessions/{sid}/stream") as ws:
         ws.receive_json()
-        client.post(f"/v1/sessions/{sid}/obstacles",
-                    json={"upsert": [{"id": "car", "cells": [[4, 4]]}]})
+        client.post(
+            f"/v1/sessions/{sid}/obstacles", json={"upsert": [{"id": "car", "cells": [[4, 4]]}]}
+        )
         pushed = ws.receive_json()
         assert pushed["type"] == "state" and pushed["event"] == "obstacles"
         assert pushed["version"] == 2 and pushed["obstacles"] == 1

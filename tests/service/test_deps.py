@@ -20,10 +20,10 @@ def _calls(d: Dependant) -> Iterator[object]:
 
 def test_no_dependency_runs_in_the_thread_pool() -> None:
     routers = [m.router for m in (health, maps, sessions, stream)]  # as create_app includes
-    routes = [r for rt in routers for r in rt.routes
-              if isinstance(r, APIRoute | APIWebSocketRoute)]
+    routes = [r for rt in routers for r in rt.routes if isinstance(r, APIRoute | APIWebSocketRoute)]
     calls = {c for r in routes for c in _calls(r.dependant)}
     assert calls  # the walk found the dependencies
-    sync = sorted(getattr(c, "__name__", repr(c)) for c in calls
-                  if not inspect.iscoroutinefunction(c))
+    sync = sorted(
+        getattr(c, "__name__", repr(c)) for c in calls if not inspect.iscoroutinefunction(c)
+    )
     assert sync == []
