@@ -496,18 +496,23 @@ class RedisStore(SessionStore):
         return result
 
     async def _script(self, name: str, keys: list[str], args: list[Any]) -> Any:
+        if not self._version_ok:  # once: an older Redis cannot run the flagged scripts
+            await self._check_version()
         return await self._call(name, self._scripts[name](keys=keys, args=args))
 
-    async def ping(self) -> None:
-        """Reachable, and new enough for the scripts' flags (Redis 7.0): checked once."""
-        if self._version_ok:
-            await self._call("ping", self.client.ping())
-            return
+    async def _check_version(self) -> None:
         info = await self._call("ping", self.client.info("server"))
         found = str(info.get("redis_version", "0"))
         if int(found.split(".")[0]) < 7:
             raise StoreUnavailableError(f"Redis {found} is too old: 7.0 or newer is needed")
         self._version_ok = True
+
+    async def ping(self) -> None:
+        """Reachable, and new enough for the scripts' flags (Redis 7.0): checked once."""
+        if self._version_ok:
+            await self._call("ping", self.client.ping())
+        else:
+            await self._check_version()
 
     async def close(self) -> None:
         await self._hub.close()

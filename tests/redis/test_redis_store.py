@@ -815,6 +815,9 @@ def test_ping_refuses_a_redis_too_old_for_the_scripts(
             monkeypatch.setattr(b.client, "info", old_info)
             with pytest.raises(StoreUnavailableError, match=r"Redis 6\.2\.14 is too old"):
                 await b.ping()
+            # So is every call that runs a script (a verification audit: a 500 each).
+            with pytest.raises(StoreUnavailableError, match="too old"):
+                await b.put_map("t", GridMap.from_rows(ROWS))
             await b.close()
         finally:
             await a.close()
