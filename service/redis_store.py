@@ -24,6 +24,7 @@ import asyncio
 import contextlib
 import json
 import logging
+import re
 import secrets
 import struct
 import threading
@@ -502,8 +503,10 @@ class RedisStore(SessionStore):
 
     async def _check_version(self) -> None:
         info = await self._call("ping", self.client.info("server"))
-        found = str(info.get("redis_version", "0"))
-        if int(found.split(".")[0]) < 7:
+        found = str(info.get("redis_version", ""))
+        major = re.match(r"\d+", found)
+        # A version that does not read as one (a fork's) is given the benefit of the doubt.
+        if major is not None and int(major.group()) < 7:
             raise StoreUnavailableError(f"Redis {found} is too old: 7.0 or newer is needed")
         self._version_ok = True
 

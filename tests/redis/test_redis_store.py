@@ -819,6 +819,14 @@ def test_ping_refuses_a_redis_too_old_for_the_scripts(
             with pytest.raises(StoreUnavailableError, match="too old"):
                 await b.put_map("t", GridMap.from_rows(ROWS))
             await b.close()
+            c = make_store(redis_server)
+
+            async def fork_info(section: str) -> dict[str, str]:
+                return {"redis_version": "unknown-fork"}  # not a version: not refused
+
+            monkeypatch.setattr(c.client, "info", fork_info)
+            await c.ping()
+            await c.close()
         finally:
             await a.close()
 
