@@ -345,7 +345,7 @@ class Network:
             An id that is no non-empty string (``"upsert[i].id"``, ``"remove[i]"``), a
             time-to-live that is no number of seconds > 0 (``"upsert[i].ttl"``), a cell
             covered by more obstacles than a cell can count (65,535), or more than
-            ``max_cells`` cells (``"upsert"``, the value the count it would reach).
+            ``max_cells`` cells (``"upsert"``; the value is the count it would reach).
         """
         changed, missing = self._obstacles.update(
             upsert, remove, clear=clear, now=_now(now), max_size=max_cells
