@@ -4,7 +4,15 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Discriminator,
+    Field,
+    Tag,
+    WithJsonSchema,
+    model_validator,
+)
 
 __all__ = [
     "Activity",
@@ -64,7 +72,12 @@ class _MapCommon(_In):
 class RowsMap(_MapCommon):
     """Text rows: ``#`` blocked, ``.`` free; row 0 is y = 0."""
 
-    rows: Annotated[list[str], Field(min_length=1)]
+    # An empty row is InvalidMap (ragged, or an empty map): the spec says so, the check
+    # stays planner_core's, which names the row.
+    rows: Annotated[
+        list[Annotated[str, WithJsonSchema({"type": "string", "minLength": 1})]],
+        Field(min_length=1),
+    ]
 
 
 class CellsMap(_MapCommon):

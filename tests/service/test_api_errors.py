@@ -597,3 +597,7 @@ def test_the_spec_says_which_nulls_the_server_takes(client: TestClient) -> None:
         if p["name"] == "if-match"
     ]  # fmt: skip
     assert if_match["schema"]["type"] == "string" and "pattern" in if_match["schema"]
+    # An empty row is refused (InvalidMap, from planner_core), and the spec says so.
+    rows = spec["components"]["schemas"]["RowsMap"]["properties"]["rows"]
+    assert rows["items"] == {"type": "string", "minLength": 1}
+    problem(client.post("/v1/maps", json={"rows": [""]}), 422, "InvalidMap")
