@@ -6,6 +6,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import (
     BaseModel,
+    BeforeValidator,
     ConfigDict,
     Discriminator,
     Field,
@@ -43,7 +44,16 @@ __all__ = [
     "StepRequest",
 ]
 
-Coord = Annotated[int, Field(ge=-(2**31), le=2**31 - 1)]
+
+def _whole(value: Any) -> Any:
+    """A float with no fractional part as the integer it is: JSON Schema's integer takes
+    3.0, and so does planner_core; strict validation would not."""
+    if type(value) is float and value.is_integer():
+        return int(value)
+    return value
+
+
+Coord = Annotated[int, Field(ge=-(2**31), le=2**31 - 1), BeforeValidator(_whole)]
 Cell = Annotated[list[Coord], Field(min_length=2, max_length=2, description="[x, y] cell")]
 StatusName = Literal["moving", "waiting", "arrived", "deadlock", "unreachable"]
 ObstacleId = Annotated[str, Field(min_length=1, max_length=128)]

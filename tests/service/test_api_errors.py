@@ -601,3 +601,17 @@ def test_the_spec_says_which_nulls_the_server_takes(client: TestClient) -> None:
     rows = spec["components"]["schemas"]["RowsMap"]["properties"]["rows"]
     assert rows["items"] == {"type": "string", "minLength": 1}
     problem(client.post("/v1/maps", json={"rows": [""]}), 422, "InvalidMap")
+
+
+def test_a_cell_given_as_whole_floats_is_taken(client: TestClient) -> None:
+    # JSON Schema's integer takes 3.0 and so does planner_core; the strict server refused
+    # it (a fuzzer: int_type for a valid cell). A fraction is still refused.
+    body = {"map": {"rows": SMALL}, "start": [0.0, 0], "goal": [7.0, 4.0]}
+    created = client.post("/v1/sessions", json=body)
+    assert created.status_code == 201 and created.json()["goal"] == [7, 4]
+    sid = created.json()["id"]
+    upsert = {"upsert": [{"id": "a", "cells": [[1.0, 1.0]]}]}
+    assert client.post(f"/v1/sessions/{sid}/obstacles", json=upsert).status_code == 200
+    err = problem(client.put(f"/v1/sessions/{sid}/goal", json={"goal": [1.5, 0]}), 422,
+                  "ValidationError")  # fmt: skip
+    assert err["errors"][0]["loc"] == ["body", "goal", 0]
