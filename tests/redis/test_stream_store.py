@@ -247,13 +247,17 @@ def test_a_push_that_showed_a_later_version_is_not_repeated(
     monkeypatch.setattr(planner, "get_session", read_late)
     with store_client.websocket_connect(f"/v1/sessions/{sid}/stream") as ws:
         assert ws.receive_json()["version"] == 1
+        pushed = []
+        # One change at a time, each push awaited: with both posted first, the first push
+        # could read past both and the test waited for a second push for ever (it hung
+        # in a CI run).
         for n, cell in ((1, [4, 0]), (2, [6, 0])):
             r = store_client.post(
                 f"/v1/sessions/{sid}/obstacles",
                 json={"upsert": [{"id": f"car{n}", "cells": [cell]}]},
             )
             assert r.status_code == 200
-        pushed = [ws.receive_json()["version"] for _ in range(2)]
+            pushed.append(ws.receive_json()["version"])
         ws.send_json({"type": "state", "id": "s"})
         while (msg := ws.receive_json()).get("id") != "s":
             pushed.append(msg["version"])
