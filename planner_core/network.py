@@ -1063,12 +1063,11 @@ class Network:
             assert self._depth is not None
             pen = (self._depth[y0:y1, x0:x1] * self._params.attenuation).astype(np.float32)
             kind[(pen > 0) & (kind == FREE)] = BAND
-            changed = pen != self._pen[y0:y1, x0:x1]
-            self._pen[y0:y1, x0:x1] = pen
-        else:
-            changed = np.zeros(kind.shape, dtype=bool)
         was = self._kind[y0:y1, x0:x1]
-        changed |= kind != was
+        changed = kind != was
+        if self._pen is not None:
+            changed |= pen != self._pen[y0:y1, x0:x1]
+            self._pen[y0:y1, x0:x1] = pen
         L = self._L[y0:y1, x0:x1]
         # An obstacle's activity is 0 from the moment it is one (eq. (4) clips it, and the
         # kernels read none from it), not one iteration later: so a step from here is the

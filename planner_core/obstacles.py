@@ -151,18 +151,20 @@ class ObstacleSet(Mapping[str, DynamicObstacle]):
             final[name] = DynamicObstacle(tuple(new), expires)
         # The coverage after the batch, counted where it changes, and refused past the
         # counter's range before anything changed.
-        left: dict[Cell, int] = {}  # coverage given up
         delta: dict[Cell, int] = {}
+        size = self.size
+        replaced = []  # the obstacles the batch takes off their cells
         for oid, ob in final.items():
             old = self._items.get(oid)
             if old is ob:
                 continue
-            for c in old.cells if old is not None else ():
-                left[c] = left.get(c, 0) + 1
-                delta[c] = delta.get(c, 0) - 1
+            size += _size(ob) - _size(old)
+            if old is not None:
+                replaced.append(old)
+                for c in old.cells:
+                    delta[c] = delta.get(c, 0) - 1
             for c in ob.cells if ob is not None else ():
                 delta[c] = delta.get(c, 0) + 1
-        size = self.size + sum(_size(ob) - _size(self._items.get(oid)) for oid, ob in final.items())
         # Only a batch that adds cells is refused: one that removes some must get a set
         # over a lowered limit back under it.
         if max_size is not None and size > max_size and size > self.size:
@@ -176,7 +178,7 @@ class ObstacleSet(Mapping[str, DynamicObstacle]):
             if d > 0 and int(self.count[y, x]) + d > top:
                 # Name the upsert that takes the cell past the limit (of an id upserted
                 # twice, only the last counts).
-                n = int(self.count[y, x]) - left.get((x, y), 0)
+                n = int(self.count[y, x]) - sum((x, y) in old.cells for old in replaced)
                 last = {name: i for i, (name, _) in enumerate(given)}
                 for i, (name, cs) in enumerate(given):
                     n += last[name] == i and (x, y) in cs
@@ -205,10 +207,6 @@ class ObstacleSet(Mapping[str, DynamicObstacle]):
     ) -> list[Cell]:
         """Set obstacle ``oid`` to cover ``cells``; returns cells whose blocked state changed."""
         return self.update([(oid, cells, ttl)], now=now, batch=False)[0]
-
-    def put(self, oid: str, cells: Iterable[object], expires_at: float | None) -> list[Cell]:
-        """Set ``oid`` with an absolute expiry time."""
-        return self.update([(oid, cells, expires_at)], batch=False, absolute=True)[0]
 
     def remove(self, oid: str) -> list[Cell] | None:
         """Remove ``oid``; returns the restored cells, or None if there was no such obstacle."""
