@@ -428,10 +428,12 @@ def jacobi(
     """Run up to ``k`` synchronous iterations from the active cells.
 
     ``cur`` and ``nxt`` (int32) and ``buf`` (float64) are scratch with room for every cell.
-    Returns ``(iterations, m)``: the cells still active are ``cur[:m]``, none when the
-    landscape is stationary (no cell changed by more than ``tol`` and none was newly
-    reached). ``flags`` is scratch, all zero on entry and on exit. ``table``: see
-    _equilibrium.
+    Returns ``(iterations, m, frontier)``: the cells still active are ``cur[:m]``, none
+    when the landscape is stationary (no cell changed by more than ``tol`` and none was
+    newly reached). ``frontier`` counts the cells the last iteration newly reached that
+    connect to a cell not reached yet: when there are none, no later iteration reaches a
+    new cell until an input changes. ``flags`` is scratch, all zero on entry and on exit.
+    ``table``: see _equilibrium.
     """
     K = cdx.shape[0]
     a = cur
@@ -440,7 +442,9 @@ def jacobi(
     for t in range(n):
         a[t] = active[t]
     it = 0
+    frontier = 0
     while it < k and n > 0:
+        reached = 0
         for t in range(n):
             buf[t] = _step_value(
                 np.int64(a[t]), L, kind, pen, W, H, cdx, cdy, clw, mptr, mdx, mdy, consts,
@@ -449,7 +453,11 @@ def jacobi(
         m = 0
         for t in range(n):
             i = np.int64(a[t])
-            if _significant(L[i], buf[t], tol):
+            new = buf[t]
+            if _significant(L[i], new, tol):
+                if L[i] == NEG:
+                    reached += 1
+                    buf[t] = np.nan  # marks the cell for the frontier count below
                 x = i % W
                 y = i // W
                 if flags[i] & ACTIVE == 0:
@@ -462,7 +470,20 @@ def jacobi(
                         flags[j] |= ACTIVE
                         b[m] = j
                         m += 1
-            L[i] = buf[t]
+            L[i] = new
+        frontier = 0
+        if reached:
+            for t in range(n):
+                if buf[t] == buf[t]:
+                    continue
+                i = np.int64(a[t])
+                x = i % W
+                y = i // W
+                for kk in range(K):
+                    j = _connected(x, y, kk, W, H, kind, cdx, cdy, mptr, mdx, mdy)
+                    if j >= 0 and kind[j] != OBSTACLE and L[j] == NEG:
+                        frontier += 1
+                        break
         for t in range(m):
             flags[b[t]] = 0
         a, b = b, a
@@ -471,7 +492,7 @@ def jacobi(
     if it % 2 == 1:  # the cells left are in nxt
         for t in range(n):
             cur[t] = nxt[t]
-    return it, n
+    return it, n, frontier
 
 
 def _prefetch_typer(typingctx, a, i):

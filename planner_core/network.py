@@ -218,13 +218,22 @@ class Network:
         # had not finished refining; both empty when the landscape is at its fixed point.
         self._pending: list[NDArray[np.int64]] = []
         self._refine: list[NDArray[np.int64]] = []
-        # The cell whose target input the landscape was built from (None: nothing built
-        # yet); see _drop_lost_source.
+        # The cell whose target input the landscape is built from (None: not known, in a
+        # state stored before session 13); see _drop_lost_source.
         self._source: Cell | None = None
         self._ws: _Workspace | None = None
+        # Counts the refreshes that blocked or freed a cell; the cached regions activity can
+        # cross (see _joins_goal) hold for one count.
+        self._blocked_changes = 0
+        self._regions: tuple[int, NDArray[np.int32]] | None = None
+        # True when no cell the last iteration newly reached connects to one not reached,
+        # and no input changed since: then no iteration reaches a new cell (a cell is first
+        # reached from a neighbour reached one iteration before).
+        self._stalled = False
         self._update([(0, h, 0, w)])
         # Fig. 2: all activities start at zero; only the goal's input acts first.
         self._mark([self._goal])
+        self._source = self._lit_goal()
         del now  # see the docstring
 
     # -- read-only views ------------------------------------------------------------------
@@ -412,7 +421,7 @@ class Network:
         ws = self._workspace()
         c = self._conn
         h, w = self._grid.shape
-        its, m = _kernels.jacobi(
+        its, m, frontier = _kernels.jacobi(
             self._L.reshape(-1), self._kind.reshape(-1), self._pen_arg(), w, h,
             c.dx, c.dy, c.log_w, c.mid_ptr, c.mid_dx, c.mid_dy, self._consts,
             active, int(k), self._params.tolerance, ws.flags, self._table,
@@ -421,6 +430,7 @@ class Network:
         self._pending, self._refine = [], []  # only now: a kernel that raised left them
         left = ws.order[:m].astype(np.int64)
         self._iteration += int(its)
+        self._stalled = its > 0 and frontier == 0
         if left.size:
             self._pending.append(left)
         else:
@@ -590,6 +600,8 @@ class Network:
             corner_cutting=p.corner_cutting, turn_tolerance=p.turn_tolerance,
             diagonal_penalty=p.diagonal_penalty,
         )  # fmt: skip
+        if not self.converged and self._cut_off(pos, stuck=move is None):
+            return Status.UNREACHABLE
         if move is not None:
             self._visited[pos[1], pos[0]] = True
             self._heading = (move[0] - pos[0], move[1] - pos[1])
@@ -828,6 +840,7 @@ class Network:
             # name it: their next moved goal is found by the solver's phase 0 instead, to
             # the same landscape.
             source = header.get("source")
+            net._source = None
             if source is not None:
                 pair = int_pair(source)
                 if pair is None or not (0 <= pair[0] < w and 0 <= pair[1] < h):
@@ -1015,6 +1028,46 @@ class Network:
         gx, gy = self._goal
         return self._goal if self._kind[gy, gx] == GOAL else None
 
+    def _source_lost(self) -> bool:
+        """Whether the landscape was built from a target input that is no longer there."""
+        return self._source is not None and self._source != self._lit_goal()
+
+    def _cut_off(self, pos: Cell, *, stuck: bool) -> bool:
+        """Whether the goal is out of reach of ``pos`` on a landscape not yet stationary.
+
+        Old activity that lost its target (a moved or covered goal, a region cut off)
+        decays for ever under eq. (1) and never reaches 0 in the log domain, so such a
+        landscape never turns stationary, and it would lead the vehicle on or keep it
+        waiting. A vehicle no activity has reached waits for ever once the wave stalls.
+        ``stuck``: the vehicle has no move (waiting or deadlock).
+        """
+        if stuck and self._L[pos[1], pos[0]] == -np.inf:
+            return self._stalled
+        return (stuck or self._source_lost()) and not self._joins_goal(pos)
+
+    def _joins_goal(self, cell: Cell) -> bool:
+        """Whether activity from the goal can reach ``cell`` over the cells not blocked now.
+
+        Labels the regions activity can cross, once per change of the blocked cells: without
+        corner cutting (or with only straight connections) a connection joins cells that
+        straight steps over free cells join too, and a longer one needs the cells between
+        free, so the regions are the 4-connected ones; with corner cutting and diagonals,
+        the 8-connected ones.
+        """
+        goal = self._lit_goal()
+        if goal is None:
+            return False
+        if self._regions is None or self._regions[0] != self._blocked_changes:
+            c = self._conn
+            diagonals = bool(np.any((np.abs(c.dx) == 1) & (np.abs(c.dy) == 1)))
+            rank = 2 if self._params.corner_cutting and diagonals else 1
+            structure = ndimage.generate_binary_structure(2, rank)
+            labels, _ = ndimage.label(self._kind != OBSTACLE, structure=structure)
+            self._regions = (self._blocked_changes, labels.astype(np.int32, copy=False))
+        labels = self._regions[1]
+        here = labels[cell[1], cell[0]]
+        return bool(here != 0 and here == labels[goal[1], goal[0]])
+
     def _drop_lost_source(self) -> None:
         """Blank the landscape when the cell it was built from no longer holds the target.
 
@@ -1031,7 +1084,7 @@ class Network:
         self._L.fill(-np.inf)
         self._pending, self._refine = [], []
         self._mark([self._goal])
-        self._source = None
+        self._source = self._lit_goal()
 
     def _compute_exempt(self) -> frozenset[Cell]:
         assert self._depth is not None
@@ -1063,8 +1116,10 @@ class Network:
             assert self._depth is not None
             pen = (self._depth[y0:y1, x0:x1] * self._params.attenuation).astype(np.float32)
             kind[(pen > 0) & (kind == FREE)] = BAND
-        was = self._kind[y0:y1, x0:x1]
+        was = self._kind[y0:y1, x0:x1]  # a view: read before the kinds are written
         changed = kind != was
+        if ((kind == OBSTACLE) != (was == OBSTACLE)).any():
+            self._blocked_changes += 1
         if self._pen is not None:
             changed |= pen != self._pen[y0:y1, x0:x1]
             self._pen[y0:y1, x0:x1] = pen
@@ -1079,6 +1134,7 @@ class Network:
         self._kind[y0:y1, x0:x1] = kind
         ys, xs = np.nonzero(changed)
         if ys.size:
+            self._stalled = False
             self._pending.append((ys + y0).astype(np.int64) * self._grid.width + xs + x0)
 
     def _target_floor(self) -> float:

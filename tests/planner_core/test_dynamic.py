@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from oracle import random_map, step_allowed
+from oracle import octile_dijkstra, random_map, step_allowed
 
 import planner_core.network as network_module
 from planner_core import (
@@ -588,3 +588,51 @@ def test_the_overflow_names_the_upsert_that_takes_the_cell_past_the_count():
         net.update_obstacles([("dup", [(2, 0)], None), ("dup", [(2, 0)], None),
                               ("z", [(2, 0)], None)])  # fmt: skip
     assert exc.value.field == "upsert[2].cells[0]"
+
+
+def _reachable(net: Network, corner_cutting: bool) -> bool:
+    """Whether the goal can be reached from the vehicle's cell past every blocked cell now."""
+    blocked = np.array(net.grid.blocked)
+    for o in net.obstacles.values():
+        for x, y in o.cells:
+            blocked[y, x] = True
+    (px, py), (gx, gy) = net.position, net.goal
+    if blocked[gy, gx] or blocked[py, px]:
+        return False
+    dist = octile_dijkstra(blocked, net.goal, corner_cutting=corner_cutting)
+    return bool(np.isfinite(dist[py, px]))
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    st.integers(0, 2**32 - 1), st.booleans(), st.sampled_from([1.0, 2**0.5, 2.3]),
+    st.integers(1, 3),
+)  # fmt: skip
+def test_real_time_unreachable_only_when_the_goal_is_cut_off(seed, corner_cutting, radius, k):
+    # Cars appear, move and go and the goal moves while the vehicle steps k iterations a
+    # move; then nothing changes. "unreachable" never comes while a route exists, and once
+    # the map stays still the vehicle arrives or is told it cannot.
+    rng = np.random.default_rng(seed)
+    h, w = int(rng.integers(4, 13)), int(rng.integers(4, 13))
+    blocked, start, goal = random_map(rng, h, w, float(rng.choice([0.1, 0.25, 0.35])))
+    params = Params(corner_cutting=corner_cutting, radius=radius)
+    net = Network(GridMap.from_array(blocked), goal, start, params)
+    free = [(int(x), int(y)) for y, x in np.argwhere(~blocked)]
+    cc = corner_cutting and radius >= 2**0.5
+    changes = int(rng.integers(5, 40))
+    for t in range(changes + 4 * h * w):
+        if t < changes:
+            cell = free[rng.integers(len(free))]
+            event = rng.random()
+            if event < 0.4 and cell != net.position:
+                net.upsert_obstacle(f"car{rng.integers(3)}", [cell], now=0.0)
+            elif event < 0.5 and net.obstacles:
+                net.remove_obstacle(next(iter(net.obstacles)))
+            elif event < 0.55 and not any(cell in o.cells for o in net.obstacles.values()):
+                net.set_goal(cell)
+        (r,) = net.advance(1, iterations=k, now=0.0)
+        if r.status == Status.UNREACHABLE:
+            assert not _reachable(net, cc), (t, r)
+        if t >= changes and r.status in (Status.ARRIVED, Status.UNREACHABLE):
+            break
+    assert r.status == (Status.ARRIVED if _reachable(net, cc) else Status.UNREACHABLE)

@@ -413,6 +413,96 @@ def test_real_time_mode_waits_for_the_wave_then_moves():
     assert statuses.count(Status.MOVING) == 28
 
 
+def _drive(net, moves, iterations=3):
+    return [r.status for _ in range(moves) for r in net.advance(1, iterations=iterations)]
+
+
+# The goal's room, closed off by a wall with no door, beside the open area the vehicle is in.
+_WALLED = [
+    "..........",
+    "..........",
+    "......####",
+    "......#...",
+    "......#...",
+]
+
+
+def test_real_time_mode_says_unreachable_when_the_goal_moves_out_of_reach():
+    # Eq. (1) lets the old landscape decay, and in the log domain it never reaches 0, so
+    # before session 20 the vehicle went on climbing it, then waited there for ever.
+    net = Network(GridMap.from_rows(_WALLED), (0, 0), (5, 4))
+    assert _drive(net, 30)[-1] == Status.ARRIVED
+    net.set_goal((8, 4))
+    assert _drive(net, 5) == [Status.UNREACHABLE] * 5
+    assert net.position == (0, 0) and not net.converged
+    net.set_goal((9, 0))  # back within reach: the new wave still has to come
+    statuses = _drive(net, 60)
+    assert Status.UNREACHABLE not in statuses
+    assert statuses[-1] == Status.ARRIVED and net.position == (9, 0)
+
+
+def test_real_time_mode_says_unreachable_while_a_region_is_cut_off():
+    # A car closes the only door between the vehicle's room and the goal. The room keeps
+    # activity that decays for ever; the vehicle climbs it to the door, where it must not
+    # wait for ever. Once the car leaves, it goes on to the goal.
+    rows = [
+        "....#....",
+        "....#....",
+        ".........",
+        "....#....",
+        "....#....",
+    ]
+    net = Network(GridMap.from_rows(rows), (8, 2), (0, 0))
+    net.converge()
+    net.upsert_obstacle("car", [(4, 2)], now=0.0)
+    statuses = _drive(net, 20)
+    assert statuses[-1] == Status.UNREACHABLE
+    assert Status.WAITING not in statuses[statuses.index(Status.UNREACHABLE) :]
+    assert net.position[0] < 4
+    net.remove_obstacle("car")
+    statuses = _drive(net, 60)
+    assert statuses[-1] == Status.ARRIVED
+
+
+def test_real_time_mode_says_unreachable_while_an_obstacle_covers_the_goal():
+    net = Network(GridMap.from_rows(["." * 12]), (11, 0), (0, 0))
+    assert Status.MOVING in _drive(net, 8)
+    net.upsert_obstacle("car", [(11, 0)], now=0.0)
+    before = net.position
+    assert _drive(net, 3) == [Status.UNREACHABLE] * 3
+    assert net.position == before
+    net.remove_obstacle("car")
+    assert _drive(net, 40)[-1] == Status.ARRIVED
+
+
+def test_real_time_mode_tells_a_sealed_vehicle_while_a_car_moves_elsewhere():
+    # No activity reaches the vehicle's room. A car moving every step changes an input each
+    # time, and the cell it leaves is reached again at once, but that is not a wave coming.
+    net = Network(GridMap.from_rows(_WALLED), (0, 0), (8, 4))
+    statuses = []
+    for t in range(40):
+        net.upsert_obstacle("car", [(t % 6, 1)], now=0.0)
+        statuses += [r.status for r in net.advance(1, iterations=1, now=0.0)]
+    assert statuses[-1] == Status.UNREACHABLE and net.position == (8, 4)
+    assert Status.MOVING not in statuses
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(map_specs, st.booleans(), st.integers(1, 4))
+def test_real_time_mode_ends_as_the_oracle_says(spec, corner_cutting, iterations):
+    # Moves a few iterations apart, the vehicle arrives where the goal is connected and is
+    # told it is unreachable where not, with no unreachable on the way to a connected goal.
+    blocked, start, goal = build(spec)
+    net = Network(GridMap.from_array(blocked), goal, start, Params(corner_cutting=corner_cutting))
+    connected = np.isfinite(octile_dijkstra(blocked, goal, corner_cutting=corner_cutting))
+    statuses = _drive(net, 4 * blocked.size, iterations)
+    if connected[start[1], start[0]]:
+        assert Status.UNREACHABLE not in statuses
+        assert statuses[-1] == Status.ARRIVED
+    else:
+        assert statuses[-1] == Status.UNREACHABLE
+
+
 def test_deadlock_when_every_better_neighbour_was_visited():
     # Fig. 4: the vehicle walks into a corridor, the corridor is closed ahead of it, and
     # the only better cells left are the ones it came through: deadlock, and the visited

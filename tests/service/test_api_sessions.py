@@ -225,6 +225,21 @@ def test_real_time_mode(api: PlannerClient) -> None:
     assert xs == sorted(xs)
 
 
+def test_real_time_mode_says_when_the_goal_is_out_of_reach(api: PlannerClient) -> None:
+    # Before session 20 the vehicle went on climbing the old goal's decaying landscape.
+    rows = ["..........", "..........", "......####", "......#...", "......#..."]
+    s = api.create_session(
+        map={"rows": rows}, start=[5, 4], goal=[0, 0], params={"iterations_per_step": 3}
+    )
+    assert "arrived" in [api.step(s["id"])["status"] for _ in range(30)]
+    api.set_goal(s["id"], [8, 4])  # walled off
+    out = api.step(s["id"])
+    assert (out["status"], out["position"]) == ("unreachable", [0, 0])
+    api.set_goal(s["id"], [9, 0])
+    statuses = [api.step(s["id"])["status"] for _ in range(40)]
+    assert "unreachable" not in statuses and statuses[-1] == "arrived"
+
+
 def test_activity_encodings(client: TestClient, api: PlannerClient) -> None:
     s = api.create_session(map={"rows": SMALL}, start=[0, 0], goal=[7, 4])
     api.path(s["id"])
