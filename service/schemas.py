@@ -53,7 +53,9 @@ def _whole(value: Any) -> Any:
     return value
 
 
-Coord = Annotated[int, Field(ge=-(2**31), le=2**31 - 1), BeforeValidator(_whole)]
+Whole = BeforeValidator(_whole)
+Count = Annotated[int, Field(ge=0, le=2**31 - 1), Whole]
+Coord = Annotated[int, Field(ge=-(2**31), le=2**31 - 1), Whole]
 Cell = Annotated[list[Coord], Field(min_length=2, max_length=2, description="[x, y] cell")]
 StatusName = Literal["moving", "waiting", "arrived", "deadlock", "unreachable"]
 ObstacleId = Annotated[str, Field(min_length=1, max_length=128)]
@@ -93,8 +95,8 @@ class RowsMap(_MapCommon):
 class CellsMap(_MapCommon):
     """Size plus the list of blocked cells."""
 
-    width: Annotated[int, Field(ge=1, le=2**31 - 1)]
-    height: Annotated[int, Field(ge=1, le=2**31 - 1)]
+    width: Annotated[int, Field(ge=1, le=2**31 - 1), Whole]
+    height: Annotated[int, Field(ge=1, le=2**31 - 1), Whole]
     obstacles: list[Cell] = Field(default_factory=list)
 
 
@@ -104,7 +106,7 @@ class OccupancyGridMap(_MapCommon):
     info: dict[str, Any]
     data: list[Annotated[int, Field(ge=-1, le=100)]]  # -1 unknown, else occupancy %
     unknown_blocked: bool = True
-    occupied_threshold: Annotated[int, Field(ge=0, le=100)] = 65
+    occupied_threshold: Annotated[int, Field(ge=0, le=100), Whole] = 65
 
 
 class RosMap(_MapCommon):
@@ -114,7 +116,7 @@ class RosMap(_MapCommon):
     image: str | None = Field(
         default=None, description="the YAML's image file name (informational)"
     )
-    negate: Annotated[int, Field(ge=0, le=1)] = 0
+    negate: Annotated[int, Field(ge=0, le=1), Whole] = 0
     occupied_thresh: Annotated[float, Field(ge=0, le=1)] = 0.65
     free_thresh: Annotated[float, Field(ge=0, le=1)] = 0.196
     mode: Literal["trinary", "scale", "raw"] = "trinary"
@@ -201,7 +203,7 @@ class ParamsIn(_In):
     D: Positive | None = None
     mu: Positive | None = None
     dt: Positive | None = None
-    safety_margin: Annotated[int, Field(ge=0, le=64)] | None = None
+    safety_margin: Annotated[int, Field(ge=0, le=64), Whole] | None = None
     safety_mode: Literal["hard", "soft"] | None = None
     robot_radius: Annotated[float, Field(ge=0, le=1e6)] | None = None
     inflation_radius: Annotated[float, Field(ge=0, le=1e6)] | None = None
@@ -219,8 +221,8 @@ class ParamsIn(_In):
     turn_tolerance: NonNegative | None = None
     soft_attenuation: Annotated[float, Field(ge=0, le=1e6)] | None = None
     tolerance: Positive | None = None
-    max_iterations: Annotated[int, Field(ge=1, le=2**31 - 1)] | None = None
-    iterations_per_step: Annotated[int, Field(ge=0, le=2**31 - 1)] | Literal["converge"] = Field(
+    max_iterations: Annotated[int, Field(ge=1, le=2**31 - 1), Whole] | None = None
+    iterations_per_step: Count | Literal["converge"] = Field(
         default="converge",
         description="model iterations before each move (the paper's real-time mode) or 'converge'",
     )
@@ -302,11 +304,11 @@ class GoalUpdate(_In):
 
 
 class StepRequest(_In):
-    moves: Annotated[int, Field(ge=1, le=2**31 - 1)] = Field(
+    moves: Annotated[int, Field(ge=1, le=2**31 - 1), Whole] = Field(
         default=1,
         description="vehicle moves; past PLANNER_MAX_MOVES_PER_REQUEST (10,000) 413 TooBig",
     )
-    iterations: Annotated[int, Field(ge=0, le=2**31 - 1)] | None = Field(
+    iterations: Count | None = Field(
         default=None,
         description="model iterations before each move; null = the session's setting; moves x "
         "iterations past PLANNER_MAX_ITERATIONS_PER_REQUEST (1,000,000) 413 TooBig",
@@ -383,17 +385,17 @@ class _Msg(_In):
 
 class WsObstacles(_Msg, ObstacleUpdate):
     type: Literal["obstacles"]
-    version: int | None = Field(default=None, description="like If-Match")
+    version: Annotated[int, Whole] | None = Field(default=None, description="like If-Match")
 
 
 class WsGoal(_Msg, GoalUpdate):
     type: Literal["goal"]
-    version: int | None = None
+    version: Annotated[int, Whole] | None = None
 
 
 class WsStep(_Msg, StepRequest):
     type: Literal["step"]
-    version: int | None = None
+    version: Annotated[int, Whole] | None = None
 
 
 class WsPath(_Msg):

@@ -85,7 +85,7 @@ def test_errors_name_the_value_that_was_sent(
         ({"info": {"width": 2, "height": 1}, "data": [0, 101]},
          ["body", "data", 1], "101"),
         ({"width": 0, "height": 3}, ["body", "width"], "0"),
-        ({"width": 3.0, "height": 3}, ["body", "width"], "3.0"),
+        ({"width": 3.5, "height": 3}, ["body", "width"], "3.5"),
         ({"rows": "...."}, ["body", "rows"], "'....'"),
         ({"image_data": ""}, ["body", "image_data"], "''"),
         ({"colour": "red"}, ["body"], "colour"),
@@ -601,6 +601,27 @@ def test_the_spec_says_which_nulls_the_server_takes(client: TestClient) -> None:
     rows = spec["components"]["schemas"]["RowsMap"]["properties"]["rows"]
     assert rows["items"] == {"type": "string", "minLength": 1}
     problem(client.post("/v1/maps", json={"rows": [""]}), 422, "InvalidMap")
+
+
+def test_every_integer_given_as_a_whole_float_is_taken(client: TestClient) -> None:
+    # The same for the other integers of the spec (an audit: schemathesis' positive data
+    # check failed on moves 2.0, width 6.0...). A fraction is still refused, by name.
+    made = client.post("/v1/maps", json={"width": 8.0, "height": 5.0, "obstacles": []})
+    assert made.status_code == 201 and (made.json()["width"], made.json()["height"]) == (8, 5)
+    params = {"safety_margin": 1.0, "max_iterations": 50.0, "iterations_per_step": 3.0}
+    body = {"map_id": made.json()["id"], "start": [0, 0], "goal": [7, 4], "params": params}
+    created = client.post("/v1/sessions", json=body)
+    assert created.status_code == 201, created.text
+    p = created.json()["params"]
+    assert (p["safety_margin"], p["max_iterations"], p["iterations_per_step"]) == (1, 50, 3)
+    sid = created.json()["id"]
+    step = client.post(f"/v1/sessions/{sid}/step", json={"moves": 2.0, "iterations": 4.0})
+    assert step.status_code == 200 and len(step.json()["commands"]) == 2, step.text
+    err = problem(client.post(f"/v1/sessions/{sid}/step", json={"moves": 2.5}), 422,
+                  "ValidationError")  # fmt: skip
+    assert err["errors"][0]["loc"] == ["body", "moves"]
+    occupancy = {"info": {"width": 2, "height": 1}, "data": [0, 0], "occupied_threshold": 50.0}
+    assert client.post("/v1/maps", json=occupancy).status_code == 201
 
 
 def test_a_cell_given_as_whole_floats_is_taken(client: TestClient) -> None:
