@@ -1041,9 +1041,13 @@ class Network:
         waiting. A vehicle no activity has reached waits for ever once the wave stalls.
         ``stuck``: the vehicle has no move (waiting or deadlock).
         """
-        if stuck and self._L[pos[1], pos[0]] == -np.inf:
+        if self._source_lost():
+            return not self._joins_goal(pos)
+        if not stuck:
+            return False
+        if self._L[pos[1], pos[0]] == -np.inf:
             return self._stalled
-        return (stuck or self._source_lost()) and not self._joins_goal(pos)
+        return not self._joins_goal(pos)
 
     def _joins_goal(self, cell: Cell) -> bool:
         """Whether activity from the goal can reach ``cell`` over the cells not blocked now.

@@ -475,6 +475,15 @@ def test_real_time_mode_says_unreachable_while_an_obstacle_covers_the_goal():
     assert _drive(net, 40)[-1] == Status.ARRIVED
 
 
+def test_real_time_mode_says_unreachable_when_the_goal_is_covered_before_the_wave_came():
+    # The old wave, with no input left, still spreads to new cells, so a vehicle it has not
+    # reached would have waited until it covered the whole region.
+    net = Network(GridMap.from_rows(["." * 60]), (59, 0), (0, 0))
+    assert _drive(net, 3, iterations=1) == [Status.WAITING] * 3
+    net.upsert_obstacle("car", [(59, 0)], now=0.0)
+    assert _drive(net, 1, iterations=1) == [Status.UNREACHABLE]
+
+
 def test_real_time_mode_tells_a_sealed_vehicle_while_a_car_moves_elsewhere():
     # No activity reaches the vehicle's room. A car moving every step changes an input each
     # time, and the cell it leaves is reached again at once, but that is not a wave coming.
