@@ -230,10 +230,13 @@ class Network:
         # and no input changed since: then no iteration reaches a new cell (a cell is first
         # reached from a neighbour reached one iteration before).
         self._stalled = False
-        self._update([(0, h, 0, w)])
+        # The goal found within the vehicle's reach after the landscape lost its source
+        # (see _cut_off), until the goal's cell changes kind. State, as _stalled is: a
+        # restored network must answer as this one would.
+        self._joined: Cell | None = None
+        self._update([(0, h, 0, w)])  # sets the source: the goal
         # Fig. 2: all activities start at zero; only the goal's input acts first.
         self._mark([self._goal])
-        self._source = self._lit_goal()
         del now  # see the docstring
 
     # -- read-only views ------------------------------------------------------------------
@@ -724,6 +727,8 @@ class Network:
             "heading": None if self._heading is None else list(self._heading),
             "iteration": self._iteration,
             "source": None if self._source is None else list(self._source),
+            "stalled": self._stalled,
+            "joined": None if self._joined is None else list(self._joined),
             "obstacles": [
                 [oid, [list(c) for c in o.cells], o.expires_at]
                 for oid, o in self._obstacles.items()
@@ -839,15 +844,15 @@ class Network:
             # The cell the landscape was built from. States from before session 13 do not
             # name it: their next moved goal is found by the solver's phase 0 instead, to
             # the same landscape.
-            source = header.get("source")
-            net._source = None
-            if source is not None:
-                pair = int_pair(source)
-                if pair is None or not (0 <= pair[0] < w and 0 <= pair[1] < h):
-                    raise StateFormatError(
-                        "source is not a cell of the map", field="source", value=source
-                    )
-                net._source = pair
+            net._source = _stored_cell(header, "source", int(w), int(h))
+            # The real-time mode's reach (session 20; False and None before).
+            net._joined = _stored_cell(header, "joined", int(w), int(h))
+            stalled = header.get("stalled", False)
+            if not isinstance(stalled, bool):
+                raise StateFormatError(
+                    f"stalled {shown(stalled)} is not a bool", field="stalled", value=stalled
+                )
+            net._stalled = stalled
             lists = []
             for name in ("pending", "refine"):
                 cells = arrays[name].astype(np.int64)
@@ -1042,7 +1047,14 @@ class Network:
         ``stuck``: the vehicle has no move (waiting or deadlock).
         """
         if self._source_lost():
-            return not self._joins_goal(pos)
+            # Checked once per goal, not on every move: labelling the map on each one
+            # costs more than the moves themselves once obstacles keep moving. A region
+            # cut off later is found once the vehicle has no move, as below.
+            goal = self._lit_goal()
+            if goal is None or goal != self._joined:
+                if not self._joins_goal(pos):
+                    return True
+                self._joined = goal
         if not stuck:
             return False
         if self._L[pos[1], pos[0]] == -np.inf:
@@ -1135,6 +1147,11 @@ class Network:
         # that an obstacle passing over it between converges costs no rebuild.
         L[kind == OBSTACLE] = -np.inf
         L[(kind == GOAL) & (was == OBSTACLE)] = self._target_floor()
+        if y0 <= gy < y1 and x0 <= gx < x1 and kind[gy - y0, gx - x0] != was[gy - y0, gx - x0]:
+            self._joined = None
+            if kind[gy - y0, gx - x0] == GOAL and self._source is None:
+                # Lit again (or first) on a landscape built from no target: built from it.
+                self._source = self._goal
         self._kind[y0:y1, x0:x1] = kind
         ys, xs = np.nonzero(changed)
         if ys.size:
@@ -1222,6 +1239,17 @@ def _unique(parts: list[NDArray[np.int64]]) -> NDArray[np.int64]:
 def _ordered(parts: list[NDArray[np.int64]]) -> NDArray[np.int64]:
     """The cells of several index arrays, in order (repeats kept)."""
     return np.concatenate(parts) if parts else _NO_CELLS
+
+
+def _stored_cell(header: Mapping[str, Any], name: str, w: int, h: int) -> Cell | None:
+    """A cell of a stored state's header, or None where it holds none."""
+    value = header.get(name)
+    if value is None:
+        return None
+    pair = int_pair(value)
+    if pair is None or not (0 <= pair[0] < w and 0 <= pair[1] < h):
+        raise StateFormatError(f"{name} is not a cell of the map", field=name, value=value)
+    return pair
 
 
 def _check_count(value: object, field: str, minimum: int) -> None:

@@ -16,6 +16,7 @@ from oracle import (
     perfect_maze,
     random_map,
 )
+from scipy import ndimage
 
 from planner_core import GridMap, Network, OutOfBoundsError, Params, Status
 from planner_core.navigation import choose_move
@@ -482,6 +483,59 @@ def test_real_time_mode_says_unreachable_when_the_goal_is_covered_before_the_wav
     assert _drive(net, 3, iterations=1) == [Status.WAITING] * 3
     net.upsert_obstacle("car", [(59, 0)], now=0.0)
     assert _drive(net, 1, iterations=1) == [Status.UNREACHABLE]
+
+
+def test_real_time_mode_says_unreachable_at_once_after_the_goal_was_covered_and_freed():
+    # An audit: a converge or a stationary landscape with the goal covered left it built
+    # from no target, and once the car left the goal the next moved goal went unnoticed:
+    # the vehicle drove 158 moves towards the old one.
+    w = 40
+    rows = ["." * w for _ in range(6)]
+    rows[2], rows[3], rows[4] = (
+        "." * (w - 4) + "###.",
+        "." * (w - 4) + "#.#.",
+        "." * (w - 4) + "###.",
+    )
+    net = Network(GridMap.from_rows(rows), (w - 1, 0), (10, 5))
+    net.upsert_obstacle("car", [(w - 1, 0)], now=0.0)
+    assert _drive(net, 1, iterations=2) == [Status.UNREACHABLE]
+    net.converge()  # with the goal covered: a blank landscape
+    net.remove_obstacle("car")
+    assert Status.MOVING in _drive(net, 12)
+    net.set_goal((w - 3, 3))  # walled off
+    assert _drive(net, 1) == [Status.UNREACHABLE]
+
+
+def test_a_restored_real_time_network_answers_as_the_original():
+    # _stalled and the goal found within reach are state: with no iteration to run (0 per
+    # move) a restored network said "waiting" where the original said "unreachable".
+    net = Network(GridMap.from_rows([".#....", "##....", "......"]), (5, 2), (0, 0))
+    assert net.advance(20, iterations=1)[-1].status == Status.UNREACHABLE  # stops there
+    assert not net.converged
+    back = Network.from_bytes(net.to_bytes())
+    assert _drive(back, 3, iterations=0) == _drive(net, 3, iterations=0) == [Status.UNREACHABLE] * 3
+    net = Network(GridMap.from_rows(_WALLED), (0, 0), (5, 4))
+    net.converge()
+    net.set_goal((9, 0))
+    assert _drive(net, 1) == [Status.MOVING]
+    net.upsert_obstacle("door", [(6, 0), (6, 1)], now=0.0)  # now cut off, climbing
+    back = Network.from_bytes(net.to_bytes())
+    assert _drive(back, 5, iterations=1) == _drive(net, 5, iterations=1)
+
+
+def test_a_moved_goal_is_checked_for_reach_once_while_cars_move(monkeypatch):
+    # An audit: after a goal move every move labelled the whole map again while a car
+    # kept moving (14 ms a move on 1024²) until the landscape was stationary once more.
+    net = Network(GridMap.from_rows(["." * 30] * 6), (29, 0), (0, 5))
+    net.converge()
+    net.set_goal((29, 5))
+    calls = []
+    real = ndimage.label
+    monkeypatch.setattr(ndimage, "label", lambda *a, **k: calls.append(1) or real(*a, **k))
+    for t in range(10):
+        net.upsert_obstacle("car", [(10 + t, 0)], now=0.0)
+        assert _drive(net, 1, iterations=1) == [Status.MOVING]
+    assert len(calls) == 1
 
 
 def test_real_time_mode_tells_a_sealed_vehicle_while_a_car_moves_elsewhere():

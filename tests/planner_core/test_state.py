@@ -150,6 +150,8 @@ def test_well_formed_but_inconsistent_states_are_rejected():
                  lambda h, b: ({**h, "obstacles": [["x", [[99, 0]], None]]}, b),
                  lambda h, b: ({**h, "source": [99, 0]}, b),
                  lambda h, b: ({**h, "source": "here"}, b),
+                 lambda h, b: ({**h, "joined": [0, 99]}, b),
+                 lambda h, b: ({**h, "stalled": "yes"}, b),
                  lambda h, b: ({**h, "params": {**h["params"], "beta": -1}}, b)):  # fmt: skip
         with pytest.raises(StateFormatError):
             Network.from_bytes(_rewrite(data, edit))
