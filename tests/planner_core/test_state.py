@@ -369,3 +369,29 @@ def test_a_state_from_before_the_scaled_default_mu_restores_with_it():
     assert old.params == net.params and old.params.mu is None
     assert old.converge().converged
     np.testing.assert_allclose(old.activity(), net.activity(), rtol=1e-9)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.sampled_from(range(len(PARAMS))))
+def test_a_network_restored_before_every_real_time_move_moves_as_the_original(seed, pi):
+    # As the Redis store runs a session: restored for every request. Cars come and go and
+    # the goal moves while the vehicle steps 0-3 iterations a move, "unreachable" included.
+    rng = np.random.default_rng(seed)
+    blocked, start, goal = random_map(rng, int(rng.integers(4, 12)), int(rng.integers(4, 12)), 0.25)
+    grid = GridMap.from_array(blocked)
+    kept = Network(grid, goal, start, PARAMS[pi])
+    free = [(int(x), int(y)) for y, x in np.argwhere(~blocked)]
+    restored = kept.to_bytes(include_map=False)
+    for _ in range(60):
+        net = Network.from_bytes(restored, grid)
+        cell, event, k = free[rng.integers(len(free))], rng.random(), int(rng.integers(4))
+        for n in (kept, net):
+            if event < 0.3 and cell != n.position:
+                n.upsert_obstacle("car", [cell], now=0.0)
+            elif event < 0.4:
+                n.remove_obstacle("car")
+            elif event < 0.5 and not n.blocked_now()[cell[1], cell[0]]:
+                n.set_goal(cell)
+        assert net.advance(1, iterations=k, now=0.0) == kept.advance(1, iterations=k, now=0.0)
+        restored = net.to_bytes(include_map=False)
+    assert restored == kept.to_bytes(include_map=False)
