@@ -56,7 +56,7 @@ from .landscape import (
     model_constants,
     obstacle_values,
 )
-from .navigation import PathResult, Status, StepResult, choose_move, step_metrics
+from .navigation import MOVES, PathResult, Status, StepResult, choose_move, step_metrics
 from .obstacles import DynamicObstacle, ObstacleSet
 from .params import MAX_COUNT, Params
 
@@ -401,6 +401,7 @@ class Network:
         )
         self._heading = None
         self._visited[:] = False
+        self._joined = None
         self._refresh_exemptions()
 
     # -- dynamics -------------------------------------------------------------------------
@@ -964,11 +965,12 @@ class Network:
         when there is a seed per ``_BLANK_SCAN`` cells or more, where the scan costs far
         less than the seeds would in the solver.
         """
+        # Counted once each: a restored state holds no repeats, and must seed as this one.
+        cells = _unique(parts)
         L = self._L.reshape(-1)
-        if sum(p.size for p in parts) * _BLANK_SCAN >= L.size and not np.isfinite(L).any():
-            kind = self._kind.reshape(-1)
-            parts = [p[kind[p] == GOAL] for p in parts]
-        return _unique(parts)
+        if cells.size * _BLANK_SCAN >= L.size and not np.isfinite(L).any():
+            cells = cells[self._kind.reshape(-1)[cells] == GOAL]
+        return cells
 
     def _workspace(self) -> _Workspace:
         if self._ws is None:
@@ -1033,46 +1035,38 @@ class Network:
         gx, gy = self._goal
         return self._goal if self._kind[gy, gx] == GOAL else None
 
-    def _source_lost(self) -> bool:
-        """Whether the landscape was built from a target input that is no longer there."""
-        return self._source is not None and self._source != self._lit_goal()
-
     def _cut_off(self, pos: Cell, *, stuck: bool) -> bool:
         """Whether the goal is out of reach of ``pos`` on a landscape not yet stationary.
 
         Old activity that lost its target (a moved or covered goal, a region cut off)
         decays for ever under eq. (1) and never reaches 0 in the log domain, so such a
         landscape never turns stationary, and it would lead the vehicle on or keep it
-        waiting. A vehicle no activity has reached waits for ever once the wave stalls.
-        ``stuck``: the vehicle has no move (waiting or deadlock).
+        waiting. So the reach is checked at the first move towards a goal (or after a
+        new position), after a move that found it cut off, and when the vehicle has no
+        move on activity; not on every move, as labelling the map costs more than the
+        moves themselves once obstacles keep moving. A vehicle no activity has reached
+        is told once the wave stalls. ``stuck``: the vehicle has no move.
         """
-        if self._source_lost():
-            # Checked once per goal, not on every move: labelling the map on each one
-            # costs more than the moves themselves once obstacles keep moving. A region
-            # cut off later is found once the vehicle has no move, as below.
-            goal = self._lit_goal()
-            if goal is None or goal != self._joined:
-                if not self._joins_goal(pos):
-                    return True
-                self._joined = goal
-        if not stuck:
-            return False
-        if self._L[pos[1], pos[0]] == -np.inf:
-            return self._stalled
-        return not self._joins_goal(pos)
+        goal = self._lit_goal()
+        if goal is None:
+            return True  # a moving obstacle covers the goal
+        lit = self._L[pos[1], pos[0]] > -np.inf
+        if goal != self._joined or (stuck and lit):
+            self._joined = goal if self._joins_goal(pos, goal) else None
+            return self._joined is None
+        return stuck and self._stalled
 
-    def _joins_goal(self, cell: Cell) -> bool:
-        """Whether activity from the goal can reach ``cell`` over the cells not blocked now.
+    def _joins_goal(self, pos: Cell, goal: Cell) -> bool:
+        """Whether activity from ``goal`` can reach the vehicle at ``pos``, or a cell it can
+        move to, over the cells not blocked now.
 
         Labels the regions activity can cross, once per change of the blocked cells: without
         corner cutting (or with only straight connections) a connection joins cells that
         straight steps over free cells join too, and a longer one needs the cells between
         free, so the regions are the 4-connected ones; with corner cutting and diagonals,
-        the 8-connected ones.
+        the 8-connected ones. The vehicle's own cell may be off them: a car on it, or
+        corner cutting at radius 1, where moves take diagonals that activity does not.
         """
-        goal = self._lit_goal()
-        if goal is None:
-            return False
         if self._regions is None or self._regions[0] != self._blocked_changes:
             c = self._conn
             diagonals = bool(np.any((np.abs(c.dx) == 1) & (np.abs(c.dy) == 1)))
@@ -1081,8 +1075,18 @@ class Network:
             labels, _ = ndimage.label(self._kind != OBSTACLE, structure=structure)
             self._regions = (self._blocked_changes, labels.astype(np.int32, copy=False))
         labels = self._regions[1]
-        here = labels[cell[1], cell[0]]
-        return bool(here != 0 and here == labels[goal[1], goal[0]])
+        target = labels[goal[1], goal[0]]
+        x, y = pos
+        h, w = labels.shape
+        blocked = self._kind == OBSTACLE
+        for dx, dy in ((0, 0), *MOVES):
+            nx, ny = x + dx, y + dy
+            if not (0 <= nx < w and 0 <= ny < h) or labels[ny, nx] != target:
+                continue
+            if dx and dy and not self._params.corner_cutting and blocked[y, nx] and blocked[ny, x]:
+                continue  # a diagonal between two blocked cells, which moves refuse
+            return True
+        return False
 
     def _drop_lost_source(self) -> None:
         """Blank the landscape when the cell it was built from no longer holds the target.

@@ -456,9 +456,10 @@ def test_real_time_mode_says_unreachable_while_a_region_is_cut_off():
     net = Network(GridMap.from_rows(rows), (8, 2), (0, 0))
     net.converge()
     net.upsert_obstacle("car", [(4, 2)], now=0.0)
-    statuses = _drive(net, 20)
+    statuses = _drive(net, 20, iterations=2)
     assert statuses[-1] == Status.UNREACHABLE
-    assert Status.WAITING not in statuses[statuses.index(Status.UNREACHABLE) :]
+    # and it stays so: an audit saw moving again between two (the old activity shifts)
+    assert set(statuses[statuses.index(Status.UNREACHABLE) :]) == {Status.UNREACHABLE}
     assert net.position[0] < 4
     net.remove_obstacle("car")
     statuses = _drive(net, 60)
@@ -536,6 +537,53 @@ def test_a_moved_goal_is_checked_for_reach_once_while_cars_move(monkeypatch):
         net.upsert_obstacle("car", [(10 + t, 0)], now=0.0)
         assert _drive(net, 1, iterations=1) == [Status.MOVING]
     assert len(calls) == 1
+
+
+def test_real_time_reach_is_checked_for_every_new_goal():
+    # An audit: the check ran only while the landscape's own target was gone, so a goal
+    # set back to that cell, or a moved goal after a capped converge (which builds from
+    # the new goal), went unnoticed for 5 and 91 moves.
+    rows = ["....#....", "....#....", ".........", "....#....", "....#...."]
+    net = Network(GridMap.from_rows(rows), (8, 2), (0, 2))
+    net.converge()
+    net.set_goal((0, 0))
+    assert _drive(net, 2) == [Status.MOVING, Status.ARRIVED]
+    net.upsert_obstacle("car", [(4, 2)], now=0.0)
+    net.set_goal((8, 2))
+    assert _drive(net, 1) == [Status.UNREACHABLE]
+    net = Network(GridMap.from_rows(_WALLED), (0, 0), (5, 4))
+    net.converge()
+    net.set_goal((8, 4))
+    net.converge(max_iterations=1)
+    assert _drive(net, 1) == [Status.UNREACHABLE]
+
+
+def test_real_time_reach_counts_the_moves_the_vehicle_can_make():
+    # An audit: at radius 1 activity takes no diagonal, but with corner cutting the
+    # vehicle does, out of a cell activity cannot reach; it was told "unreachable".
+    rows = [".#....", "#.#...", ".#....", "......"]
+    params = Params(radius=1.0, corner_cutting=True)
+    net = Network(GridMap.from_rows(rows), (5, 3), (1, 1), params)
+    assert net.plan_path().status == Status.ARRIVED
+    net.converge()
+    net.set_goal((5, 0))
+    statuses = _drive(net, 20, iterations=2)
+    assert Status.UNREACHABLE not in statuses and statuses[-1] == Status.ARRIVED
+
+
+def test_a_restored_blank_landscape_runs_the_same_iterations():
+    # An audit: repeated pending cells counted towards the scan for a blank landscape, and
+    # a restored state holds none, so it ran one iteration where the original ran none.
+    grid = GridMap.from_rows(["." * 10] * 10)
+
+    def covered():
+        net = Network(grid, (9, 9), (0, 0))
+        net.upsert_obstacle("car", [(9, 9)], now=0.0)
+        return net
+
+    kept, back = covered(), Network.from_bytes(covered().to_bytes())
+    assert back.advance(1, iterations=1, now=0.0) == kept.advance(1, iterations=1, now=0.0)
+    assert back.to_bytes() == kept.to_bytes()
 
 
 def test_real_time_mode_tells_a_sealed_vehicle_while_a_car_moves_elsewhere():
