@@ -1103,6 +1103,7 @@ class Network:
             return
         self._L.fill(-np.inf)
         self._pending, self._refine = [], []
+        self._stalled = False  # the wave starts again from the goal
         self._mark([self._goal])
         self._source = self._lit_goal()
 

@@ -558,6 +558,19 @@ def test_real_time_reach_is_checked_for_every_new_goal():
     assert _drive(net, 1) == [Status.UNREACHABLE]
 
 
+def test_a_converge_cut_short_after_a_moved_goal_leaves_the_vehicle_waiting():
+    # An audit: a real-time move left the wave marked as stalled, a converge that ran out
+    # of time after a moved goal blanked the landscape and rebuilt only part of it, and the
+    # dark vehicle was told "unreachable" on an open map (stored so, for every later move).
+    net = Network(GridMap.from_rows(["." * 200] * 200), (199, 199), (0, 0))
+    net.converge()
+    net.set_goal((199, 198))
+    assert _drive(net, 1, iterations=1) == [Status.MOVING]
+    (r,) = net.advance(1, time_budget=0.0)
+    assert r.status == Status.WAITING
+    assert Network.from_bytes(net.to_bytes()).advance(1, iterations=0)[0].status == Status.WAITING
+
+
 def test_real_time_reach_counts_the_moves_the_vehicle_can_make():
     # An audit: at radius 1 activity takes no diagonal, but with corner cutting the
     # vehicle does, out of a cell activity cannot reach; it was told "unreachable".
