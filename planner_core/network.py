@@ -218,8 +218,9 @@ class Network:
         # had not finished refining; both empty when the landscape is at its fixed point.
         self._pending: list[NDArray[np.int64]] = []
         self._refine: list[NDArray[np.int64]] = []
-        # The cell whose target input the landscape is built from (None: not known, in a
-        # state stored before session 13); see _drop_lost_source.
+        # The cell whose target input the landscape is built from (None: none, after a
+        # converge with the goal covered; or not known, in a state stored before session
+        # 13); see _drop_lost_source.
         self._source: Cell | None = None
         self._ws: _Workspace | None = None
         # Counts the refreshes that blocked or freed a cell; the cached regions activity can
@@ -230,9 +231,9 @@ class Network:
         # and no input changed since: then no iteration reaches a new cell (a cell is first
         # reached from a neighbour reached one iteration before).
         self._stalled = False
-        # The goal found within the vehicle's reach after the landscape lost its source
-        # (see _cut_off), until the goal's cell changes kind. State, as _stalled is: a
-        # restored network must answer as this one would.
+        # The goal the last reach check (_cut_off) found the vehicle joined to; None when
+        # not checked since the goal's cell changed kind or the vehicle was set elsewhere,
+        # or found cut off. State, as _stalled is: a restored network answers as this one.
         self._joined: Cell | None = None
         self._update([(0, h, 0, w)])  # sets the source: the goal
         # Fig. 2: all activities start at zero; only the goal's input acts first.
@@ -1078,12 +1079,15 @@ class Network:
         target = labels[goal[1], goal[0]]
         x, y = pos
         h, w = labels.shape
-        blocked = self._kind == OBSTACLE
+        kind = self._kind
         for dx, dy in ((0, 0), *MOVES):
             nx, ny = x + dx, y + dy
             if not (0 <= nx < w and 0 <= ny < h) or labels[ny, nx] != target:
                 continue
-            if dx and dy and not self._params.corner_cutting and blocked[y, nx] and blocked[ny, x]:
+            if (
+                dx and dy and not self._params.corner_cutting
+                and kind[y, nx] == OBSTACLE and kind[ny, x] == OBSTACLE
+            ):  # fmt: skip
                 continue  # a diagonal between two blocked cells, which moves refuse
             return True
         return False
