@@ -393,7 +393,8 @@ class Planner:
                 for r in results:
                     commands.append(list(_cell(r.command)))
                     status, position = str(r.status), _cell(r.position)
-                if status == "arrived" or time.monotonic() >= deadline:
+                # Network.advance stops there too: more moves would answer the same cell.
+                if status in ("arrived", "unreachable") or time.monotonic() >= deadline:
                     break
             left_as = (status, int(net.iteration), position, tuple(net.obstacles))
             # Arrived, or unreachable on a converged landscape, with nothing expired: the

@@ -240,6 +240,22 @@ def test_real_time_mode_says_when_the_goal_is_out_of_reach(api: PlannerClient) -
     assert "unreachable" not in statuses and statuses[-1] == "arrived"
 
 
+@pytest.mark.parametrize("params", [{}, {"iterations_per_step": 3}])
+def test_a_step_of_many_moves_stops_at_unreachable(
+    api: PlannerClient, params: dict[str, int]
+) -> None:
+    # As Network.advance does: before session 21 the service went on running the model for
+    # every move asked for, and answered the same cell over and over.
+    walled = {"rows": ["..#..", "..#..", "..#.."]}
+    s = api.create_session(map=walled, start=[0, 0], goal=[4, 2], params=params)
+    api.step(s["id"])
+    before = api.step(s["id"])
+    assert before["status"] == "unreachable"
+    out = api.step(s["id"], moves=50)
+    assert (out["status"], out["commands"]) == ("unreachable", [[0, 0]])
+    assert out["iteration"] - before["iteration"] <= params.get("iterations_per_step", 0)
+
+
 def test_activity_encodings(client: TestClient, api: PlannerClient) -> None:
     s = api.create_session(map={"rows": SMALL}, start=[0, 0], goal=[7, 4])
     api.path(s["id"])
