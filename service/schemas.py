@@ -11,7 +11,10 @@ from pydantic import (
     Discriminator,
     Field,
     Tag,
+    ValidationError,
+    ValidatorFunctionWrapHandler,
     WithJsonSchema,
+    WrapValidator,
     model_validator,
 )
 
@@ -51,6 +54,17 @@ def _whole(value: Any) -> Any:
     if type(value) is float and value.is_integer():
         return int(value)
     return value
+
+
+def _whole_items(value: Any, handler: ValidatorFunctionWrapHandler) -> Any:
+    """`_whole` for every item of a long list, paid only by a list that needs it: a
+    per-item validator would slow every OccupancyGrid upload by two thirds."""
+    try:
+        return handler(value)
+    except ValidationError:
+        if not isinstance(value, list) or not any(type(v) is float for v in value):
+            raise
+        return handler([_whole(v) for v in value])
 
 
 Whole = BeforeValidator(_whole)
@@ -104,7 +118,8 @@ class OccupancyGridMap(_MapCommon):
     """A nav_msgs/OccupancyGrid-shaped map: ``info`` (width, height, resolution, origin), data."""
 
     info: dict[str, Any]
-    data: list[Annotated[int, Field(ge=-1, le=100)]]  # -1 unknown, else occupancy %
+    # -1 unknown, else occupancy %
+    data: Annotated[list[Annotated[int, Field(ge=-1, le=100)]], WrapValidator(_whole_items)]
     unknown_blocked: bool = True
     occupied_threshold: Annotated[int, Field(ge=0, le=100), Whole] = 65
 
@@ -306,7 +321,8 @@ class GoalUpdate(_In):
 class StepRequest(_In):
     moves: Annotated[int, Field(ge=1, le=2**31 - 1), Whole] = Field(
         default=1,
-        description="vehicle moves; past PLANNER_MAX_MOVES_PER_REQUEST (10,000) 413 TooBig",
+        description="vehicle moves, up to arrival or unreachable; past "
+        "PLANNER_MAX_MOVES_PER_REQUEST (10,000) 413 TooBig",
     )
     iterations: Count | None = Field(
         default=None,

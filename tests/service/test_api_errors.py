@@ -622,6 +622,13 @@ def test_every_integer_given_as_a_whole_float_is_taken(client: TestClient) -> No
     assert err["errors"][0]["loc"] == ["body", "moves"]
     occupancy = {"info": {"width": 2, "height": 1}, "data": [0, 0], "occupied_threshold": 50.0}
     assert client.post("/v1/maps", json=occupancy).status_code == 201
+    # Occupancy values too (refused before session 21); a fraction is named by its index.
+    occupancy["data"] = [0.0, 100.0]
+    made = client.post("/v1/maps", json=occupancy)
+    assert made.status_code == 201 and made.json()["blocked_cells"] == 1, made.text
+    occupancy["data"] = [0.0, 99.5]
+    err = problem(client.post("/v1/maps", json=occupancy), 422, "ValidationError")
+    assert (err["errors"][0]["loc"], err["errors"][0]["input"]) == (["body", "data", 1], "99.5")
 
 
 def test_a_cell_given_as_whole_floats_is_taken(client: TestClient) -> None:
