@@ -31,6 +31,10 @@ occupancy is ``p = 1 - shade`` (``negate: 0``) or ``p = shade`` (``negate: 1``),
   anything above 100 (e.g. 255) is unknown; ``negate`` is ignored as in Nav2; a value is
   occupied when ``value / 100 > occupied_thresh``, the same test as the other modes.
 
+An OccupancyGrid's ``data`` (:meth:`GridMap.from_occupancy_grid`) is read with
+map_saver's rule instead, ``value >= occupied_threshold``, so that a map saved by
+map_saver and loaded back blocks the cells it blocked.
+
 Unknown cells are blocked unless ``unknown_blocked=False``. Defaults: ``negate 0``,
 ``occupied_thresh 0.65``, ``free_thresh 0.196``.
 """
@@ -42,6 +46,7 @@ import hashlib
 import json
 import math
 import os
+import re
 import stat
 import struct
 from collections.abc import Iterable, Mapping, Sequence
@@ -126,6 +131,18 @@ def _read_bytes(path: Path, limit: int, field: str = "path") -> bytes:
         _bad(f"{str(path)!r} is larger than {limit} bytes, more than any map it could hold "
              "within max_cells", field, str(path))  # fmt: skip
     return data
+
+
+class _MapYamlLoader(yaml.SafeLoader):
+    """PyYAML's safe loader, reading ``5e-2`` as the number map_server's yaml-cpp reads
+    (YAML 1.1 floats need a dot, so PyYAML alone reads it as a string)."""
+
+
+_MapYamlLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)[eE][-+]?[0-9]+$"),
+    list("-+.0123456789"),
+)
 
 
 def _read_text(path: Path, limit: int) -> str:
@@ -510,7 +527,8 @@ class GridMap:
         unknown_blocked : bool
             Whether -1 cells are blocked.
         occupied_threshold : int
-            Cells with ``value >= occupied_threshold`` (0..100) are blocked.
+            Cells with ``value >= occupied_threshold`` (0..100) are blocked, the rule of
+            map_saver (whose ``occupied_thresh`` is 65 by default).
         resolution : float, optional
             Overrides ``info.resolution`` when given.
         origin : (float, float, float), optional
@@ -693,7 +711,7 @@ class GridMap:
         # A map_server YAML is a few lines; the image holds the cells.
         text = _read_text(yaml_path, _SLACK_BYTES)
         try:
-            meta = yaml.safe_load(text)
+            meta = yaml.load(text, Loader=_MapYamlLoader)  # a SafeLoader: no Python objects
         # ValueError: an int too long for Python to convert; RecursionError: deep nesting
         except (yaml.YAMLError, ValueError, RecursionError) as exc:
             _bad(f"{str(yaml_path)!r} is not valid YAML: {exc}", "path", str(yaml_path))
@@ -836,7 +854,9 @@ class GridMap:
         suffix = p.suffix.lower()
         limit = _TEXT_BYTES_PER_CELL.get(suffix, 0) * max_cells + _SLACK_BYTES
         if suffix == ".txt":
-            lines = _read_text(p, limit).splitlines()
+            # Only a newline ends a row: str.splitlines() also breaks at U+2028, \x1c, \x85
+            # and the like, which made a 4-wide row two 2-wide ones instead of an error.
+            lines = [line.removesuffix("\r") for line in _read_text(p, limit).split("\n")]
             while lines and not lines[-1].strip():
                 lines.pop()
             return cls.from_rows(

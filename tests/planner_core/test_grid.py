@@ -223,6 +223,32 @@ def test_load_by_suffix(tmp_path: Path) -> None:
         GridMap.load(tmp_path / "missing.txt")
 
 
+@pytest.mark.parametrize("sep", ["\u2028", "\u2029", "\x85", "\x1c", "\x0b", "\x0c"])
+def test_a_row_file_breaks_rows_at_newlines_only(tmp_path: Path, sep: str) -> None:
+    # Regression (an audit): str.splitlines() made "..<U+2028>.." two rows of a 2-wide
+    # map, silently; the character is named as from_rows names it.
+    (tmp_path / "m.txt").write_text(f"..{sep}..\n.....\n", encoding="utf-8")
+    with pytest.raises(InvalidMapError, match=r"rows\[0\]") as err:
+        GridMap.load(tmp_path / "m.txt")
+    assert err.value.field == "rows[0]"
+    with pytest.raises(InvalidMapError) as direct:
+        GridMap.from_rows([f"..{sep}..", "....."])
+    assert str(err.value) == str(direct.value)
+
+
+def test_a_ros_yaml_number_without_a_dot_is_a_number(tmp_path: Path) -> None:
+    # Regression (an audit): YAML 1.1 reads 5e-2 as a string; map_server's yaml-cpp, and
+    # now load(), read the number.
+    (tmp_path / "img.pgm").write_bytes(pgm_p5(np.array([[255, 0, 255]])))
+    meta = "image: img.pgm\nresolution: 5e-2\norigin: [-1e1, 2E+0, 0]\nfree_thresh: 1e-1\n"
+    (tmp_path / "m.yaml").write_text(meta)
+    g = GridMap.load(tmp_path / "m.yaml")
+    assert (g.resolution, g.origin, g.n_blocked) == (0.05, (-10.0, 2.0, 0.0), 1)
+    (tmp_path / "m.yaml").write_text("image: img.pgm\nresolution: 5e\n")
+    with pytest.raises(InvalidMapError, match="resolution"):
+        GridMap.load(tmp_path / "m.yaml")
+
+
 @pytest.mark.parametrize(
     ("name", "content", "match"),
     [
