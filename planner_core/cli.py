@@ -19,6 +19,7 @@ Examples
 from __future__ import annotations
 
 import argparse
+import io
 import json
 import os
 import re
@@ -145,6 +146,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit status."""
     args = build_parser().parse_args(_glue_negative_cells(sys.argv[1:] if argv is None else argv))
+    if isinstance(sys.stdout, io.TextIOWrapper):
+        # A map named "é.txt" on an ASCII terminal: an escape, not a UnicodeEncodeError.
+        sys.stdout.reconfigure(errors="backslashreplace")
     try:
         if args.command == "plan":
             return _plan(args, sys.stdout)

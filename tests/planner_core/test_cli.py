@@ -259,6 +259,19 @@ def test_help(tmp_path: Path) -> None:
         assert option in proc.stdout
 
 
+def test_a_map_name_the_terminal_cannot_print_gets_no_traceback(tmp_path: Path) -> None:
+    # Regression (an audit): "é.txt" on an ASCII stdout was a UnicodeEncodeError, exit 1.
+    (tmp_path / "\u00e9.txt").write_text("\n".join(ROWS) + "\n", encoding="utf-8")
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "PYTHONIOENCODING": "ascii"}
+    proc = subprocess.run(
+        [sys.executable, "-m", "planner_core", "plan", "\u00e9.txt", "--start", "3,0",
+         "--goal", "3,4"],
+        cwd=tmp_path, env=env, capture_output=True, timeout=120,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr.decode()
+    assert b"\\xe9.txt" in proc.stdout and b"status: arrived" in proc.stdout
+
+
 def test_a_reader_that_goes_away_gets_no_traceback(tmp_path: Path) -> None:
     # Regression (an audit): `plan ... | head -1` ended in a BrokenPipeError traceback.
     (tmp_path / "open.txt").write_text(("." * 400 + "\n") * 400, encoding="utf-8")
