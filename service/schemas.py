@@ -337,7 +337,10 @@ class StepOut(BaseModel):
     status: StatusName
     iteration: int
     version: int
-    converged: bool = Field(description="false when the time or iteration budget ran out")
+    converged: bool = Field(
+        description="false while the landscape is not stationary: the time or iteration "
+        "budget ran out, or (iterations_per_step) a step's few iterations left it moving"
+    )
     commands: list[Cell] | None = Field(default=None, description="every command, when moves > 1")
     pose: Pose | None = None
 
