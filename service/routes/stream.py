@@ -21,6 +21,7 @@ from typing import Any
 
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 from pydantic import BaseModel, TypeAdapter, ValidationError
+from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from planner_core.errors import shown
 
@@ -274,3 +275,9 @@ async def stream(ws: WebSocket, session_id: str, planner: PlannerDep, tenant: Te
         log.exception("stream of session %s failed", session_id)
         with contextlib.suppress(Exception):
             await ws.close(1011)
+
+
+async def no_route(ws: WebSocket) -> None:
+    """A handshake to any other path: the 404 problem HTTP gets there (Starlette's default
+    is a bare 403 with no body)."""
+    raise StarletteHTTPException(404)

@@ -4,8 +4,10 @@ from __future__ import annotations
 
 from typing import Any
 
+import pytest
 from fastapi.testclient import TestClient
 from service_support import SMALL
+from starlette.testclient import WebSocketDenialResponse
 
 
 def new_session(client: TestClient, **params: Any) -> str:
@@ -99,3 +101,22 @@ def test_deleted_session_closes_the_stream(client: TestClient) -> None:
         assert msg["type"] == "error" and msg["code"] == "SessionNotFound"
         closed = ws.receive()
         assert closed["type"] == "websocket.close" and closed["code"] == 4404
+
+
+@pytest.mark.parametrize(
+    "path", ["/v1/sessions/x/stream/", "/v1/sessions/x", "/nope", "/healthz", "/v1/a/b/stream"]
+)
+def test_a_handshake_to_no_stream_is_the_404_problem_http_gets(
+    client: TestClient, path: str
+) -> None:
+    # Regression (an audit): Starlette's default was a bare 403 with an empty body.
+    with pytest.raises(WebSocketDenialResponse) as refused:
+        client.websocket_connect(path).__enter__()
+    answer = refused.value
+    assert answer.status_code == 404
+    assert answer.headers["content-type"] == "application/problem+json"
+    body = answer.json()
+    assert (body["code"], body["status"]) == ("NotFound", 404)
+    assert body["errors"] == [{"loc": ["path"], "msg": "no route matches", "input": repr(path)}]
+    if path not in ("/healthz", "/v1/sessions/x"):  # HTTP routes, not streams
+        assert client.get(path).json() == body
