@@ -63,6 +63,12 @@ def _cell(c: Sequence[int]) -> Cellt:
     return (int(c[0]), int(c[1]))
 
 
+def _live_obstacles(net: Network, now: float) -> int:
+    """Moving obstacles alive at ``now``: expired ones count no more, although only the next
+    step or path removes them (a TTL below the clock's resolution has expired at once)."""
+    return sum(o.expires_at is None or o.expires_at > now for o in net.obstacles.values())
+
+
 def _position(net: Network) -> Cellt:
     pos = net.position
     assert pos is not None  # sessions always have a vehicle
@@ -198,10 +204,7 @@ class Planner:
             iteration=int(net.iteration),
             version=st.version,
             converged=bool(net.converged),
-            # expired ones count no more, although only the next step or path removes them
-            obstacles=sum(
-                o.expires_at is None or o.expires_at > now for o in net.obstacles.values()
-            ),
+            obstacles=_live_obstacles(net, now),
             params=s.ParamsOut.model_validate(params),
             map=s.MapRef(id=st.map_id, width=g.width, height=g.height),
             pose=_pose(g, pos),
@@ -298,7 +301,7 @@ class Planner:
                     upsert, body.remove, clear=body.clear, now=now,
                     max_cells=self.settings.max_obstacle_cells,
                 )  # fmt: skip
-            return s.ObstacleUpdateOut(version=st.version, obstacles=len(net.obstacles))
+            return s.ObstacleUpdateOut(version=st.version, obstacles=_live_obstacles(net, now))
 
         return await self.store.mutate(
             tenant, sid, apply, expected_version=if_match, event="obstacles", origin=origin

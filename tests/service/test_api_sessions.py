@@ -171,6 +171,10 @@ def test_obstacle_ttl_expires(client: TestClient, api: PlannerClient) -> None:
     assert _cell_colour(client.get(url).content, 2, 1) != car
     assert [2, 1] in api.path(s["id"])["path"]
     assert api.get_session(s["id"])["obstacles"] == 0
+    # The acknowledgement counts as the session does (an audit: it counted a TTL below the
+    # clock's resolution, expired at once, that GET did not).
+    ack = api.update_obstacles(s["id"], upsert=[{"id": "gone", "cells": [[2, 1]], "ttl_s": 1e-9}])
+    assert ack["obstacles"] == api.get_session(s["id"])["obstacles"] == 0
 
 
 def test_moving_goal(api: PlannerClient) -> None:
