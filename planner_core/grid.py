@@ -1151,7 +1151,7 @@ def _parse_rows(rows: Sequence[str], max_cells: int) -> NDArray[np.bool_]:
             _bad(f"rows[{i}] must be a string, got {shown(row)}", f"rows[{i}]", row)
     width = len(rows[0])
     if width == 0:
-        _bad("rows[0] is empty: a map needs at least one column", "rows", rows[0])
+        _bad("rows[0] is empty: a map needs at least one column", "rows[0]", rows[0])
     for i, row in enumerate(rows):
         if len(row) != width:
             _bad(

@@ -17,6 +17,7 @@ from pydantic import (
     WrapValidator,
     model_validator,
 )
+from pydantic_core import InitErrorDetails, PydanticCustomError
 
 __all__ = [
     "Activity",
@@ -275,7 +276,16 @@ class SessionCreate(_In):
     @model_validator(mode="after")
     def _one_map(self) -> SessionCreate:
         if (self.map is None) == (self.map_id is None):
-            raise ValueError("give exactly one of 'map' and 'map_id'")
+            # Located at the field, with its value: the model's own error would quote the
+            # whole body back.
+            given = self.map_id is not None
+            msg = "give exactly one of 'map' and 'map_id'" + (", not both" if given else "")
+            error = InitErrorDetails(
+                type=PydanticCustomError("one_map", msg),
+                loc=("map_id",) if given else ("map",),
+                input=self.map_id,
+            )
+            raise ValidationError.from_exception_data(type(self).__name__, [error])
         return self
 
 

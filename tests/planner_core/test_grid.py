@@ -470,7 +470,7 @@ ERROR_CASES: list[Any] = [
     ),
     pytest.param(lambda: GridMap.from_rows([]), InvalidMapError, "rows", "[]", id="no-rows"),
     pytest.param(
-        lambda: GridMap.from_rows(["", ""]), InvalidMapError, "rows", "empty", id="empty-rows"
+        lambda: GridMap.from_rows(["", ""]), InvalidMapError, "rows[0]", "empty", id="empty-rows"
     ),
     pytest.param(lambda: GridMap.from_rows("#.."), InvalidMapError, "rows", "str", id="rows-str"),
     pytest.param(

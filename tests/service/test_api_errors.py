@@ -579,6 +579,21 @@ def test_a_body_that_cannot_be_parsed_says_why(client: TestClient) -> None:
     assert problem(query, 422, "ValidationError")["errors"][0]["loc"] == ["query", "format"]
 
 
+def test_map_or_map_id_is_named_with_the_value_sent(client: TestClient) -> None:
+    # Regression (an audit): the error was the body's, loc ["body"], quoting it whole.
+    both = {"map": {"rows": SMALL}, "map_id": "x", "start": [0, 0], "goal": [7, 4]}
+    err = problem(client.post("/v1/sessions", json=both), 422, "ValidationError")["errors"]
+    assert [(e["loc"], e["input"]) for e in err] == [(["body", "map_id"], "'x'")]
+    assert "not both" in err[0]["msg"]
+    neither = {"start": [0, 0], "goal": [7, 4]}
+    err = problem(client.post("/v1/sessions", json=neither), 422, "ValidationError")["errors"]
+    assert [(e["loc"], e["input"]) for e in err] == [(["body", "map"], "None")]
+    # And an empty first row by its index, as any other row (it was ["body", "map", "rows"]).
+    rows = {"map": {"rows": ["", "..."]}, "start": [0, 0], "goal": [1, 0]}
+    err = problem(client.post("/v1/sessions", json=rows), 422, "InvalidMap")["errors"]
+    assert err[0]["loc"] == ["body", "map", "rows", 0]
+
+
 def test_the_spec_says_which_nulls_the_server_takes(client: TestClient) -> None:
     # The spec let If-Match be null (a header is a string or absent), and its oneOf took
     # {"map": null} alone for a map given, which the server refuses.
