@@ -342,7 +342,7 @@ async def _handle(request: Request, exc: Exception) -> JSONResponse:
             f"no resource at {path}",
             errors=[{"loc": ["path"], "msg": "no route matches", "input": path}],
         )
-    if isinstance(exc, SessionNotFound | MapNotFound) and exc.errors is None:
+    if isinstance(exc, SessionNotFound | MapNotFound | MapInUse) and exc.errors is None:
         # Raised deep in a store, which does not know where the id came from: the path.
         name = "session_id" if isinstance(exc, SessionNotFound) else "map_id"
         if name in request.path_params:

@@ -130,7 +130,8 @@ class BodyLimit:
         await self.app(scope, replay, send)
 
     async def _refuse(self, scope: Scope, receive: Receive, send: Send, size: int) -> None:
-        exc = TooBig(f"request body of {size} bytes exceeds the limit of {self.max_bytes}")
+        msg = f"request body of {size} bytes exceeds the limit of {self.max_bytes}"
+        exc = TooBig(msg, errors=[{"loc": ["body"], "msg": msg, "input": f"<{size} bytes>"}])
         await problem_response(exc, headers={"Connection": "close"})(scope, receive, send)
 
 

@@ -81,6 +81,9 @@ class _Stream:
             await self.ws.send_json(msg)
 
     async def error(self, exc: BaseException, ref: Any = None) -> None:
+        if isinstance(exc, SessionNotFound) and exc.errors is None:  # as HTTP names it
+            sid = shown(self.sid)
+            exc.errors = [{"loc": ["path", "session_id"], "msg": exc.detail, "input": sid}]
         body = problem_body(exc)
         body["problem_type"] = body.pop("type")  # "type" names the message kind here
         for item in body.get("errors") or ():
@@ -121,7 +124,9 @@ class _Stream:
             else:  # the limit is in bytes, as for a body; isascii() is O(1)
                 size = len(raw) if raw.isascii() else len(raw.encode())
             if size > limit:
-                await self.error(TooBig(f"message of {size} bytes exceeds {limit}"))
+                why = f"message of {size} bytes exceeds {limit}"
+                item = {"loc": ["message"], "msg": why, "input": f"<{size} bytes>"}
+                await self.error(TooBig(why, errors=[item]))
                 continue
             try:
                 obj = json.loads(raw)

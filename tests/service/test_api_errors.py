@@ -247,7 +247,8 @@ def test_map_not_found_and_in_use(client: TestClient) -> None:
     problem(session(client, map=None, map_id="nope"), 404, "MapNotFound")
     mid = client.post("/v1/maps", json={"rows": SMALL}).json()["id"]
     sid = session(client, map=None, map_id=mid).json()["id"]
-    problem(client.delete(f"/v1/maps/{mid}"), 409, "MapInUse")
+    in_use = problem(client.delete(f"/v1/maps/{mid}"), 409, "MapInUse")
+    assert [(e["loc"], e["input"]) for e in in_use["errors"]] == [(["path", "map_id"], repr(mid))]
     assert client.delete(f"/v1/sessions/{sid}").status_code == 204
     assert client.delete(f"/v1/maps/{mid}").status_code == 204
     problem(client.get(f"/v1/maps/{mid}"), 404, "MapNotFound")
@@ -290,16 +291,20 @@ def test_too_big_body(make_client: Callable[..., TestClient]) -> None:
     rows = ["." * 100] * 100  # ~10 kB of JSON
     body = problem(c.post("/v1/maps", json={"rows": rows}), 413, "TooBig")
     assert "4096" in body["detail"]
+    # It names the body and its size, as every other 413 names its field (an audit).
+    (item,) = body["errors"]
+    assert item["loc"] == ["body"] and int(item["input"].strip("<> bytes")) > 4096
 
     def chunks() -> Any:  # no Content-Length: counted as it streams
         for _ in range(10):
             yield b" " * 1000
 
-    problem(
+    body = problem(
         c.post("/v1/maps", content=chunks(), headers={"content-type": "application/json"}),
         413,
         "TooBig",
     )
+    assert int(body["errors"][0]["input"].strip("<> bytes")) > 4096
 
 
 def test_too_big_map(make_client: Callable[..., TestClient]) -> None:
@@ -521,6 +526,7 @@ def test_websocket_message_limit_counts_bytes(make_client: Callable[..., TestCli
         ws.send_text('{"type": "state", "id": "' + "é" * 1100 + '"}')  # 1.1k chars, 2.2 kB
         err = ws.receive_json()
         assert err["code"] == "TooBig" and "of 2227 bytes" in err["detail"], err
+        assert [(e["loc"], e["input"]) for e in err["errors"]] == [(["message"], "<2227 bytes>")]
         ws.send_bytes(b'{"type": "state", "id": "' + "é".encode() * 1100 + b'"}')
         assert ws.receive_json()["code"] == "TooBig"
         ws.send_text('{"type": "state", "id": "' + "é" * 100 + '"}')
@@ -531,6 +537,10 @@ def test_websocket_unknown_session(client: TestClient) -> None:
     with client.websocket_connect("/v1/sessions/nope/stream") as ws:
         msg = ws.receive_json()
         assert msg["type"] == "error" and msg["code"] == "SessionNotFound"
+        # Named as HTTP names it (an audit: the stream's error had no errors).
+        assert [(e["loc"], e["input"]) for e in msg["errors"]] == [
+            (["path", "session_id"], "'nope'")
+        ]
 
 
 # -- found by a fuzzer run from the spec (schemathesis) and by hand ------------------------
