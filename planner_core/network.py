@@ -1289,7 +1289,7 @@ def _now(now: object) -> float:
         t = float(now) if is_number(now) else math.nan
     except OverflowError:  # an int beyond 1.8e308
         t = math.nan
-    if math.isnan(t):
+    if not math.isfinite(t):  # an infinite clock would expire even a TTL of inf
         raise InvalidParameterError(
             f"now={shown(now)} must be a time in seconds", field="now", value=now
         )

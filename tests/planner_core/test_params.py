@@ -334,10 +334,10 @@ def test_obstacle_ids_must_be_non_empty_strings(oid: Any) -> None:
     assert net.remove_obstacle("never-added") is False
 
 
-@pytest.mark.parametrize("now", [float("nan"), (0, 0), "0", True])
+@pytest.mark.parametrize("now", [float("nan"), float("inf"), -float("inf"), (0, 0), "0", True])
 def test_clock_readings_must_be_seconds(now: Any) -> None:
     # Regression: upsert_obstacle(..., ttl=1, now=(0, 0)) raised a bare TypeError, and a
-    # NaN clock stored an expiry that never came.
+    # NaN clock stored an expiry that never came; an infinite one expired a TTL of inf.
     net = _net()
     for call in (
         lambda: net.upsert_obstacle("car", [(2, 0)], ttl=1.0, now=now),
