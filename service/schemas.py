@@ -412,19 +412,24 @@ class _Msg(_In):
     id: MessageId | int | None = Field(default=None, description="echoed in the reply")
 
 
+# The versions an If-Match header can name (18 digits): a longer one is no version here
+# either, rather than a conflict quoting a 300-digit number back.
+Version = Annotated[int, Field(ge=0, le=10**18 - 1), Whole]
+
+
 class WsObstacles(_Msg, ObstacleUpdate):
     type: Literal["obstacles"]
-    version: Annotated[int, Whole] | None = Field(default=None, description="like If-Match")
+    version: Version | None = Field(default=None, description="like If-Match")
 
 
 class WsGoal(_Msg, GoalUpdate):
     type: Literal["goal"]
-    version: Annotated[int, Whole] | None = None
+    version: Version | None = None
 
 
 class WsStep(_Msg, StepRequest):
     type: Literal["step"]
-    version: Annotated[int, Whole] | None = None
+    version: Version | None = None
 
 
 class WsPath(_Msg):

@@ -344,11 +344,18 @@ def test_limits_and_conflicts_name_the_field_and_the_value(
     assert err["errors"] == [
         {"loc": ["header", "if-match"], "msg": err["detail"], "input": "'\"7\"'"}
     ], err
-    # An unbalanced quote is no version (it was read as 1).
-    resp = c.post(f"/v1/sessions/{sid}/step", json={}, headers={"If-Match": '"1'})
-    assert problem(resp, 422, "ValidationError")["errors"][0]["loc"] == ["header", "if-match"]
+    # An unbalanced quote is no version (it was read as 1), nor are 19 digits.
+    for sent in ('"1', "9" * 19):
+        resp = c.post(f"/v1/sessions/{sid}/step", json={}, headers={"If-Match": sent})
+        err = problem(resp, 422, "ValidationError")
+        assert err["errors"][0]["loc"] == ["header", "if-match"]
     with c.websocket_connect(f"/v1/sessions/{sid}/stream") as ws:
         ws.receive_json()
+        # The same over the stream (an audit: 1e300 was a conflict quoting 301 digits).
+        for version in (10**18, 1e300, -1):
+            ws.send_json({"type": "step", "version": version})
+            err = ws.receive_json()
+            assert (err["code"], err["errors"][0]["loc"]) == ("ValidationError", ["version"])
         for message, loc in [
             ({"type": "step", "version": 99}, ["version"]),
             ({"type": "goal", "goal": [99, 0]}, ["goal"]),
