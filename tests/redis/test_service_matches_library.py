@@ -107,7 +107,7 @@ def lib_step(net: Network, moves: int, per_step: int | str, now: float) -> dict[
             results = net.advance(1, int(per_step), now=now)
         commands += [list(r.command) for r in results]
         status = str(results[-1].status)
-        if status == "arrived":
+        if status in ("arrived", "unreachable"):  # as advance(moves) stops
             break
     return {"commands": commands, "status": status, "position": list(net.position or ())}
 
@@ -180,9 +180,13 @@ def test_every_answer_is_the_librarys(
                     want["commands"], want["status"], want["position"]), where  # fmt: skip
             else:
                 r = client.get(f"/v1/sessions/{sid}/path")
-                net.expire(clock.now)
-                net.converge()
-                p = net.plan_path(now=clock.now)
+                # A real-time session's path is converged on a copy; a converge-mode
+                # session keeps the landscape converged on the way.
+                real_time = case["iterations_per_step"] != "converge"
+                read = Network.from_bytes(net.to_bytes()) if real_time else net
+                read.expire(clock.now)
+                read.converge()
+                p = read.plan_path(now=clock.now)
                 if str(p.status) == "unreachable":
                     assert r.status_code == 422 and r.json()["code"] == "NoValidPath", where
                 else:
