@@ -430,10 +430,6 @@ class Planner:
 
         def run(st: SessionState) -> s.PathOut | NoPathError:
             net = st.network
-            if st.iterations_per_step is not None:
-                # A real-time landscape moves on only as its vehicle steps: converging it
-                # here would change what the next step does, under the same version.
-                net = Network.from_bytes(net.to_bytes(include_map=False), net.grid)
             now = time.time()  # one reading: plan_path would otherwise expire at another
             net.expire(now=now)
             ran, _ = self._converge(net, deadline, self.settings.max_iterations_per_request)
@@ -441,7 +437,7 @@ class Planner:
             converged = bool(net.converged)
             if str(p.status) == "unreachable":
                 # Returned, not raised: a store drops what a call that raises did, and the
-                # landscape converged on the way is the (converge mode) session's to keep.
+                # landscape converged on the way is the session's to keep.
                 return NoPathError(
                     p.reason or f"goal {tuple(net.goal)} cannot be reached from {net.position}",
                     field="goal",

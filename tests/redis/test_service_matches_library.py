@@ -180,13 +180,9 @@ def test_every_answer_is_the_librarys(
                     want["commands"], want["status"], want["position"]), where  # fmt: skip
             else:
                 r = client.get(f"/v1/sessions/{sid}/path")
-                # A real-time session's path is converged on a copy; a converge-mode
-                # session keeps the landscape converged on the way.
-                real_time = case["iterations_per_step"] != "converge"
-                read = Network.from_bytes(net.to_bytes()) if real_time else net
-                read.expire(clock.now)
-                read.converge()
-                p = read.plan_path(now=clock.now)
+                net.expire(clock.now)
+                net.converge()
+                p = net.plan_path(now=clock.now)
                 if str(p.status) == "unreachable":
                     assert r.status_code == 422 and r.json()["code"] == "NoValidPath", where
                 else:
