@@ -133,16 +133,25 @@ def _read_bytes(path: Path, limit: int, field: str = "path") -> bytes:
     return data
 
 
-class _MapYamlLoader(yaml.SafeLoader):
-    """PyYAML's safe loader, reading ``5e-2`` as the number map_server's yaml-cpp reads
-    (YAML 1.1 floats need a dot, so PyYAML alone reads it as a string)."""
+# A decimal number as text. PyYAML reads YAML 1.1, whose floats need a dot: "5e-2" stays a
+# string there, where map_server's yaml-cpp converts it when asked for a double.
+_DECIMAL = re.compile(r"[-+]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][-+]?[0-9]+)?")
+_YAML_NUMBERS: Final = ("resolution", "origin", "occupied_thresh", "free_thresh")
 
 
-_MapYamlLoader.add_implicit_resolver(
-    "tag:yaml.org,2002:float",
-    re.compile(r"^[-+]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)[eE][-+]?[0-9]+$"),
-    list("-+.0123456789"),
-)
+def _as_yaml_cpp_reads(meta: Mapping[Any, Any]) -> dict[Any, Any]:
+    """``meta`` with its numeric map_server fields given as text turned into numbers;
+    every other field (``image: 1e5`` names a file) as PyYAML read it."""
+
+    def number(v: object) -> object:
+        return float(v) if isinstance(v, str) and _DECIMAL.fullmatch(v.strip()) else v
+
+    out = dict(meta)
+    for key in _YAML_NUMBERS:
+        if key in out:
+            v = out[key]
+            out[key] = [number(x) for x in v] if isinstance(v, list) else number(v)
+    return out
 
 
 def _read_text(path: Path, limit: int) -> str:
@@ -711,7 +720,7 @@ class GridMap:
         # A map_server YAML is a few lines; the image holds the cells.
         text = _read_text(yaml_path, _SLACK_BYTES)
         try:
-            meta = yaml.load(text, Loader=_MapYamlLoader)  # a SafeLoader: no Python objects
+            meta = yaml.safe_load(text)
         # ValueError: an int too long for Python to convert; RecursionError: deep nesting
         except (yaml.YAMLError, ValueError, RecursionError) as exc:
             _bad(f"{str(yaml_path)!r} is not valid YAML: {exc}", "path", str(yaml_path))
@@ -721,6 +730,7 @@ class GridMap:
                 "path",
                 str(yaml_path),
             )
+        meta = _as_yaml_cpp_reads(meta)
         name = meta.get("image")
         if not isinstance(name, str) or not name:
             _bad(f"image must name the map image file, got {name!r}", "image", name)
@@ -854,9 +864,11 @@ class GridMap:
         suffix = p.suffix.lower()
         limit = _TEXT_BYTES_PER_CELL.get(suffix, 0) * max_cells + _SLACK_BYTES
         if suffix == ".txt":
-            # Only a newline ends a row: str.splitlines() also breaks at U+2028, \x1c, \x85
-            # and the like, which made a 4-wide row two 2-wide ones instead of an error.
-            lines = [line.removesuffix("\r") for line in _read_text(p, limit).split("\n")]
+            # Only a newline (LF, CRLF or an old Mac's CR) ends a row: str.splitlines() also
+            # breaks at U+2028, \x1c, \x85 and the like, which made a 4-wide row two 2-wide
+            # ones instead of an error.
+            text = _read_text(p, limit).replace("\r\n", "\n").replace("\r", "\n")
+            lines = text.split("\n")
             while lines and not lines[-1].strip():
                 lines.pop()
             return cls.from_rows(
@@ -1154,6 +1166,11 @@ def _parse_rows(rows: Sequence[str], max_cells: int) -> NDArray[np.bool_]:
         _bad("rows[0] is empty: a map needs at least one column", "rows[0]", rows[0])
     for i, row in enumerate(rows):
         if len(row) != width:
+            # An unknown character first: a line separator left inside a row (U+2028, say)
+            # makes that row look long and blames the next one.
+            for y, earlier in enumerate(rows[: i + 1]):
+                if (m := _UNKNOWN_CELL.search(earlier)) is not None:
+                    _refuse_character(y, m.start(), m.group())
             _bad(
                 f"rows[{i}] has length {len(row)}, expected {width} (the length of rows[0])",
                 f"rows[{i}]",
@@ -1168,13 +1185,19 @@ def _parse_rows(rows: Sequence[str], max_cells: int) -> NDArray[np.bool_]:
     bad = np.flatnonzero(~(grid | (codes == ord("."))))
     if bad.size:
         y, x = divmod(int(bad[0]), width)
-        ch = rows[y][x]
-        _bad(
-            f"rows[{y}] has unknown character {ch!r} at column {x} (use '#' blocked, '.' free)",
-            f"rows[{y}]",
-            ch,
-        )
+        _refuse_character(y, x, rows[y][x])
     return grid
+
+
+_UNKNOWN_CELL = re.compile(r"[^#.]")
+
+
+def _refuse_character(y: int, x: int, ch: str) -> NoReturn:
+    _bad(
+        f"rows[{y}] has unknown character {ch!r} at column {x} (use '#' blocked, '.' free)",
+        f"rows[{y}]",
+        ch,
+    )
 
 
 def _parse_cells(

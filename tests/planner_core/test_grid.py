@@ -227,13 +227,21 @@ def test_load_by_suffix(tmp_path: Path) -> None:
 def test_a_row_file_breaks_rows_at_newlines_only(tmp_path: Path, sep: str) -> None:
     # Regression (an audit): str.splitlines() made "..<U+2028>.." two rows of a 2-wide
     # map, silently; the character is named as from_rows names it.
-    (tmp_path / "m.txt").write_text(f"..{sep}..\n.....\n", encoding="utf-8")
-    with pytest.raises(InvalidMapError, match=r"rows\[0\]") as err:
-        GridMap.load(tmp_path / "m.txt")
-    assert err.value.field == "rows[0]"
-    with pytest.raises(InvalidMapError) as direct:
-        GridMap.from_rows([f"..{sep}..", "....."])
-    assert str(err.value) == str(direct.value)
+    # The rows around it as long as the row without it (a verification: the long row
+    # then blamed the next one for its length).
+    for second in (".....", "...."):
+        (tmp_path / "m.txt").write_text(f"..{sep}..\n{second}\n", encoding="utf-8")
+        with pytest.raises(InvalidMapError, match="unknown character") as err:
+            GridMap.load(tmp_path / "m.txt")
+        assert err.value.field == "rows[0]" and err.value.value == sep
+        with pytest.raises(InvalidMapError) as direct:
+            GridMap.from_rows([f"..{sep}..", second])
+        assert str(err.value) == str(direct.value)
+
+
+def test_a_row_file_with_old_mac_line_ends_loads(tmp_path: Path) -> None:
+    (tmp_path / "m.txt").write_bytes(b"....\r.##.\r....\r")
+    assert GridMap.load(tmp_path / "m.txt") == GridMap.from_rows(["....", ".##.", "...."])
 
 
 def test_a_ros_yaml_number_without_a_dot_is_a_number(tmp_path: Path) -> None:
@@ -247,6 +255,10 @@ def test_a_ros_yaml_number_without_a_dot_is_a_number(tmp_path: Path) -> None:
     (tmp_path / "m.yaml").write_text("image: img.pgm\nresolution: 5e\n")
     with pytest.raises(InvalidMapError, match="resolution"):
         GridMap.load(tmp_path / "m.yaml")
+    # Only the numeric fields: an image file named 1e5 is still a name (a verification).
+    (tmp_path / "1e5").write_bytes(pgm_p5(np.array([[255, 0, 255]])))
+    (tmp_path / "m.yaml").write_text("image: 1e5\nresolution: 5e-2\n")
+    assert GridMap.load(tmp_path / "m.yaml").n_blocked == 1
 
 
 @pytest.mark.parametrize(
