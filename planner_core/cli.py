@@ -146,8 +146,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit status."""
     args = build_parser().parse_args(_glue_negative_cells(sys.argv[1:] if argv is None else argv))
-    if isinstance(sys.stdout, io.TextIOWrapper):
+    if isinstance(sys.stdout, io.TextIOWrapper) and sys.stdout.errors == "strict":
         # A map named "é.txt" on an ASCII terminal: an escape, not a UnicodeEncodeError.
+        # (A UTF-8 locale's surrogateescape already prints a name's own bytes back.)
         sys.stdout.reconfigure(errors="backslashreplace")
     try:
         if args.command == "plan":

@@ -281,7 +281,7 @@ class SessionCreate(_In):
             given = self.map_id is not None
             msg = "give exactly one of 'map' and 'map_id'" + (", not both" if given else "")
             error = InitErrorDetails(
-                type=PydanticCustomError("one_map", msg),
+                type=PydanticCustomError("value_error", msg),  # the type it had
                 loc=("map_id",) if given else ("map",),
                 input=self.map_id,
             )

@@ -270,6 +270,20 @@ def test_a_map_name_the_terminal_cannot_print_gets_no_traceback(tmp_path: Path) 
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr.decode()
     assert b"\\xe9.txt" in proc.stdout and b"status: arrived" in proc.stdout
+    # A name that is no UTF-8 (the byte 0xE9) under UTF-8 mode is printed as its own bytes,
+    # as before (a verification: overriding surrogateescape printed "\udce9").
+    name = b"\xe9b.txt"
+    with open(os.path.join(os.fsencode(tmp_path), name), "wb") as f:
+        f.write(("\n".join(ROWS) + "\n").encode())
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "PYTHONUTF8": "1"}
+    env.pop("PYTHONIOENCODING", None)
+    proc = subprocess.run(
+        [sys.executable.encode(), b"-m", b"planner_core", b"plan", name, b"--start", b"3,0",
+         b"--goal", b"3,4"],
+        cwd=tmp_path, env=env, capture_output=True, timeout=120,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr.decode()
+    assert name in proc.stdout and b"status: arrived" in proc.stdout
 
 
 def test_a_reader_that_goes_away_gets_no_traceback(tmp_path: Path) -> None:

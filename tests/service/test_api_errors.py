@@ -601,7 +601,7 @@ def test_map_or_map_id_is_named_with_the_value_sent(client: TestClient) -> None:
     both = {"map": {"rows": SMALL}, "map_id": "x", "start": [0, 0], "goal": [7, 4]}
     err = problem(client.post("/v1/sessions", json=both), 422, "ValidationError")["errors"]
     assert [(e["loc"], e["input"]) for e in err] == [(["body", "map_id"], "'x'")]
-    assert "not both" in err[0]["msg"]
+    assert "not both" in err[0]["msg"] and err[0]["type"] == "value_error"
     neither = {"start": [0, 0], "goal": [7, 4]}
     err = problem(client.post("/v1/sessions", json=neither), 422, "ValidationError")["errors"]
     assert [(e["loc"], e["input"]) for e in err] == [(["body", "map"], "None")]
