@@ -133,6 +133,8 @@ def _read_bytes(path: Path, limit: int, field: str = "path") -> bytes:
     return data
 
 
+# What str.splitlines() breaks at besides LF, CRLF and CR.
+_OTHER_LINE_BREAKS: Final = ("\x0b", "\x0c", "\x1c", "\x1d", "\x1e", "\x85", "\u2028", "\u2029")
 # A decimal number as text. PyYAML reads YAML 1.1, whose floats need a dot: "5e-2" stays a
 # string there, where map_server's yaml-cpp converts it when asked for a double.
 _DECIMAL = re.compile(r"[-+]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][-+]?[0-9]+)?")
@@ -143,15 +145,14 @@ def _as_yaml_cpp_reads(meta: Mapping[Any, Any]) -> dict[Any, Any]:
     """``meta`` with its numeric map_server fields given as text turned into numbers;
     every other field (``image: 1e5`` names a file) as PyYAML read it."""
 
-    def number(v: object) -> object:
+    def number(v: object) -> object:  # through an origin's list or pose mapping
+        if isinstance(v, list):
+            return [number(x) for x in v]
+        if isinstance(v, dict):
+            return {k: number(x) for k, x in v.items()}
         return float(v) if isinstance(v, str) and _DECIMAL.fullmatch(v.strip()) else v
 
-    out = dict(meta)
-    for key in _YAML_NUMBERS:
-        if key in out:
-            v = out[key]
-            out[key] = [number(x) for x in v] if isinstance(v, list) else number(v)
-    return out
+    return {k: number(v) if k in _YAML_NUMBERS else v for k, v in meta.items()}
 
 
 def _read_text(path: Path, limit: int) -> str:
@@ -456,8 +457,8 @@ class GridMap:
         Raises
         ------
         InvalidMapError
-            ``field="rows"`` (not a list of str, empty), ``"rows[i]"`` (not a str, ragged,
-            unknown character).
+            ``field="rows"`` (not a list of str, no rows), ``"rows[i]"`` (not a str, empty,
+            ragged, unknown character: the first of these in row order).
         MapTooLargeError
             ``field="cells"``.
         """
@@ -867,8 +868,11 @@ class GridMap:
             # Only a newline (LF, CRLF or an old Mac's CR) ends a row: str.splitlines() also
             # breaks at U+2028, \x1c, \x85 and the like, which made a 4-wide row two 2-wide
             # ones instead of an error.
-            text = _read_text(p, limit).replace("\r\n", "\n").replace("\r", "\n")
-            lines = text.split("\n")
+            text = _read_text(p, limit)
+            if any(sep in text for sep in _OTHER_LINE_BREAKS):
+                lines = text.replace("\r\n", "\n").replace("\r", "\n").split("\n")
+            else:  # the fast split, and the same one here
+                lines = text.splitlines()
             while lines and not lines[-1].strip():
                 lines.pop()
             return cls.from_rows(

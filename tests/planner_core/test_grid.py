@@ -255,6 +255,10 @@ def test_a_ros_yaml_number_without_a_dot_is_a_number(tmp_path: Path) -> None:
     (tmp_path / "m.yaml").write_text("image: img.pgm\nresolution: 5e\n")
     with pytest.raises(InvalidMapError, match="resolution"):
         GridMap.load(tmp_path / "m.yaml")
+    # An origin given as a pose too (a review).
+    pose = "origin: {position: {x: 1e-3, y: -2e1}, orientation: {z: 0, w: 1e0}}\n"
+    (tmp_path / "m.yaml").write_text("image: img.pgm\nresolution: 5e-2\n" + pose)
+    assert GridMap.load(tmp_path / "m.yaml").origin == (0.001, -20.0, 0.0)
     # Only the numeric fields: an image file named 1e5 is still a name (a verification).
     (tmp_path / "1e5").write_bytes(pgm_p5(np.array([[255, 0, 255]])))
     (tmp_path / "m.yaml").write_text("image: 1e5\nresolution: 5e-2\n")
