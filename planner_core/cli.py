@@ -19,6 +19,7 @@ Examples
 from __future__ import annotations
 
 import argparse
+import codecs
 import io
 import json
 import os
@@ -147,9 +148,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit status."""
     args = build_parser().parse_args(_glue_negative_cells(sys.argv[1:] if argv is None else argv))
     if isinstance(sys.stdout, io.TextIOWrapper) and sys.stdout.errors == "strict":
-        # A map named "é.txt" on an ASCII terminal: an escape, not a UnicodeEncodeError.
-        # (A UTF-8 locale's surrogateescape already prints a name's own bytes back.)
-        sys.stdout.reconfigure(errors="backslashreplace")
+        # A map named "é.txt" on an ASCII terminal is escaped, not a UnicodeEncodeError; on
+        # a UTF-8 one a name that is no UTF-8 is printed as its own bytes.
+        utf8 = codecs.lookup(sys.stdout.encoding).name == "utf-8"
+        sys.stdout.reconfigure(errors="surrogateescape" if utf8 else "backslashreplace")
     try:
         if args.command == "plan":
             return _plan(args, sys.stdout)

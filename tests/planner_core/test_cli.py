@@ -275,15 +275,18 @@ def test_a_map_name_the_terminal_cannot_print_gets_no_traceback(tmp_path: Path) 
     name = b"\xe9b.txt"
     with open(os.path.join(os.fsencode(tmp_path), name), "wb") as f:
         f.write(("\n".join(ROWS) + "\n").encode())
-    env = {**os.environ, "PYTHONPATH": str(ROOT), "PYTHONUTF8": "1"}
-    env.pop("PYTHONIOENCODING", None)
-    proc = subprocess.run(
-        [sys.executable.encode(), b"-m", b"planner_core", b"plan", name, b"--start", b"3,0",
-         b"--goal", b"3,4"],
-        cwd=tmp_path, env=env, capture_output=True, timeout=120,
-    )  # fmt: skip
-    assert proc.returncode == 0, proc.stderr.decode()
-    assert name in proc.stdout and b"status: arrived" in proc.stdout
+    # And on a strict UTF-8 stdout (PYTHONIOENCODING=utf-8, or an en_US.UTF-8 locale).
+    for utf8 in ({"PYTHONUTF8": "1"}, {"PYTHONIOENCODING": "utf-8"}):
+        env = {**os.environ, "PYTHONPATH": str(ROOT), **utf8}
+        if "PYTHONIOENCODING" not in utf8:
+            env.pop("PYTHONIOENCODING", None)
+        proc = subprocess.run(
+            [sys.executable.encode(), b"-m", b"planner_core", b"plan", name, b"--start",
+             b"3,0", b"--goal", b"3,4"],
+            cwd=tmp_path, env=env, capture_output=True, timeout=120,
+        )  # fmt: skip
+        assert proc.returncode == 0, proc.stderr.decode()
+        assert name in proc.stdout and b"status: arrived" in proc.stdout, utf8
 
 
 def test_a_reader_that_goes_away_gets_no_traceback(tmp_path: Path) -> None:
