@@ -58,7 +58,7 @@ def _whole(value: Any) -> Any:
 
 
 def _whole_items(value: Any, handler: ValidatorFunctionWrapHandler) -> Any:
-    """`_whole` for every item of a long list, paid only by a list that needs it: a
+    """``_whole`` for every item of a long list, paid only by a list that needs it: a
     per-item validator would slow every OccupancyGrid upload by two thirds."""
     try:
         return handler(value)
