@@ -56,7 +56,14 @@ from .landscape import (
     model_constants,
     obstacle_values,
 )
-from .navigation import MOVES, PathResult, Status, StepResult, choose_move, step_metrics
+from .navigation import (
+    PathResult,
+    Status,
+    StepResult,
+    allowed_moves,
+    choose_move,
+    step_metrics,
+)
 from .obstacles import DynamicObstacle, ObstacleSet
 from .params import MAX_COUNT, Params
 
@@ -1077,20 +1084,8 @@ class Network:
             self._regions = (self._blocked_changes, labels.astype(np.int32, copy=False))
         labels = self._regions[1]
         target = labels[goal[1], goal[0]]
-        x, y = pos
-        h, w = labels.shape
-        kind = self._kind
-        for dx, dy in ((0, 0), *MOVES):
-            nx, ny = x + dx, y + dy
-            if not (0 <= nx < w and 0 <= ny < h) or labels[ny, nx] != target:
-                continue
-            if (
-                dx and dy and not self._params.corner_cutting
-                and kind[y, nx] == OBSTACLE and kind[ny, x] == OBSTACLE
-            ):  # fmt: skip
-                continue  # a diagonal between two blocked cells, which moves refuse
-            return True
-        return False
+        moves = allowed_moves(self._kind, pos, corner_cutting=self._params.corner_cutting)
+        return any(labels[y, x] == target for x, y in (pos, *moves))
 
     def _drop_lost_source(self) -> None:
         """Blank the landscape when the cell it was built from no longer holds the target.
