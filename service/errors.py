@@ -217,11 +217,22 @@ _BRANCH = re.compile(r"(?:constrained-)?(?:int|str|float|bool)|[a-z-]+\[.*\]")
 _TAG_ERRORS = frozenset({"union_tag_invalid", "union_tag_not_found"})
 
 
-def _validation_errors(errors: Sequence[Any], *, tagged: bool = False) -> list[dict[str, Any]]:
+def json_excerpt(doc: object, pos: int) -> str:
+    """What was sent around character ``pos`` of a document that is not JSON, as an
+    item's ``input``: the whole of a short document, else the 40 characters about it."""
+    if isinstance(doc, bytes | bytearray):
+        doc = bytes(doc).decode("utf-8", "replace")
+    text = doc if isinstance(doc, str) else ""
+    return core.shown(text if len(text) <= 40 else text[max(pos - 20, 0) : pos + 20])
+
+
+def _validation_errors(
+    errors: Sequence[Any], *, tagged: bool = False, doc: object = None
+) -> list[dict[str, Any]]:
     """Pydantic's errors as problem items: ``loc`` names fields only.
 
     ``tagged``: the errors of a WebSocket message, whose union puts the message's type
-    first in every location.
+    first in every location. ``doc``: the body FastAPI could not parse, if any.
     """
     out = []
     for e in errors:
@@ -242,6 +253,7 @@ def _validation_errors(errors: Sequence[Any], *, tagged: bool = False) -> list[d
             item["msg"] = f"{item['msg']}: {ctx.get('error', 'invalid JSON')}"
             if len(loc) > 1:
                 item["msg"] += f" at character {loc[1]}"
+                item["input"] = json_excerpt(doc, int(loc[1]))
         elif "input" in e and kind != "missing":
             # A missing field's "input" is the object around it, not a value that was sent.
             item["input"] = core.shown(e["input"])
@@ -259,7 +271,7 @@ def problem_body(exc: BaseException) -> dict[str, Any]:
         exc,
         RequestValidationError | WebSocketRequestValidationError | PydanticValidationError,
     ):
-        errs = _validation_errors(exc.errors())
+        errs = _validation_errors(exc.errors(), doc=getattr(exc, "body", None))
         return _problem(422, "ValidationError", "Validation error", _summary(errs), errs)
     if isinstance(exc, MessageInvalid):
         errs = _validation_errors(exc.cause.errors(), tagged=True)

@@ -34,6 +34,7 @@ from ..errors import (
     TooBig,
     ValidationFailed,
     VersionConflict,
+    json_excerpt,
     problem_body,
 )
 from ..sessions import Planner, stream_origin
@@ -138,12 +139,12 @@ class _Stream:
             except (ValueError, RecursionError) as exc:
                 # JSONDecodeError, and what json.loads raises past its limits: an integer
                 # of more than 4300 digits (ValueError), nesting too deep (RecursionError).
-                why = exc.msg if isinstance(exc, json.JSONDecodeError) else str(exc)
+                item = {"loc": ["message"], "msg": str(exc), "type": "json_invalid"}
+                if isinstance(exc, json.JSONDecodeError):
+                    item["msg"] = f"{exc.msg} at character {exc.pos}"
+                    item["input"] = json_excerpt(exc.doc, exc.pos)
                 await self.error(
-                    ValidationFailed(
-                        f"message is not JSON: {why}",
-                        errors=[{"loc": ["message"], "msg": why, "type": "json_invalid"}],
-                    )
+                    ValidationFailed(f"message is not JSON: {item['msg']}", errors=[item])
                 )
                 continue
             try:

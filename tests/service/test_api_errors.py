@@ -180,11 +180,30 @@ def test_bad_json_is_validation_error(client: TestClient) -> None:
         "/v1/sessions", content=b"{not json", headers={"content-type": "application/json"}
     )
     body = problem(resp, 422, "ValidationError")
-    # Regression (an audit): the location was ["body", 1] and the input "{}", not sent.
+    # Regression (an audit): the location was ["body", 1] and the input "{}", not sent;
+    # then (another audit) no input at all, where the README promises what was sent.
     assert body["errors"] == [{
-        "loc": ["body"], "type": "json_invalid",
+        "loc": ["body"], "type": "json_invalid", "input": "'{not json'",
         "msg": "JSON decode error: Expecting property name enclosed in double quotes at "
                "character 1",
+    }]  # fmt: skip
+    # A long body is quoted around the place the parser stopped.
+    sent = b'{"goal": [1, 2], "start": ' + b"x" * 100 + b"}"
+    resp = client.post("/v1/sessions", content=sent, headers={"content-type": "application/json"})
+    assert problem(resp, 422, "ValidationError")["errors"][0]["input"] == repr(
+        sent[6:46].decode()
+    )
+
+
+def test_a_websocket_message_that_is_not_json_quotes_it(client: TestClient) -> None:
+    sid = session(client).json()["id"]
+    with client.websocket_connect(f"/v1/sessions/{sid}/stream") as ws:
+        ws.receive_json()
+        ws.send_text("{oops")
+        err = ws.receive_json()
+    assert err["errors"] == [{
+        "loc": ["message"], "type": "json_invalid", "input": "'{oops'",
+        "msg": "Expecting property name enclosed in double quotes at character 1",
     }]  # fmt: skip
 
 
