@@ -90,6 +90,9 @@ class StoreUnavailableError(StoreUnavailable):
 
 
 _REDO = -4  # a commit refused for a lost lock: nothing stored, do the change again
+# How long a lock request or release that timed out is followed up (_release_when_back):
+# a Redis stalled for longer leaves its lock to expire on its own (lock_ttl_s).
+_SWEEP_FOR_S = 60.0
 
 
 def new_token() -> str:
@@ -424,6 +427,7 @@ class RedisStore(SessionStore):
         self._grid_cache = grid_cache
         self._version_ok = False
         self._hub = _Hub(self)
+        self._sweepers: set[asyncio.Task[None]] = set()  # see _release_when_back
         self._scripts = {
             name: client.register_script(src)
             for name, src in (
@@ -518,6 +522,8 @@ class RedisStore(SessionStore):
             await self._check_version()
 
     async def close(self) -> None:
+        for task in list(self._sweepers):
+            await cancel_and_wait(task)
         await self._hub.close()
         with contextlib.suppress(Exception):
             await self.client.aclose()
@@ -711,7 +717,13 @@ class RedisStore(SessionStore):
         key, token = self._k("lock", session_id), new_token()
         ttl_ms = max(1, int(self.lock_ttl_s * 1000))
         deadline, pause = time.monotonic() + self.lock_wait_s, 0.002
-        while not await self._script("lock", [key], [token, ttl_ms]):
+        while True:
+            try:
+                if await self._script("lock", [key], [token, ttl_ms]):
+                    break
+            except StoreUnavailableError:
+                self._release_when_back(key, token)
+                raise
             if time.monotonic() > deadline:
                 raise SessionBusy(
                     f"session {session_id!r} stayed locked by other changes for "
@@ -731,8 +743,35 @@ class RedisStore(SessionStore):
             yield token
         finally:
             await cancel_and_wait(renewer)
-            with contextlib.suppress(StoreUnavailableError):
+            try:
                 await self._script("release", [key], [token])
+            except StoreUnavailableError:
+                self._release_when_back(key, token)
+
+    def _release_when_back(self, key: str, token: str) -> None:
+        """Delete the lock ``token`` may hold once Redis answers again, in the background.
+
+        A lock request that timed out (Redis stalled, say) may still sit in the socket, and
+        Redis runs it when it resumes: the lock is then held by nobody, and every change to
+        the session waited out its expiry (~5 s, in an audit). A release that timed out
+        leaves it held the same way.
+        """
+        task = asyncio.create_task(self._sweep_lock(key, token))
+        self._sweepers.add(task)
+        task.add_done_callback(self._sweepers.discard)
+
+    async def _sweep_lock(self, key: str, token: str) -> None:
+        # Done after two answers in a row: a command sent after Redis has answered once is
+        # read after everything that sat in the sockets while it stalled.
+        deadline, answered = time.monotonic() + _SWEEP_FOR_S, 0
+        while answered < 2 and time.monotonic() < deadline:
+            try:
+                if await self._script("release", [key], [token]):
+                    return
+                answered += 1
+            except StoreUnavailableError:
+                answered = 0
+                await asyncio.sleep(0.2)
 
     async def mutate(
         self,

@@ -85,7 +85,18 @@ class RedisServer:
             self.proc.wait(timeout=10)
         self.proc = None
 
+    def pause(self) -> None:
+        """Stall the server (SIGSTOP): connections stay open, nothing is answered."""
+        assert self.proc is not None
+        self.proc.send_signal(signal.SIGSTOP)
+
+    def resume(self) -> None:
+        assert self.proc is not None
+        self.proc.send_signal(signal.SIGCONT)
+
     def close(self) -> None:
+        if self.proc is not None and self.proc.poll() is None:
+            self.resume()  # a stopped process would wait for SIGKILL all the same, but say so
         self.stop()
         shutil.rmtree(self.dir, ignore_errors=True)
 

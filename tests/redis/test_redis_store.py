@@ -410,6 +410,29 @@ def test_a_crashed_holders_lock_expires(redis_server: RedisServer) -> None:
 
 
 @pytest.mark.redis
+def test_a_lock_request_redis_runs_after_a_stall_is_released(redis_server: RedisServer) -> None:
+    # Regression (an audit): a change sent while Redis was stopped timed out, but its lock
+    # request sat in the socket and ran on SIGCONT. Nobody owned that lock, so the next
+    # change waited out its expiry (lock_ttl_s).
+    async def body(a: RedisStore) -> None:
+        grid, rec, s = await stored_session(a)
+        # Once, so that Redis has the lock script: else the late request fails (NOSCRIPT).
+        await a.mutate("t", s.id, lambda st: st.version, event="goal")
+        redis_server.pause()
+        try:
+            with pytest.raises(StoreUnavailableError):
+                await a.mutate("t", s.id, lambda st: st.version, event="goal")
+        finally:
+            redis_server.resume()
+        t0 = time.monotonic()
+        assert await a.mutate("t", s.id, lambda st: st.version, event="goal") == 3
+        assert time.monotonic() - t0 < 2.5  # the lock's expiry is 5 s
+        assert await a.client.exists(f"planner:lock:{s.id}") == 0
+
+    run(with_stores(redis_server, 1, body, lock_ttl_s=5.0, timeout_s=0.5))
+
+
+@pytest.mark.redis
 def test_a_lock_held_past_the_wait_is_session_busy_not_store_unavailable(
     redis_server: RedisServer,
 ) -> None:
