@@ -211,6 +211,10 @@ def _problem(
     return body
 
 
+# The most problem items one answer lists (its detail still counts them all): a body of a
+# million bad values made a reply of 300 MB, built on the event loop.
+MAX_ITEMS = 20
+
 # What pydantic puts in a location for the branch of a union it tried: a constrained or
 # literal type, a plain one (``int | None``), a map's kind. Not fields a client sent.
 _BRANCH = re.compile(r"(?:constrained-)?(?:int|str|float|bool)|[a-z-]+\[.*\]")
@@ -235,7 +239,7 @@ def _validation_errors(
     first in every location. ``doc``: the body FastAPI could not parse, if any.
     """
     out = []
-    for e in errors:
+    for e in errors[:MAX_ITEMS]:
         loc = list(e.get("loc", ()))
         kind = str(e.get("type", "value_error"))
         ctx = e.get("ctx") or {}
@@ -271,11 +275,17 @@ def problem_body(exc: BaseException) -> dict[str, Any]:
         exc,
         RequestValidationError | WebSocketRequestValidationError | PydanticValidationError,
     ):
-        errs = _validation_errors(exc.errors(), doc=getattr(exc, "body", None))
-        return _problem(422, "ValidationError", "Validation error", _summary(errs), errs)
+        found = exc.errors()
+        errs = _validation_errors(found, doc=getattr(exc, "body", None))
+        return _problem(
+            422, "ValidationError", "Validation error", _summary(errs, len(found)), errs
+        )
     if isinstance(exc, MessageInvalid):
-        errs = _validation_errors(exc.cause.errors(), tagged=True)
-        return _problem(422, "ValidationError", "Validation error", _summary(errs), errs)
+        found = exc.cause.errors()
+        errs = _validation_errors(found, tagged=True)
+        return _problem(
+            422, "ValidationError", "Validation error", _summary(errs, len(found)), errs
+        )
     if isinstance(exc, StarletteHTTPException) and exc.status_code == 400:
         # FastAPI's "error parsing the body" (e.g. not UTF-8): invalid JSON, as json_invalid,
         # with the parser's reason (nested too deep, an integer of too many digits).
@@ -288,13 +298,15 @@ def problem_body(exc: BaseException) -> dict[str, Any]:
     return _problem(500, "InternalError", "Internal error", "unexpected error; this is a bug")
 
 
-def _summary(errs: list[dict[str, Any]]) -> str:
+def _summary(errs: list[dict[str, Any]], total: int | None = None) -> str:
+    """The first item as a sentence; ``total``: how many there were before the cap."""
     if not errs:
         return "invalid request"
     first = errs[0]
     where = ".".join(str(p) for p in first["loc"])
     got = f", got {first['input']}" if "input" in first else ""
-    more = f" (and {len(errs) - 1} more)" if len(errs) > 1 else ""
+    n = len(errs) if total is None else total
+    more = f" (and {n - 1} more)" if n > 1 else ""
     return f"{where + ': ' if where else ''}{first['msg']}{got}{more}"
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from itertools import islice
 from typing import Annotated, Any, Literal
 
 from pydantic import (
@@ -9,6 +10,7 @@ from pydantic import (
     BeforeValidator,
     ConfigDict,
     Discriminator,
+    FailFast,
     Field,
     Tag,
     ValidationError,
@@ -77,6 +79,10 @@ ObstacleId = Annotated[str, Field(min_length=1, max_length=128)]
 # A length bound also makes pydantic refuse a lone surrogate, which no store key can hold.
 MapId = Annotated[str, Field(min_length=1, max_length=128)]
 Finite = Annotated[float, Field(allow_inf_nan=False)]
+# Lists a body can make long stop at their first bad item: each error costs far more than
+# the item (a list of a million bad cells took 15 minutes to refuse, at 4 GB).
+Many = FailFast()
+_MAX_UNKNOWN = 20  # unknown keys reported one by one; past this, the first ones
 # The bounds planner_core's Params checks, stated in the spec too.
 Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
@@ -84,6 +90,23 @@ NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
 
 class _In(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False, strict=True)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _few_unknown_fields(cls, data: Any) -> Any:
+        # pydantic reports each unknown key, and FastAPI copies every report twice: a
+        # body of a million keys held the event loop ~7 s. Past a few, name the first.
+        if isinstance(data, dict) and len(data) > _MAX_UNKNOWN:
+            known = cls.model_fields
+            unknown = list(islice((k for k in data if k not in known), _MAX_UNKNOWN + 1))
+            if len(unknown) > _MAX_UNKNOWN:
+                extra = PydanticCustomError("extra_forbidden", "Extra inputs are not permitted")
+                errors = [
+                    InitErrorDetails(type=extra, loc=(key,), input=data[key])
+                    for key in unknown[:_MAX_UNKNOWN]
+                ]
+                raise ValidationError.from_exception_data(cls.__name__, errors)
+        return data
 
 
 # --- maps -----------------------------------------------------------------------------------
@@ -104,6 +127,7 @@ class RowsMap(_MapCommon):
     rows: Annotated[
         list[Annotated[str, WithJsonSchema({"type": "string", "minLength": 1})]],
         Field(min_length=1),
+        Many,
     ]
 
 
@@ -112,7 +136,7 @@ class CellsMap(_MapCommon):
 
     width: Annotated[int, Field(ge=1, le=2**31 - 1), Whole]
     height: Annotated[int, Field(ge=1, le=2**31 - 1), Whole]
-    obstacles: list[Cell] = Field(default_factory=list)
+    obstacles: Annotated[list[Cell], Many] = Field(default_factory=list)
 
 
 class OccupancyGridMap(_MapCommon):
@@ -120,7 +144,7 @@ class OccupancyGridMap(_MapCommon):
 
     info: dict[str, Any]
     # -1 unknown, else occupancy %
-    data: Annotated[list[Annotated[int, Field(ge=-1, le=100)]], WrapValidator(_whole_items)]
+    data: Annotated[list[Annotated[int, Field(ge=-1, le=100)]], Many, WrapValidator(_whole_items)]
     unknown_blocked: bool = True
     occupied_threshold: Annotated[int, Field(ge=0, le=100), Whole] = 65
 
@@ -309,13 +333,13 @@ class SessionOut(BaseModel):
 
 class ObstacleUpsert(_In):
     id: ObstacleId
-    cells: list[Cell]
+    cells: Annotated[list[Cell], Many]
     ttl_s: Annotated[float, Field(gt=0, le=1e9)] | None = None
 
 
 class ObstacleUpdate(_In):
-    upsert: list[ObstacleUpsert] = Field(default_factory=list)
-    remove: list[ObstacleId] = Field(default_factory=list)
+    upsert: Annotated[list[ObstacleUpsert], Many] = Field(default_factory=list)
+    remove: Annotated[list[ObstacleId], Many] = Field(default_factory=list)
     clear: bool = Field(default=False, description="remove every moving obstacle first")
 
 

@@ -190,9 +190,7 @@ def test_bad_json_is_validation_error(client: TestClient) -> None:
     # A long body is quoted around the place the parser stopped.
     sent = b'{"goal": [1, 2], "start": ' + b"x" * 100 + b"}"
     resp = client.post("/v1/sessions", content=sent, headers={"content-type": "application/json"})
-    assert problem(resp, 422, "ValidationError")["errors"][0]["input"] == repr(
-        sent[6:46].decode()
-    )
+    assert problem(resp, 422, "ValidationError")["errors"][0]["input"] == repr(sent[6:46].decode())
 
 
 def test_a_websocket_message_that_is_not_json_quotes_it(client: TestClient) -> None:
@@ -694,3 +692,56 @@ def test_a_cell_given_as_whole_floats_is_taken(client: TestClient) -> None:
     err = problem(client.put(f"/v1/sessions/{sid}/goal", json={"goal": [1.5, 0]}), 422,
                   "ValidationError")  # fmt: skip
     assert err["errors"][0]["loc"] == ["body", "goal", 0]
+
+
+# Regressions (an audit): every bad item of a long list, and every unknown key, became a
+# problem item. A 15 MB body of a million [null, null] cells took 15 minutes to refuse and
+# answered 307 MB; a million unknown keys held the event loop ~7 s in FastAPI alone.
+def test_a_long_list_is_refused_at_its_first_bad_item(client: TestClient) -> None:
+    sid = session(client).json()["id"]
+    cells = [[1, 1]] * 5 + [[None, None]] * 50_000
+    resp = client.post(
+        f"/v1/sessions/{sid}/obstacles", json={"upsert": [{"id": "a", "cells": cells}]}
+    )
+    body = problem(resp, 422, "ValidationError")
+    assert [e["loc"] for e in body["errors"]] == [
+        ["body", "upsert", 0, "cells", 5, 0],
+        ["body", "upsert", 0, "cells", 5, 1],
+    ]
+    bad_rows = {"rows": ["...."] * 3 + [7] * 10_000}
+    resp = client.post("/v1/maps", json=bad_rows)
+    assert len(problem(resp, 422, "ValidationError")["errors"]) == 1
+
+
+def test_unknown_keys_past_twenty_name_the_first_twenty(client: TestClient) -> None:
+    sid = session(client).json()["id"]
+    sent = {f"k{i}": i for i in range(50_000)}
+    body = problem(client.post(f"/v1/sessions/{sid}/obstacles", json=sent), 422, "ValidationError")
+    assert [e["loc"] for e in body["errors"]] == [["body", f"k{i}"] for i in range(20)]
+    assert {e["type"] for e in body["errors"]} == {"extra_forbidden"}
+    assert body["errors"][3]["input"] == "3"
+    # A few are each reported, as pydantic does, beside the fields' own errors.
+    body = problem(
+        client.post(f"/v1/sessions/{sid}/obstacles", json={"x": 1, "remove": 5}),
+        422,
+        "ValidationError",
+    )
+    assert sorted(e["loc"] for e in body["errors"]) == [["body", "remove"], ["body", "x"]]
+    with client.websocket_connect(f"/v1/sessions/{sid}/stream") as ws:
+        ws.receive_json()
+        ws.send_json({"type": "step", **sent})
+        err = ws.receive_json()
+    assert err["code"] == "ValidationError" and len(err["errors"]) == 20
+
+
+def test_a_problem_lists_twenty_items_and_counts_them_all() -> None:
+    from fastapi.exceptions import RequestValidationError
+
+    from service.errors import MAX_ITEMS, problem_body
+
+    found = [
+        {"loc": ("body", "x", i), "msg": "bad", "type": "int_type", "input": i} for i in range(50)
+    ]
+    body = problem_body(RequestValidationError(found))
+    assert len(body["errors"]) == MAX_ITEMS == 20
+    assert body["detail"] == "body.x.0: bad, got 0 (and 49 more)"
