@@ -230,6 +230,11 @@ def json_excerpt(doc: object, pos: int) -> str:
     return core.shown(text if len(text) <= 40 else text[max(pos - 20, 0) : pos + 20])
 
 
+def json_reason(msg: str) -> str:
+    """The json module's reason, ready for " at character N" (some end in "at")."""
+    return msg.removesuffix(" at")
+
+
 def _validation_errors(
     errors: Sequence[Any], *, tagged: bool = False, doc: object = None
 ) -> list[dict[str, Any]]:
@@ -254,7 +259,7 @@ def _validation_errors(
         elif kind == "json_invalid" and loc[:1] == ["body"]:
             # FastAPI's location is (body, character offset), its input an empty dict.
             item["loc"] = ["body"]
-            item["msg"] = f"{item['msg']}: {ctx.get('error', 'invalid JSON')}"
+            item["msg"] = f"{item['msg']}: {json_reason(str(ctx.get('error', 'invalid JSON')))}"
             if len(loc) > 1:
                 item["msg"] += f" at character {loc[1]}"
                 item["input"] = json_excerpt(doc, int(loc[1]))

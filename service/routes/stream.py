@@ -35,6 +35,7 @@ from ..errors import (
     ValidationFailed,
     VersionConflict,
     json_excerpt,
+    json_reason,
     problem_body,
 )
 from ..sessions import Planner, stream_origin
@@ -118,10 +119,10 @@ class _Stream:
             frame = await self.ws.receive()
             if frame["type"] == "websocket.disconnect":
                 return
-            raw = frame.get("text")
+            raw: str | bytes | None = frame.get("text")
             if raw is None:
-                data = frame.get("bytes") or b""
-                size, raw = len(data), data.decode("utf-8", "replace")
+                raw = frame.get("bytes") or b""
+                size = len(raw)
             else:  # the limit is in bytes, as for a body; isascii() is O(1)
                 size = len(raw) if raw.isascii() else len(raw.encode())
             if size > limit:
@@ -130,6 +131,8 @@ class _Stream:
                 await self.error(TooBig(why, errors=[item]))
                 continue
             try:
+                # A binary frame is read as a body is, strictly: decoded with replacement,
+                # two ids that differ in a bad byte were one obstacle.
                 obj = json.loads(raw)
                 msg = _MESSAGE.validate_python(obj)
             except ValidationError as exc:
@@ -138,11 +141,14 @@ class _Stream:
                 continue
             except (ValueError, RecursionError) as exc:
                 # JSONDecodeError, and what json.loads raises past its limits: an integer
-                # of more than 4300 digits (ValueError), nesting too deep (RecursionError).
+                # of more than 4300 digits (ValueError), nesting too deep (RecursionError);
+                # bytes that are not UTF-8 (UnicodeDecodeError, a ValueError).
                 item = {"loc": ["message"], "msg": str(exc), "type": "json_invalid"}
                 if isinstance(exc, json.JSONDecodeError):
-                    item["msg"] = f"{exc.msg} at character {exc.pos}"
+                    item["msg"] = f"{json_reason(exc.msg)} at character {exc.pos}"
                     item["input"] = json_excerpt(exc.doc, exc.pos)
+                elif isinstance(exc, UnicodeDecodeError):
+                    item["input"] = shown(exc.object[max(exc.start - 20, 0) : exc.end + 20])
                 await self.error(
                     ValidationFailed(f"message is not JSON: {item['msg']}", errors=[item])
                 )

@@ -745,3 +745,28 @@ def test_a_problem_lists_twenty_items_and_counts_them_all() -> None:
     body = problem_body(RequestValidationError(found))
     assert len(body["errors"]) == MAX_ITEMS == 20
     assert body["detail"] == "body.x.0: bad, got 0 (and 49 more)"
+
+
+def test_a_binary_frame_that_is_not_utf8_is_refused_not_altered(client: TestClient) -> None:
+    # Regression (an audit): binary frames were decoded with replacement, so the ids
+    # car-\xff and car-\xfe both became car-\ufffd, and the second replaced the first.
+    sid = session(client).json()["id"]
+    with client.websocket_connect(f"/v1/sessions/{sid}/stream") as ws:
+        ws.receive_json()
+        ws.send_bytes(b'{"type":"obstacles","upsert":[{"id":"car-\xff","cells":[[2,0]]}]}')
+        err = ws.receive_json()
+        assert err["code"] == "ValidationError"
+        assert err["errors"][0]["loc"] == ["message"]
+        assert "can't decode byte 0xff" in err["errors"][0]["msg"]
+        ws.send_bytes(b'{"type":"obstacles","id":2,"upsert":[{"id":"car","cells":[[2,0]]}]}')
+        assert ws.receive_json()["obstacles"] == 1  # binary UTF-8 is read as before
+    assert client.get(f"/v1/sessions/{sid}").json()["obstacles"] == 1
+
+
+def test_a_truncated_body_reads_as_one_sentence(client: TestClient) -> None:
+    # An audit: "Unterminated string starting at at character 10".
+    resp = client.post(
+        "/v1/maps", content=b'{"rows": ["..', headers={"content-type": "application/json"}
+    )
+    msg = problem(resp, 422, "ValidationError")["errors"][0]["msg"]
+    assert msg == "JSON decode error: Unterminated string starting at character 10"
