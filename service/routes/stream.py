@@ -119,12 +119,10 @@ class _Stream:
             frame = await self.ws.receive()
             if frame["type"] == "websocket.disconnect":
                 return
-            raw: str | bytes | None = frame.get("text")
-            if raw is None:
-                raw = frame.get("bytes") or b""
-                size = len(raw)
-            else:  # the limit is in bytes, as for a body; isascii() is O(1)
-                size = len(raw) if raw.isascii() else len(raw.encode())
+            text: str | None = frame.get("text")
+            raw: str | bytes = (frame.get("bytes") or b"") if text is None else text
+            # The limit is in bytes, as for a body; isascii() is O(1).
+            size = len(text.encode()) if text is not None and not text.isascii() else len(raw)
             if size > limit:
                 why = f"message of {size} bytes exceeds {limit}"
                 item = {"loc": ["message"], "msg": why, "input": f"<{size} bytes>"}
