@@ -151,11 +151,13 @@ class Params:
             # The same bound: the shunting equation's gain at low activity is B sum(w) / A.
             # At 1 or more the excitation sustains itself, the activity no longer falls
             # away from the goal, and converging crawls over a plateau that deadlocks.
+            # Named after a parameter the caller set, not mu's default.
+            name = self._set_first("mu", "A", "B", "radius")
             _bad(
-                "mu", self.weight_scale,
+                name, self.weight_scale if name == "mu" else getattr(self, name),
                 f"gives B * sum of the weights = {self.B * wsum:.4g} >= "
                 f"A = {self.A:g}: the lateral excitation would sustain itself; use a "
-                f"smaller mu (or radius)",
+                f"larger A, or a smaller B, mu or radius",
             )  # fmt: skip
         if self.model == "discrete" and _peak_input(self.gamma, self.beta, self.radius) >= 1.0:
             # Then g of eq. (4) caps the target's neighbours at 1, the target's own value:
@@ -210,6 +212,14 @@ class Params:
         if self.E is not None:
             return float(self.E)
         return 200.0 if self.model == "discrete" else 100.0
+
+    def _set_first(self, *names: str) -> str:
+        """The first of ``names`` the caller gave a value other than its default, else the
+        first: the field an error about several of them is reported at."""
+        for name in names:
+            if getattr(self, name) != type(self).__dataclass_fields__[name].default:
+                return name
+        return names[0]
 
     @property
     def weight_scale(self) -> float:

@@ -199,20 +199,25 @@ def test_the_largest_gamma_whose_weights_stay_normal_builds_a_network() -> None:
 
 
 @pytest.mark.parametrize(
-    "params",
-    [{"mu": 2.0}, {"radius": 2.3, "mu": 1.0}, {"radius": 3.0, "mu": 1.0}, {"A": 5.0},
-     {"B": 1.5}],
+    ("params", "field", "value"),
+    [({"mu": 2.0}, "mu", 2.0), ({"radius": 2.3, "mu": 1.0}, "mu", 1.0),
+     ({"radius": 3.0, "mu": 1.0}, "mu", 1.0), ({"A": 5.0}, "A", 5.0), ({"B": 1.5}, "B", 1.5),
+     ({"A": 0.5}, "A", 0.5), ({"B": 1e308}, "B", 1e308)],
 )  # fmt: skip
 def test_a_shunting_network_whose_excitation_sustains_itself_is_rejected(
-    params: dict[str, Any],
+    params: dict[str, Any], field: str, value: float
 ) -> None:
     # Regression: with B * sum(w) >= A the activity no longer falls away from the goal.
     # Converging took thousands of passes or never ended, and in a static map most
     # vehicles deadlocked on the plateau (mu = 2: 33 of 40 random 20x20 maps).
     with pytest.raises(InvalidParameterError) as info:
         Params(model="shunting", **params)
-    assert info.value.field == "mu" and "sustain" in str(info.value)
-    Params(model="shunting", **{**params, "mu": 0.5})  # a smaller weight scale is fine
+    # Regression (an audit): always reported at mu, with its default 1.0, when only A or B
+    # was given.
+    assert (info.value.field, info.value.value) == (field, value)
+    assert "sustain" in str(info.value)
+    if field == "mu":
+        Params(model="shunting", **{**params, "mu": 0.5})  # a smaller weight scale is fine
 
 
 @pytest.mark.parametrize(
