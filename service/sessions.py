@@ -23,6 +23,7 @@ import numpy.typing as npt
 from planner_core.errors import (
     GoalOutsideMapError,
     InvalidMapError,
+    MapTooLargeError,
     NoPathError,
     PlannerError,
     shown,
@@ -81,8 +82,27 @@ def _origin(o: Sequence[float] | None) -> tuple[float, float, float] | None:
     return (float(o[0]), float(o[1]), float(o[2]) if len(o) > 2 else 0.0)
 
 
+# Where each kind of map body states its size: a map over the cell limit is reported there
+# (planner_core names its count of cells, "cells", which is no field of these bodies).
+_SIZE_FIELD = {
+    s.RowsMap: "rows",
+    s.CellsMap: "width",
+    s.OccupancyGridMap: "info",
+    s.RosMap: "image_data",
+}
+
+
 def build_grid(m: s.MapIn, *, max_cells: int) -> GridMap:
     """The GridMap described by ``m``; planner_core validates the content."""
+    try:
+        return _build_grid(m, max_cells=max_cells)
+    except MapTooLargeError as exc:
+        if exc.field != "cells":
+            raise
+        raise MapTooLargeError(exc.message, field=_SIZE_FIELD[type(m)], value=exc.value) from exc
+
+
+def _build_grid(m: s.MapIn, *, max_cells: int) -> GridMap:
     kw: dict[str, Any] = {"max_cells": max_cells}
     if m.resolution is not None:
         kw["resolution"] = m.resolution

@@ -330,6 +330,16 @@ def test_too_big_map(make_client: Callable[..., TestClient]) -> None:
     problem(c.post("/v1/maps", json={"width": 2**31 - 1, "height": 2**31 - 1}), 413, "TooBig")
     problem(c.post("/v1/maps", json={"rows": ["." * 11] * 10}), 413, "TooBig")
     assert c.post("/v1/maps", json={"width": 10, "height": 10}).status_code == 201
+    # Regression (an audit): each kind was reported at body.cells, which none of them has.
+    pgm = base64.b64encode(b"P5\n11 10\n255\n" + b"\xff" * 110).decode()
+    for body, field in [
+        ({"rows": ["." * 11] * 10}, "rows"),
+        ({"width": 11, "height": 10}, "width"),
+        ({"info": {"width": 11, "height": 10, "resolution": 1}, "data": [0] * 110}, "info"),
+        ({"image_data": pgm, "resolution": 1, "origin": [0, 0, 0]}, "image_data"),
+    ]:
+        err = problem(c.post("/v1/maps", json=body), 413, "TooBig")["errors"]
+        assert err == [{"loc": ["body", field], "msg": err[0]["msg"], "input": "110"}], body
 
 
 def test_too_many_iterations(make_client: Callable[..., TestClient]) -> None:
