@@ -9,6 +9,8 @@ from fastapi import Depends, Header
 from pydantic.json_schema import SkipJsonSchema
 from starlette.requests import HTTPConnection
 
+from planner_core.errors import shown
+
 from .auth import DEFAULT_TENANT, require_tenant
 from .errors import ValidationFailed
 from .metrics import Metrics
@@ -77,7 +79,13 @@ def parse_version(value: str | None) -> int | None:
     if m is None:
         raise ValidationFailed(
             f"If-Match {value!r} is not a session version",
-            errors=[{"loc": ["header", "if-match"], "msg": "expected a version number"}],
+            errors=[
+                {
+                    "loc": ["header", "if-match"],
+                    "msg": "expected a version number",
+                    "input": shown(value),
+                }
+            ],
         )
     return int(m.group(1) or m.group(2))
 

@@ -54,7 +54,8 @@ __all__ = [
 def _whole(value: Any) -> Any:
     """A float with no fractional part as the integer it is: JSON Schema's integer takes
     3.0, and so does planner_core; strict validation would not."""
-    if type(value) is float and value.is_integer():
+    # Past 2**63 a float stays one, so its error quotes 1e+308, not an int of 1024 bits.
+    if type(value) is float and value.is_integer() and abs(value) < 2**63:
         return int(value)
     return value
 
@@ -430,10 +431,12 @@ class Problem(BaseModel):
 # Bounded like the ids above, so a lone surrogate (which JSON can spell) is refused too: the
 # reply that echoes it could not be encoded.
 MessageId = Annotated[str, Field(max_length=128)]
+# A 64-bit integer at most: a longer one came back in full, 4000 digits of it.
+MessageNumber = Annotated[int, Field(ge=-(2**63), le=2**63 - 1)]
 
 
 class _Msg(_In):
-    id: MessageId | int | None = Field(default=None, description="echoed in the reply")
+    id: MessageId | MessageNumber | None = Field(default=None, description="echoed in the reply")
 
 
 # The versions an If-Match header can name (18 digits): a longer one is no version here

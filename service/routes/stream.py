@@ -50,7 +50,7 @@ CLOSE_RETRY = 1013  # "try again later": the store is unreachable
 _TICK_REST_S = 0.1  # a ticker's rest after a slow step: longer than a lock waiter's poll
 
 
-_ID: TypeAdapter[Any] = TypeAdapter(s.MessageId | int)
+_ID: TypeAdapter[Any] = TypeAdapter(s.MessageId | s.MessageNumber)
 
 
 def _echoable_id(obj: Any) -> Any:

@@ -780,3 +780,24 @@ def test_a_truncated_body_reads_as_one_sentence(client: TestClient) -> None:
     )
     msg = problem(resp, 422, "ValidationError")["errors"][0]["msg"]
     assert msg == "JSON decode error: Unterminated string starting at character 10"
+
+
+def test_a_huge_whole_float_is_quoted_as_sent(client: TestClient) -> None:
+    # An audit: 1e308 as a coordinate was quoted as "<int of 1024 bits>".
+    body = problem(session(client, start=[1e308, 0]), 422, "ValidationError")
+    assert body["errors"][0]["loc"] == ["body", "start", 0]
+    assert body["errors"][0]["input"] == "1e+308"
+    assert session(client, start=[0.0, 0]).status_code == 201  # a small whole float is an int
+
+
+def test_a_stream_message_id_is_at_most_64_bits(client: TestClient) -> None:
+    # An audit: an integer id of 4000 digits was echoed back in full.
+    sid = session(client).json()["id"]
+    with client.websocket_connect(f"/v1/sessions/{sid}/stream") as ws:
+        ws.receive_json()
+        ws.send_text('{"type": "state", "id": ' + "9" * 30 + "}")
+        err = ws.receive_json()
+        assert err["code"] == "ValidationError" and err["errors"][0]["loc"] == ["id"]
+        assert "id" not in err
+        ws.send_json({"type": "state", "id": 2**63 - 1})
+        assert ws.receive_json()["id"] == 2**63 - 1
