@@ -83,7 +83,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     for module in (maps, sessions, stream, health):
         app.include_router(module.router)
     app.add_api_websocket_route("/{path:path}", stream.no_route)  # last: after every route
-    app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes)
+    app.add_middleware(
+        BodyLimit, max_bytes=settings.max_body_bytes, timeout_s=settings.body_timeout_s
+    )
     app.add_middleware(RequestMetrics, metrics=metrics)
     app.add_middleware(RequestLog)  # outermost: even a refused body is logged with its id
 

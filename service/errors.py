@@ -29,6 +29,7 @@ __all__ = [
     "MapNotFound",
     "MessageInvalid",
     "PlannerInputError",
+    "RequestTimeout",
     "ServiceError",
     "SessionNotFound",
     "StoreFull",
@@ -89,6 +90,10 @@ class VersionConflict(ServiceError):
 
 class TooBig(ServiceError):
     status, code, title = 413, "TooBig", "Request too big"
+
+
+class RequestTimeout(ServiceError):
+    status, code, title = 408, "RequestTimeout", "Request body timed out"
 
 
 class TooManySessions(ServiceError):

@@ -3,6 +3,7 @@ and request metrics."""
 
 from __future__ import annotations
 
+import asyncio
 import logging
 import re
 import secrets
@@ -13,7 +14,7 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 from planner_core.errors import shown
 
 from . import logs
-from .errors import TooBig, UnsupportedMediaType, problem_response
+from .errors import RequestTimeout, TooBig, UnsupportedMediaType, problem_response
 from .metrics import Metrics
 
 __all__ = ["REQUEST_ID", "BodyLimit", "RequestLog", "RequestMetrics"]
@@ -82,10 +83,13 @@ class RequestLog:
 
 
 class BodyLimit:
-    """Refuse bodies over ``max_bytes`` with 413 TooBig, counting the bytes as they arrive."""
+    """Refuse bodies over ``max_bytes`` with 413 TooBig, counting the bytes as they arrive,
+    and with 408 RequestTimeout a body whose next part takes over ``timeout_s`` to come
+    (a Content-Length larger than what is sent would otherwise hold the request forever:
+    uvicorn has no such timeout)."""
 
-    def __init__(self, app: ASGIApp, max_bytes: int) -> None:
-        self.app, self.max_bytes = app, max_bytes
+    def __init__(self, app: ASGIApp, max_bytes: int, timeout_s: float = 60.0) -> None:
+        self.app, self.max_bytes, self.timeout_s = app, max_bytes, timeout_s
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
@@ -99,7 +103,12 @@ class BodyLimit:
         messages: list[Message] = []
         size = 0
         while True:
-            message = await receive()
+            try:
+                async with asyncio.timeout(self.timeout_s):
+                    message = await receive()
+            except TimeoutError:
+                await self._timed_out(scope, receive, send, size)
+                return
             messages.append(message)
             if message["type"] != "http.request":
                 break
@@ -128,6 +137,13 @@ class BodyLimit:
             return messages.pop(0) if messages else await receive()
 
         await self.app(scope, replay, send)
+
+    async def _timed_out(self, scope: Scope, receive: Receive, send: Send, size: int) -> None:
+        msg = f"no more of the body came for {self.timeout_s:g} s (after {size} bytes)"
+        exc = RequestTimeout(
+            msg, errors=[{"loc": ["body"], "msg": msg, "input": f"<{size} bytes>"}]
+        )
+        await problem_response(exc, headers={"Connection": "close"})(scope, receive, send)
 
     async def _refuse(self, scope: Scope, receive: Receive, send: Send, size: int) -> None:
         msg = f"request body of {size} bytes exceeds the limit of {self.max_bytes}"

@@ -29,6 +29,8 @@ class Settings(BaseSettings):
     max_session_cells: Annotated[int, Field(ge=1)] = 64_000_000  # the memory store's sessions
     session_ttl_s: Annotated[float, Field(gt=0)] = 3600.0
     max_body_bytes: Annotated[int, Field(ge=1024, le=1 << 30)] = 16 << 20
+    # Longest wait for the next part of a body (nginx's client_body_timeout is the same idea).
+    body_timeout_s: Annotated[float, Field(gt=0, le=3600)] = 60.0
     max_iterations_per_request: Annotated[int, Field(ge=1)] = 1_000_000
     max_moves_per_request: Annotated[int, Field(ge=1)] = 10_000
     max_obstacle_cells: Annotated[int, Field(ge=1)] = 10_000  # one session's moving obstacles

@@ -11,6 +11,7 @@ __all__ = ["TENANT_PROBLEMS", "problems", "versioned"]
 _WHY = {
     401: "missing or invalid API key (Unauthorized), when the service has keys",
     404: "not found",
+    408: "the body stopped arriving for PLANNER_BODY_TIMEOUT_S (RequestTimeout)",
     409: "conflict (map in use, stale If-Match version)",
     410: "the stored session's parameters are no longer accepted by this version "
     "(StaleState): start a new session",

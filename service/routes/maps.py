@@ -18,7 +18,7 @@ router = APIRouter(prefix="/v1/maps", tags=["maps"], responses=TENANT_PROBLEMS)
     status_code=201,
     operation_id="create_map",
     summary="Upload a map (rows, width/height/obstacles, OccupancyGrid or ROS map_server)",
-    responses=problems(413, 415, 422, 429, 507),
+    responses=problems(408, 413, 415, 422, 429, 507),
 )
 async def create_map(
     body: Annotated[MapIn, Body()], planner: PlannerDep, tenant: TenantDep

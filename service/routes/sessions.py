@@ -37,7 +37,7 @@ def _etag(response: Response, version: int) -> None:
     status_code=201,
     operation_id="create_session",
     summary="Start a session: a map (inline or map_id), start, goal and model parameters",
-    responses={**versioned(201), **problems(404, 409, 413, 415, 422, 429, 507)},
+    responses={**versioned(201), **problems(404, 408, 409, 413, 415, 422, 429, 507)},
 )
 async def create_session(
     body: SessionCreate, planner: PlannerDep, tenant: TenantDep, response: Response
@@ -79,7 +79,7 @@ async def delete_session(
     "/{session_id}/obstacles",
     operation_id="update_obstacles",
     summary="Upsert / remove moving obstacles (static map cells are untouched)",
-    responses={**versioned(), **problems(404, 409, 410, 413, 415, 422, 507)},
+    responses={**versioned(), **problems(404, 408, 409, 410, 413, 415, 422, 507)},
 )
 async def update_obstacles(
     session_id: str,
@@ -98,7 +98,7 @@ async def update_obstacles(
     "/{session_id}/goal",
     operation_id="set_goal",
     summary="Move the goal (a moving target)",
-    responses={**versioned(), **problems(404, 409, 410, 413, 415, 422, 507)},
+    responses={**versioned(), **problems(404, 408, 409, 410, 413, 415, 422, 507)},
 )
 async def set_goal(
     session_id: str,
@@ -117,7 +117,7 @@ async def set_goal(
     "/{session_id}/step",
     operation_id="step_session",
     summary="Evolve the landscape and move the vehicle to its next command location(s)",
-    responses={**versioned(), **problems(404, 409, 410, 413, 415, 422, 507)},
+    responses={**versioned(), **problems(404, 408, 409, 410, 413, 415, 422, 507)},
 )
 async def step_session(
     session_id: str,

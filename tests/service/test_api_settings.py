@@ -8,6 +8,7 @@ import io
 import json
 import logging
 import os
+import socket
 import subprocess
 import sys
 import tempfile
@@ -321,3 +322,29 @@ def test_keys_in_process_401_and_rate_limit(make_client: Callable[..., TestClien
     limited = c.get("/v1/maps/x", headers=auth)
     assert limited.json()["code"] == "RateLimited" and int(limited.headers["retry-after"]) >= 1
     assert "Retry-After" in str(Path(ROOT / "openapi" / "openapi.json").read_text())
+
+
+def test_a_body_that_stops_arriving_gets_408(start: Callable[..., Proc]) -> None:
+    # Regression (an audit): a Content-Length of 100 with 2 bytes sent was waited for
+    # forever (90 s and counting); uvicorn itself has no body timeout.
+    port = free_port()
+    url = f"http://127.0.0.1:{port}"
+    p = start(PLANNER_PORT=str(port), PLANNER_BODY_TIMEOUT_S="0.5", PLANNER_WARM_UP="false")
+    p.wait_healthy(url)
+    with socket.create_connection(("127.0.0.1", port), timeout=10) as s:
+        s.sendall(
+            b"POST /v1/maps HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\n"
+            b"Content-Length: 100\r\n\r\n{}"
+        )
+        t0 = time.monotonic()
+        reply = b""
+        while chunk := s.recv(65536):  # the server closes after answering
+            reply += chunk
+    assert time.monotonic() - t0 < 5
+    head, _, body = reply.partition(b"\r\n\r\n")
+    assert head.startswith(b"HTTP/1.1 408 ") and b"application/problem+json" in head
+    problem = json.loads(body)
+    assert problem["code"] == "RequestTimeout" and problem["errors"][0]["loc"] == ["body"]
+    assert problem["errors"][0]["input"] == "<2 bytes>"
+    # A whole body is read as before.
+    assert httpx.post(url + "/v1/maps", json={"rows": ["...."]}).status_code == 201
