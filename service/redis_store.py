@@ -83,6 +83,7 @@ log = logging.getLogger("service.redis_store")
 T = TypeVar("T")
 
 _UNAVAILABLE = (RedisConnectionError, RedisTimeoutError, OSError, asyncio.TimeoutError)
+_TIMEOUTS = (RedisTimeoutError, TimeoutError)  # a command that may have been sent
 
 
 class StoreUnavailableError(StoreUnavailable):
@@ -90,9 +91,10 @@ class StoreUnavailableError(StoreUnavailable):
 
 
 _REDO = -4  # a commit refused for a lost lock: nothing stored, do the change again
-# How long a lock request or release that timed out is followed up (_release_when_back):
-# a Redis stalled for longer leaves its lock to expire on its own (lock_ttl_s).
+# How long a lock request or release that timed out is followed up (_release_when_back),
+# and for how many locks at most: past either, a lock expires on its own (lock_ttl_s).
 _SWEEP_FOR_S = 60.0
+_MAX_SWEPT = 1000
 
 
 def new_token() -> str:
@@ -427,7 +429,9 @@ class RedisStore(SessionStore):
         self._grid_cache = grid_cache
         self._version_ok = False
         self._hub = _Hub(self)
-        self._sweepers: set[asyncio.Task[None]] = set()  # see _release_when_back
+        # (lock key, token) -> [give up at, answers so far]; see _release_when_back
+        self._unsure: dict[tuple[str, str], list[float]] = {}
+        self._sweeper: asyncio.Task[None] | None = None
         self._scripts = {
             name: client.register_script(src)
             for name, src in (
@@ -522,8 +526,8 @@ class RedisStore(SessionStore):
             await self._check_version()
 
     async def close(self) -> None:
-        for task in list(self._sweepers):
-            await cancel_and_wait(task)
+        if self._sweeper is not None:
+            await cancel_and_wait(self._sweeper)
         await self._hub.close()
         with contextlib.suppress(Exception):
             await self.client.aclose()
@@ -721,8 +725,8 @@ class RedisStore(SessionStore):
             try:
                 if await self._script("lock", [key], [token, ttl_ms]):
                     break
-            except StoreUnavailableError:
-                self._release_when_back(key, token)
+            except StoreUnavailableError as exc:
+                self._release_when_back(key, token, exc)
                 raise
             if time.monotonic() > deadline:
                 raise SessionBusy(
@@ -745,33 +749,44 @@ class RedisStore(SessionStore):
             await cancel_and_wait(renewer)
             try:
                 await self._script("release", [key], [token])
-            except StoreUnavailableError:
-                self._release_when_back(key, token)
+            except StoreUnavailableError as exc:
+                self._release_when_back(key, token, exc)
 
-    def _release_when_back(self, key: str, token: str) -> None:
+    def _release_when_back(self, key: str, token: str, exc: StoreUnavailableError) -> None:
         """Delete the lock ``token`` may hold once Redis answers again, in the background.
 
         A lock request that timed out (Redis stalled, say) may still sit in the socket, and
         Redis runs it when it resumes: the lock is then held by nobody, and every change to
         the session waited out its expiry (~5 s, in an audit). A release that timed out
-        leaves it held the same way.
+        leaves it held the same way. A refused connection sent nothing: no follow-up.
         """
-        task = asyncio.create_task(self._sweep_lock(key, token))
-        self._sweepers.add(task)
-        task.add_done_callback(self._sweepers.discard)
+        if not isinstance(exc.__cause__, _TIMEOUTS):
+            return
+        if len(self._unsure) >= _MAX_SWEPT:
+            return
+        self._unsure[(key, token)] = [time.monotonic() + _SWEEP_FOR_S, 0]
+        if self._sweeper is None or self._sweeper.done():
+            self._sweeper = asyncio.create_task(self._sweep())
 
-    async def _sweep_lock(self, key: str, token: str) -> None:
-        # Done after two answers in a row: a command sent after Redis has answered once is
-        # read after everything that sat in the sockets while it stalled.
-        deadline, answered = time.monotonic() + _SWEEP_FOR_S, 0
-        while answered < 2 and time.monotonic() < deadline:
+    async def _sweep(self) -> None:
+        # One task for every unsure lock, one call per lock per round, backing off while
+        # Redis is away. A lock is settled by its release (1), or by three answers: calls
+        # sent after Redis has answered are read after whatever sat in the sockets while
+        # it stalled (three rather than two for a connection it had yet to accept).
+        pause = 0.1
+        while self._unsure:
             try:
-                if await self._script("release", [key], [token]):
-                    return
-                answered += 1
+                for item, (give_up, answers) in list(self._unsure.items()):
+                    if time.monotonic() > give_up:
+                        del self._unsure[item]
+                    elif await self._script("release", [item[0]], [item[1]]) or answers >= 2:
+                        del self._unsure[item]
+                    else:
+                        self._unsure[item][1] = answers + 1
+                pause = 0.1
             except StoreUnavailableError:
-                answered = 0
-                await asyncio.sleep(0.2)
+                await asyncio.sleep(pause)
+                pause = min(2 * pause, 2.0)
 
     async def mutate(
         self,

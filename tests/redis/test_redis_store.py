@@ -433,6 +433,34 @@ def test_a_lock_request_redis_runs_after_a_stall_is_released(redis_server: Redis
 
 
 @pytest.mark.redis
+def test_only_a_timed_out_lock_request_is_followed_up(redis_server: RedisServer) -> None:
+    # An audit of the fix above: with Redis down (connection refused), each failed change
+    # left a task retrying every 0.2 s for a minute, 0.8 cores for 400 of them.
+    async def body(a: RedisStore) -> None:
+        grid, rec, s = await stored_session(a)
+        await a.mutate("t", s.id, lambda st: st.version, event="goal")
+        redis_server.stop()
+        for _ in range(50):
+            with pytest.raises(StoreUnavailableError):
+                await a.mutate("t", s.id, lambda st: st.version, event="goal")
+        assert a._unsure == {}  # nothing was sent, so nothing can hold the lock
+        redis_server.start()
+        # Another holder's lock is never what a follow-up deletes: it compares the token.
+        await a.client.set(f"planner:lock:{s.id}", "other-holder", px=5000)
+        redis_server.pause()
+        try:
+            with pytest.raises((StoreUnavailableError, SessionBusy)):
+                await a.mutate("t", s.id, lambda st: st.version, event="goal")
+        finally:
+            redis_server.resume()
+        await asyncio.sleep(1.0)
+        assert a._unsure == {}  # settled
+        assert await a.client.get(f"planner:lock:{s.id}") == b"other-holder"
+
+    run(with_stores(redis_server, 1, body, timeout_s=0.5, lock_wait_s=0.3))
+
+
+@pytest.mark.redis
 def test_a_lock_held_past_the_wait_is_session_busy_not_store_unavailable(
     redis_server: RedisServer,
 ) -> None:
