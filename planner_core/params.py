@@ -152,12 +152,12 @@ class Params:
             # At 1 or more the excitation sustains itself, the activity no longer falls
             # away from the goal, and converging crawls over a plateau that deadlocks.
             # Named after a parameter the caller set, not mu's default.
-            name = self._set_first("mu", "A", "B", "radius")
+            name = self._set_first("mu", "A", "B")
             _bad(
                 name, self.weight_scale if name == "mu" else getattr(self, name),
                 f"gives B * sum of the weights = {self.B * wsum:.4g} >= "
                 f"A = {self.A:g}: the lateral excitation would sustain itself; use a "
-                f"larger A, or a smaller B, mu or radius",
+                f"larger A, or a smaller B or mu",
             )  # fmt: skip
         if self.model == "discrete" and _peak_input(self.gamma, self.beta, self.radius) >= 1.0:
             # Then g of eq. (4) caps the target's neighbours at 1, the target's own value:

@@ -6,6 +6,8 @@ mapped here; the WebSocket stream sends the same body under ``{"type": "error", 
 
 from __future__ import annotations
 
+import contextlib
+import json
 import logging
 import re
 from collections.abc import Iterator, Sequence
@@ -226,13 +228,30 @@ _BRANCH = re.compile(r"(?:constrained-)?(?:int|str|float|bool)|[a-z-]+\[.*\]")
 _TAG_ERRORS = frozenset({"union_tag_invalid", "union_tag_not_found"})
 
 
-def json_excerpt(doc: object, pos: int) -> str:
-    """What was sent around character ``pos`` of a document that is not JSON, as an
-    item's ``input``: the whole of a short document, else the 40 characters about it."""
-    if isinstance(doc, bytes | bytearray):
-        doc = bytes(doc).decode("utf-8", "replace")
-    text = doc if isinstance(doc, str) else ""
-    return core.shown(text if len(text) <= 40 else text[max(pos - 20, 0) : pos + 20])
+def json_excerpt(doc: str | bytes, pos: int) -> str:
+    """What was sent around position ``pos`` of a document that is not JSON, as an item's
+    ``input``: the 40 characters from 20 before it; bytes as text where they are UTF-8."""
+    start = max(pos - 20, 0)
+    part = doc[start : start + 40]
+    if isinstance(part, bytes):
+        with contextlib.suppress(UnicodeDecodeError):
+            return core.shown(part.decode())
+    return core.shown(part)
+
+
+def not_json(exc: BaseException, doc: str | bytes) -> dict[str, Any]:
+    """The problem item for a document json.loads refused with ``exc``: not UTF-8
+    (UnicodeDecodeError), past its limits (a ValueError for an integer of more than 4300
+    digits, RecursionError for nesting too deep), or no JSON at all (JSONDecodeError)."""
+    item: dict[str, Any] = {"loc": [], "msg": str(exc), "type": "json_invalid"}
+    if isinstance(exc, json.JSONDecodeError):
+        item["msg"] = f"{json_reason(exc.msg)} at character {exc.pos}"
+        item["input"] = json_excerpt(exc.doc, exc.pos)
+    elif isinstance(exc, UnicodeDecodeError):
+        item["input"] = json_excerpt(exc.object, exc.start)
+    else:
+        item["input"] = json_excerpt(doc, 0)
+    return item
 
 
 def json_reason(msg: str) -> str:
@@ -267,7 +286,8 @@ def _validation_errors(
             item["msg"] = f"{item['msg']}: {json_reason(str(ctx.get('error', 'invalid JSON')))}"
             if len(loc) > 1:
                 item["msg"] += f" at character {loc[1]}"
-                item["input"] = json_excerpt(doc, int(loc[1]))
+                if isinstance(doc, str | bytes):
+                    item["input"] = json_excerpt(doc, int(loc[1]))
         elif "input" in e and kind != "missing":
             # A missing field's "input" is the object around it, not a value that was sent.
             item["input"] = core.shown(e["input"])
@@ -366,6 +386,12 @@ async def _handle(request: Request, exc: Exception) -> JSONResponse:
                     "input": core.shown(sent),
                 }],
             )  # fmt: skip
+    if type(exc) is StarletteHTTPException and exc.status_code == 400 and exc.__cause__:
+        # FastAPI's "error parsing the body" (not UTF-8, nested too deep, an integer of too
+        # many digits): quote what was sent, as for any other JSON error.
+        item = not_json(exc.__cause__, await request.body())
+        item["loc"], item["msg"] = ["body"], f"{exc.detail}: {item['msg']}"
+        exc = ValidationFailed(_summary([item]), errors=[item])
     if isinstance(exc, VersionConflict) and exc.errors is None:
         sent = request.headers.get("if-match")
         exc.errors = [{"loc": ["header", "if-match"], "msg": exc.detail, "input": core.shown(sent)}]

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from itertools import islice
 from typing import Annotated, Any, Literal
 
 from pydantic import (
@@ -96,17 +95,16 @@ class _In(BaseModel):
     @classmethod
     def _few_unknown_fields(cls, data: Any) -> Any:
         # pydantic reports each unknown key, and FastAPI copies every report twice: a
-        # body of a million keys held the event loop ~7 s. Past a few, name the first.
-        if isinstance(data, dict) and len(data) > _MAX_UNKNOWN:
-            known = cls.model_fields
-            unknown = list(islice((k for k in data if k not in known), _MAX_UNKNOWN + 1))
-            if len(unknown) > _MAX_UNKNOWN:
-                extra = PydanticCustomError("extra_forbidden", "Extra inputs are not permitted")
-                errors = [
-                    InitErrorDetails(type=extra, loc=(key,), input=data[key])
-                    for key in unknown[:_MAX_UNKNOWN]
-                ]
-                raise ValidationError.from_exception_data(cls.__name__, errors)
+        # body of a million keys held the event loop ~7 s. Past a few, the rest are
+        # dropped unreported, and the known fields are checked as ever.
+        if isinstance(data, dict) and len(data) > len(cls.model_fields) + _MAX_UNKNOWN:
+            known, kept = cls.model_fields, 0
+            trimmed = {}
+            for key, value in data.items():
+                if key in known or kept < _MAX_UNKNOWN:
+                    trimmed[key] = value
+                    kept += key not in known
+            return trimmed
         return data
 
 
@@ -431,8 +429,8 @@ class Problem(BaseModel):
 # Bounded like the ids above, so a lone surrogate (which JSON can spell) is refused too: the
 # reply that echoes it could not be encoded.
 MessageId = Annotated[str, Field(max_length=128)]
-# A 64-bit integer at most: a longer one came back in full, 4000 digits of it.
-MessageNumber = Annotated[int, Field(ge=-(2**63), le=2**63 - 1)]
+# Within 64 bits, signed or not: a longer one came back in full, 4000 digits of it.
+MessageNumber = Annotated[int, Field(ge=-(2**63), le=2**64 - 1)]
 
 
 class _Msg(_In):

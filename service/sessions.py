@@ -99,7 +99,8 @@ def build_grid(m: s.MapIn, *, max_cells: int) -> GridMap:
     except MapTooLargeError as exc:
         if exc.field != "cells":
             raise
-        raise MapTooLargeError(exc.message, field=_SIZE_FIELD[type(m)], value=exc.value) from exc
+        field = _SIZE_FIELD[type(m)]  # quoted as sent there; the message has the count
+        raise MapTooLargeError(exc.message, field=field, value=getattr(m, field)) from exc
 
 
 def _build_grid(m: s.MapIn, *, max_cells: int) -> GridMap:

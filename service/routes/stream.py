@@ -34,8 +34,7 @@ from ..errors import (
     TooBig,
     ValidationFailed,
     VersionConflict,
-    json_excerpt,
-    json_reason,
+    not_json,
     problem_body,
 )
 from ..sessions import Planner, stream_origin
@@ -137,16 +136,8 @@ class _Stream:
                 # The message is refused, but its id may still be good: echo it if it is.
                 await self.error(MessageInvalid(exc), _echoable_id(obj))
                 continue
-            except (ValueError, RecursionError) as exc:
-                # JSONDecodeError, and what json.loads raises past its limits: an integer
-                # of more than 4300 digits (ValueError), nesting too deep (RecursionError);
-                # bytes that are not UTF-8 (UnicodeDecodeError, a ValueError).
-                item = {"loc": ["message"], "msg": str(exc), "type": "json_invalid"}
-                if isinstance(exc, json.JSONDecodeError):
-                    item["msg"] = f"{json_reason(exc.msg)} at character {exc.pos}"
-                    item["input"] = json_excerpt(exc.doc, exc.pos)
-                elif isinstance(exc, UnicodeDecodeError):
-                    item["input"] = shown(exc.object[max(exc.start - 20, 0) : exc.end + 20])
+            except (ValueError, RecursionError) as exc:  # see not_json
+                item = {**not_json(exc, raw), "loc": ["message"]}
                 await self.error(
                     ValidationFailed(f"message is not JSON: {item['msg']}", errors=[item])
                 )

@@ -11,6 +11,8 @@ import pytest
 from fastapi.testclient import TestClient
 from service_support import SMALL
 
+from planner_core.errors import shown
+
 PROBLEM_KEYS = {"type", "title", "status", "detail", "code"}
 
 
@@ -332,14 +334,16 @@ def test_too_big_map(make_client: Callable[..., TestClient]) -> None:
     assert c.post("/v1/maps", json={"width": 10, "height": 10}).status_code == 201
     # Regression (an audit): each kind was reported at body.cells, which none of them has.
     pgm = base64.b64encode(b"P5\n11 10\n255\n" + b"\xff" * 110).decode()
+    # Then (a verification audit) its input was the count of cells, not what was sent there.
     for body, field in [
         ({"rows": ["." * 11] * 10}, "rows"),
         ({"width": 11, "height": 10}, "width"),
         ({"info": {"width": 11, "height": 10, "resolution": 1}, "data": [0] * 110}, "info"),
         ({"image_data": pgm, "resolution": 1, "origin": [0, 0, 0]}, "image_data"),
     ]:
-        err = problem(c.post("/v1/maps", json=body), 413, "TooBig")["errors"]
-        assert err == [{"loc": ["body", field], "msg": err[0]["msg"], "input": "110"}], body
+        (err,) = problem(c.post("/v1/maps", json=body), 413, "TooBig")["errors"]
+        assert err["loc"] == ["body", field] and "= 110 cells" in err["msg"], body
+        assert err["input"] == shown(body[field]), body
 
 
 def test_too_many_iterations(make_client: Callable[..., TestClient]) -> None:
@@ -518,14 +522,14 @@ def test_websocket_errors_are_problems(client: TestClient) -> None:
     # ": Input tag ...", and every other location began with the message's type.
     with client.websocket_connect(f"/v1/sessions/{sid}/stream") as ws:
         ws.receive_json()
-        for message, loc, shown in [
+        for message, loc, quoted in [
             ({"type": "fly"}, ["type"], "'fly'"),
             ({"type": "goal", "goal": [1]}, ["goal"], "[1]"),
             ({"type": "step", "id": {}}, ["id"], "{}"),
         ]:
             ws.send_json(message)
             err = ws.receive_json()
-            assert err["errors"][0]["loc"] == loc and err["errors"][0]["input"] == shown, err
+            assert err["errors"][0]["loc"] == loc and err["errors"][0]["input"] == quoted, err
             assert err["detail"].startswith(f"{loc[0]}: "), err
 
 
@@ -600,6 +604,13 @@ def test_a_body_that_cannot_be_parsed_says_why(client: TestClient) -> None:
     long = problem(client.post("/v1/maps", content=digits, headers=json_type), 422,
                    "ValidationError")  # fmt: skip
     assert "4300 digits" in long["detail"]
+    # Each quotes what was sent (a verification audit: these three had no input).
+    assert deep["errors"][0]["input"] == repr("[" * 40)
+    assert long["errors"][0]["input"] == repr(digits[:40].decode())
+    raw = b'{"rows": ["\xff"]}'
+    bad = problem(client.post("/v1/maps", content=raw, headers=json_type), 422, "ValidationError")
+    assert "can't decode byte 0xff" in bad["errors"][0]["msg"]
+    assert bad["errors"][0]["input"] == repr(raw)
     gzipped = client.post(
         "/v1/maps", content=gzip.compress(b'{"rows": [".."]}'),
         headers={**json_type, "content-encoding": "gzip"},
@@ -730,6 +741,12 @@ def test_unknown_keys_past_twenty_name_the_first_twenty(client: TestClient) -> N
     assert [e["loc"] for e in body["errors"]] == [["body", f"k{i}"] for i in range(20)]
     assert {e["type"] for e in body["errors"]} == {"extra_forbidden"}
     assert body["errors"][3]["input"] == "3"
+    # The known fields are still checked (a verification audit: they were not).
+    sent = {"map_id": "m", **{f"k{i}": i for i in range(40)}}
+    body = problem(client.post("/v1/sessions", json=sent), 422, "ValidationError")
+    missing = [e["loc"] for e in body["errors"] if e["type"] == "missing"]
+    assert missing == [["body", "start"], ["body", "goal"]]
+    assert body["detail"].endswith("(and 21 more)")  # 2 + 20 reported, 20 keys not
     # A few are each reported, as pydantic does, beside the fields' own errors.
     body = problem(
         client.post(f"/v1/sessions/{sid}/obstacles", json={"x": 1, "remove": 5}),
@@ -799,5 +816,8 @@ def test_a_stream_message_id_is_at_most_64_bits(client: TestClient) -> None:
         err = ws.receive_json()
         assert err["code"] == "ValidationError" and err["errors"][0]["loc"] == ["id"]
         assert "id" not in err
-        ws.send_json({"type": "state", "id": 2**63 - 1})
-        assert ws.receive_json()["id"] == 2**63 - 1
+        for big in (-(2**63), 2**64 - 1):  # signed or unsigned 64 bits
+            ws.send_json({"type": "state", "id": big})
+            assert ws.receive_json()["id"] == big
+        ws.send_json({"type": "state", "id": 2**64})
+        assert ws.receive_json()["code"] == "ValidationError"
