@@ -160,7 +160,7 @@ class Network:
         Model parameters; the paper's by default. A mapping goes through
         :meth:`Params.from_dict`.
     now : float, optional
-        Accepted like the other mutators' ``now``; a new network has no moving obstacles,
+        Checked like the other mutators' ``now``; a new network has no moving obstacles,
         so nothing can expire yet and the value is not used.
 
     Raises
@@ -245,7 +245,8 @@ class Network:
         self._update([(0, h, 0, w)])  # sets the source: the goal
         # Fig. 2: all activities start at zero; only the goal's input acts first.
         self._mark([self._goal])
-        del now  # see the docstring
+        if now is not None:
+            _now(now)  # checked as the other mutators check it; see the docstring
 
     # -- read-only views ------------------------------------------------------------------
 
@@ -281,7 +282,9 @@ class Network:
 
     @property
     def obstacles(self) -> Mapping[str, DynamicObstacle]:
-        return self._obstacles
+        """The moving obstacles by id: a read-only view (change them through the network's
+        methods, which keep the landscape in step)."""
+        return self._obstacles.view()
 
     @property
     def obstacle_cells(self) -> int:
@@ -368,7 +371,7 @@ class Network:
             ``max_cells`` cells (``"upsert"``; the value is the count it would reach).
         """
         changed, missing = self._obstacles.update(
-            upsert, remove, clear=clear, now=_now(now), max_size=max_cells
+            upsert, remove, clear=_flag(clear, "clear"), now=_now(now), max_size=max_cells
         )
         self._obstacles_changed(changed)
         return missing
@@ -421,6 +424,8 @@ class Network:
         removed first. Returns the iterations run: fewer than ``k`` when the landscape
         became stationary.
         """
+        # Checked before anything expires: a refused call changes nothing.
+        _check_count(k, "iterations", 0)
         self.expire(now)
         return self._step(k)
 
@@ -495,6 +500,8 @@ class Network:
             ``time.time()``) are removed first.
         """
         budget = _check_budget(time_budget)
+        if max_iterations is not None:
+            _check_count(max_iterations, "max_iterations", 0)
         self.expire(now)
         return self._converge(max_iterations, budget)
 
@@ -566,9 +573,10 @@ class Network:
 
         Before each move the network runs ``iterations`` iterations (the paper's real-time
         mode), or converges when ``iterations`` is None. Stops early on arrival or when the
-        goal is unreachable. ``time_budget`` (seconds) bounds the whole call: once spent,
-        a converge returns unconverged, and in the real-time mode the iterations stop and
-        the vehicle moves on the landscape as it is.
+        goal is unreachable. ``time_budget`` (seconds) bounds the iterations of the whole
+        call: once spent, a converge returns unconverged (after the first move's, which
+        always gains a little), in the real-time mode the iterations stop, and the vehicle
+        makes its remaining moves on the landscape as it is.
 
         Returns
         -------
@@ -586,22 +594,28 @@ class Network:
         self.expire(now)
         t0 = time.perf_counter()
         out: list[StepResult] = []
-        for _ in range(moves):
-            status = self._move_once(iterations, budget, t0)
+        for i in range(moves):
+            status = self._move_once(iterations, budget, t0, first=i == 0)
             assert self._position is not None
             out.append(StepResult(self._position, self._position, status, self._iteration))
             if status in (Status.ARRIVED, Status.UNREACHABLE):
                 break
         return out
 
-    def _move_once(self, iterations: int | None, budget: float | None, t0: float) -> Status:
+    def _move_once(
+        self, iterations: int | None, budget: float | None, t0: float, *, first: bool
+    ) -> Status:
         pos = self._position
         assert pos is not None
         if pos == self._goal:
             return Status.ARRIVED
         if iterations is None:
             left = None if budget is None else max(0.0, budget - (time.perf_counter() - t0))
-            self._converge(None, left)
+            # A converge always makes some progress (a chunk even on a spent budget), which
+            # the first move keeps; the later ones move on the landscape as it is (an audit:
+            # 200,000 moves under a 0.05 s budget took 1.4 s).
+            if left is None or left > 0.0 or first:
+                self._converge(None, left)
         elif budget is None:
             self._step(iterations)
         else:
@@ -657,6 +671,8 @@ class Network:
         budget = _check_budget(time_budget)
         if max_length is not None:
             _check_count(max_length, "max_length", 1)
+        if start is not None:  # refused before anything expires or converges
+            self._check_cell(start, "start", StartOutsideMapError, StartOccupiedError)
         self.expire(now)
         conv = self._converge(None, budget)
         if start is None:
@@ -724,6 +740,7 @@ class Network:
         ``include_map=False`` leaves the static map out (a store that keeps maps once must
         then pass the same map to :meth:`from_bytes`; its digest is checked).
         """
+        _flag(include_map, "include_map")
         g = self._grid
         pending, refine = _unique(self._pending), _ordered(self._refine)
         self._pending = [pending] if pending.size else []
@@ -785,6 +802,14 @@ class Network:
                 )  # fmt: skip
             # Sizes come from the arrays the state holds, so a header cannot make the
             # unpacking below allocate more than they do.
+            # Kinds as to_bytes writes them: an int64 or datetime L loaded, converged, at
+            # -4.6e18 (an audit). Byte order may differ: the values are compared, not bytes.
+            for name, want in _STATE_DTYPES.items():
+                got = arrays[name].dtype if name in arrays else want
+                if (got.kind, got.itemsize) != (want.kind, want.itemsize):
+                    raise StateFormatError(
+                        f"{name} is stored as {got}, not {want}", field=name, value=str(got)
+                    )
             L = arrays["L"]
             if L.shape != (h, w):
                 raise StateFormatError("activity has the wrong shape", field="L", value=L.shape)
@@ -1274,6 +1299,23 @@ def _check_budget(value: object) -> float | None:
             field="time_budget", value=value,
         )  # fmt: skip
     return float(value) if is_finite(value) else None  # more seconds than a float holds
+
+
+# The arrays of a stored state, as to_bytes writes them (in either byte order).
+_STATE_DTYPES = {
+    name: np.dtype(dt)
+    for name, dt in [("L", "f8"), ("visited", "u1"), ("blocked", "u1"), ("pending", "i8"),
+                     ("refine", "i8")]
+}  # fmt: skip
+
+
+def _flag(value: object, field: str) -> bool:
+    """A bool (numpy's too), else InvalidParameterError: a string such as "no" is true."""
+    if not isinstance(value, bool | np.bool_):
+        raise InvalidParameterError(
+            f"{field} must be a bool, got {shown(value)}", field=field, value=value
+        )
+    return bool(value)
 
 
 def _now(now: object) -> float:

@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass
+from types import MappingProxyType
 from typing import Any
 
 import numpy as np
@@ -56,6 +57,11 @@ class ObstacleSet(Mapping[str, DynamicObstacle]):
 
     def __len__(self) -> int:
         return len(self._items)
+
+    def view(self) -> Mapping[str, DynamicObstacle]:
+        """A read-only, live view of the obstacles by id, without the methods that change
+        them (handed out as ``Network.obstacles``)."""
+        return MappingProxyType(self._items)
 
     def _cells(self, cells: Iterable[object]) -> dict[Cell, int]:
         """The cells, each with the index it was first given at (duplicates dropped)."""

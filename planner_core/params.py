@@ -33,6 +33,10 @@ MAX_COUNT = 2**62
 # Widest safety_margin in cells.
 MAX_MARGIN = 64
 
+# Largest A, B, D and E: the shunting terms multiply them (B = A/10 = E/100 = 1e155
+# overflowed float64, and the landscape never converged).
+MAX_MAGNITUDE = 1e100
+
 # Largest receptive field we accept: beyond it a single connection spans several cells and
 # the kernel's table of intermediate cells grows without helping the model.
 MAX_RADIUS = 3.0
@@ -119,11 +123,12 @@ class Params:
     max_iterations: int = 1_000_000
 
     def __post_init__(self) -> None:
-        if self.model not in ("discrete", "shunting"):
+        # type() first: `in` on a numpy array compares it item by item, then fails.
+        if type(self.model) is not str or self.model not in ("discrete", "shunting"):
             _bad("model", self.model, "must be 'discrete' or 'shunting'")
-        if self.safety_mode not in ("hard", "soft"):
+        if type(self.safety_mode) is not str or self.safety_mode not in ("hard", "soft"):
             _bad("safety_mode", self.safety_mode, "must be 'hard' or 'soft'")
-        if self.move_rule not in ("activity", "weighted"):
+        if type(self.move_rule) is not str or self.move_rule not in ("activity", "weighted"):
             _bad("move_rule", self.move_rule, "must be 'activity' or 'weighted'")
         # Numbers are held as Python floats and ints whatever the caller passed (numpy
         # scalars, ints too large for a float): the compiled kernels take only those.
@@ -135,6 +140,8 @@ class Params:
                 _bad(name, value, "must be a number")
             if not is_finite(value) or value <= 0:
                 _bad(name, value, "must be a finite number > 0")
+            if name in ("A", "B", "D", "E") and value > MAX_MAGNITUDE:
+                _bad(name, value, f"must be at most {MAX_MAGNITUDE:g}")
             self._hold(name, float(value))
         if not 1.0 <= self.radius <= MAX_RADIUS:
             _bad("radius", self.radius, f"must be between 1 and {MAX_RADIUS} cells")
@@ -293,8 +300,9 @@ class Params:
         return cls(**dict(data))
 
     def replace(self, **changes: Any) -> Params:
-        """A copy with some parameters changed (validated again)."""
-        return dataclasses.replace(self, **changes)
+        """A copy with some parameters changed (validated again, unknown names refused as
+        :meth:`from_dict` refuses them)."""
+        return type(self).from_dict({**self.to_dict(resolve=False), **changes})
 
 
 def _offsets(radius: float) -> list[tuple[int, int]]:

@@ -202,7 +202,7 @@ def test_the_largest_gamma_whose_weights_stay_normal_builds_a_network() -> None:
     ("params", "field", "value"),
     [({"mu": 2.0}, "mu", 2.0), ({"radius": 2.3, "mu": 1.0}, "mu", 1.0),
      ({"radius": 3.0, "mu": 1.0}, "mu", 1.0), ({"A": 5.0}, "A", 5.0), ({"B": 1.5}, "B", 1.5),
-     ({"A": 0.5}, "A", 0.5), ({"B": 1e308}, "B", 1e308)],
+     ({"A": 0.5}, "A", 0.5), ({"B": 1e99}, "B", 1e99)],
 )  # fmt: skip
 def test_a_shunting_network_whose_excitation_sustains_itself_is_rejected(
     params: dict[str, Any], field: str, value: float

@@ -1,0 +1,110 @@
+"""Regressions from an audit of the Python API with wrong types and odd call orders: each
+is refused with a planner_core error naming the field, and a refused call changes nothing."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+
+from planner_core import GridMap, InvalidParameterError, Network, Params, _state
+from planner_core.errors import StartOutsideMapError, StateFormatError
+
+ROWS = ["......", ".####.", "......"]
+
+
+def net(**kw: Any) -> Network:
+    return Network(GridMap.from_rows(ROWS), (5, 0), (0, 0), **kw)
+
+
+def test_obstacles_is_a_read_only_live_view() -> None:
+    # It was the network's own ObstacleSet: its upsert put a wall the landscape never saw
+    # (the path went through it) and left a state from_bytes refused.
+    n = net()
+    with pytest.raises(AttributeError):
+        n.obstacles.upsert("wall", [(2, 0)], None, 0.0)  # type: ignore[attr-defined]
+    with pytest.raises(TypeError):
+        n.obstacles["wall"] = n.obstacles.get("x")  # type: ignore[index]
+    view = n.obstacles
+    n.upsert_obstacle("car", [(2, 0)], now=0.0)
+    assert list(view) == ["car"] and view["car"].cells == ((2, 0),)
+    assert (2, 0) not in n.plan_path(now=0.0).path
+
+
+def test_a_spent_budget_leaves_the_later_moves_to_the_landscape_as_it_is() -> None:
+    # Each later move still ran a converge chunk of 20,000 updates: 400 moves under a
+    # budget of 0 took 9x as long as a whole converge on 200².
+    rng = np.random.default_rng(1)
+    blocked = rng.random((200, 200)) < 0.2
+    blocked[0, 0] = blocked[-1, -1] = False
+    grid = GridMap.from_array(blocked)
+    one, many = Network(grid, (199, 199), (0, 0)), Network(grid, (199, 199), (0, 0))
+    one.advance(1, time_budget=0.0, now=0.0)
+    many.advance(400, time_budget=0.0, now=0.0)
+    assert many.iteration == one.iteration > 0  # only the first move's converge ran
+
+
+@pytest.mark.parametrize("name", ["A", "B", "D", "E"])
+def test_magnitudes_that_overflow_the_shunting_terms_are_refused(name: str) -> None:
+    # B = A/10 = E/100 = 1e155 was accepted and never converged (activity rose away from
+    # the goal, cells beside it went to -inf).
+    with pytest.raises(InvalidParameterError) as info:
+        Params(model="shunting", **{name: 1e101})
+    assert info.value.field == name
+    Params(model="shunting", A=1e100, B=1e98, D=1e100, E=1e100)
+
+
+@pytest.mark.parametrize(
+    ("call", "field"),
+    [
+        (lambda: Params(model=np.array(["discrete", "x"])), "model"),
+        (lambda: Params(safety_mode=np.array(["hard"])), "safety_mode"),
+        (lambda: Params(move_rule=["weighted"]), "move_rule"),
+        (lambda: Params().replace(zzz=1), "zzz"),
+        (lambda: net().update_obstacles(clear="no"), "clear"),
+        (lambda: net().update_obstacles(clear=np.array([1, 2])), "clear"),
+        (lambda: net().to_bytes(include_map=np.array([1, 0])), "include_map"),
+        (lambda: net(now="x"), "now"),
+        (lambda: net(now=float("nan")), "now"),
+    ],
+)
+def test_flags_and_names_of_the_wrong_type_are_refused(call: Any, field: str) -> None:
+    # Bare ValueErrors ("truth value ... ambiguous"), a TypeError, or silently taken:
+    # clear="no" cleared every obstacle.
+    with pytest.raises(InvalidParameterError) as info:
+        call()
+    assert info.value.field == field
+
+
+def test_replace_keeps_the_defaults_that_follow_the_model() -> None:
+    assert Params().replace(model="shunting").e_input == Params(model="shunting").e_input
+
+
+def test_a_refused_call_expires_nothing_and_converges_nothing() -> None:
+    n = net()
+    n.upsert_obstacle("t", [(3, 2)], ttl=1.0, now=0.0)
+    with pytest.raises(InvalidParameterError):
+        n.step(-1, now=100.0)
+    with pytest.raises(InvalidParameterError):
+        n.converge(max_iterations=-1, now=100.0)
+    with pytest.raises(StartOutsideMapError):
+        n.plan_path((99, 99), now=100.0)
+    assert list(n.obstacles) == ["t"] and n.iteration == 0
+
+
+@pytest.mark.parametrize("dtype", ["<i8", "<M8[s]", "<c16", "<f4"])
+def test_a_state_whose_activity_has_another_dtype_is_refused(dtype: str) -> None:
+    # An int64 activity loaded as converged at -4.6e18, and the vehicle deadlocked.
+    n = net()
+    n.converge(now=0.0)
+    header, arrays = _state.unpack(n.to_bytes())
+    same_size = np.dtype(dtype).itemsize == 8 and dtype != "<c16"
+    arrays["L"] = arrays["L"].view(dtype) if same_size else arrays["L"].astype(dtype)
+    with pytest.raises(StateFormatError) as info:
+        Network.from_bytes(_state.pack(header, arrays))
+    assert info.value.field == "L"
+    big_endian = {**arrays, "L": n.activity().astype(">f8")}
+    assert Network.from_bytes(_state.pack(header, big_endian)).activity().tolist() == (
+        n.activity().tolist()
+    )
