@@ -18,11 +18,13 @@ import enum
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from . import _kernels
+from .errors import InvalidParameterError, OutOfBoundsError, shown
 from .landscape import OBSTACLE
 
 __all__ = ["PathResult", "Status", "StepResult", "choose_move", "path_metrics"]
@@ -130,6 +132,11 @@ def choose_move(
     deadlock : bool
         True when a better neighbour exists but every one is visited.
     """
+    h, w = L.shape
+    if not (0 <= cell[0] < w and 0 <= cell[1] < h):  # numpy would wrap a negative index
+        raise OutOfBoundsError(
+            f"cell {shown(cell)} is outside the {w}x{h} map", field="cell", value=cell
+        )
     here = L[cell[1], cell[0]] if kind[cell[1], cell[0]] != OBSTACLE else -math.inf
     best: Cell | None = None
     best_v = -math.inf
@@ -162,11 +169,47 @@ def path_metrics(
 ) -> tuple[float, int, float | None, float | None]:
     """Octile length (cells), turns, min and mean clearance (cells) of a path.
 
-    ``path`` is a sequence of cells ``(x, y)`` or an array of shape (n, 2). ``clearance``
-    is the distance of each path cell to the nearest real obstacle, shape (n,), or None
-    when there are no obstacles.
+    ``path`` is a sequence of cells ``(x, y)`` or an integer array of shape (n, 2), each
+    cell the one before it or one of its 8 neighbours (a vehicle that waited repeats its
+    cell; that adds no length and no turn). ``clearance`` is the distance of each path
+    cell to the nearest real obstacle, shape (n,), or None when there are no obstacles.
+
+    Raises
+    ------
+    InvalidParameterError
+        A path that is no such sequence, or jumps (``field="path"``); a clearance of
+        another length (``field="clearance"``).
     """
-    cells = np.asarray(path, dtype=np.int64).reshape(-1, 2)
+    cells: NDArray[Any]
+    if isinstance(path, Sequence) and len(path) == 0:
+        cells = np.empty((0, 2), dtype=np.int64)
+    else:
+        try:
+            cells = np.asarray(path)
+        except (ValueError, TypeError):  # ragged
+            cells = np.empty(0, dtype=object)
+    if cells.dtype.kind not in "iu" or cells.ndim != 2 or cells.shape[1] != 2:
+        raise InvalidParameterError(
+            f"path {shown(path)} is not a sequence of (x, y) integer cells",
+            field="path", value=path,
+        )  # fmt: skip
+    steps = np.diff(cells.astype(np.int64), axis=0)
+    jumps = np.flatnonzero(np.abs(steps).max(axis=1, initial=0) > 1)
+    if jumps.size:
+        i = int(jumps[0])
+        raise InvalidParameterError(
+            f"path jumps from {shown(tuple(cells[i].tolist()))} to "
+            f"{shown(tuple(cells[i + 1].tolist()))} (step {i + 1})",
+            field="path", value=path,
+        )  # fmt: skip
+    if clearance is not None and np.shape(clearance) != (len(cells),):
+        raise InvalidParameterError(
+            f"clearance of shape {np.shape(clearance)} for a path of {len(cells)} cells",
+            field="clearance", value=clearance,
+        )  # fmt: skip
+    moved = np.ones(len(cells), dtype=bool)
+    moved[1:] = steps.any(axis=1)
+    cells = cells[moved].astype(np.int64)
     # One compiled loop: the numpy version took ~40 us on a 400-cell path, in ~10 calls.
     straight, diagonal, turns = _kernels.path_shape(cells[:, 0], cells[:, 1])
     return step_metrics(straight, diagonal, turns, clearance)

@@ -33,13 +33,16 @@ from types import MappingProxyType
 
 import numpy as np
 
-from ._values import is_int
+from ._values import int_pair, is_int
 from .errors import InvalidParameterError, MapTooLargeError, shown
 from .grid import DEFAULT_MAX_CELLS, GridMap
 
 __all__ = ["SCENARIOS", "Car", "Scenario", "city_grid", "double_u", "four_doors_room"]
 
 Cell = tuple[int, int]
+
+# The most cars city_grid makes: they cost ~4 kB each (10**5 took 3.5 s and 424 MB).
+MAX_CARS = 10_000
 
 
 @dataclass(frozen=True)
@@ -60,6 +63,13 @@ class Car:
         Route index of the front at ``t = 0``.
     speed : int
         Route cells advanced per time step.
+
+    Raises
+    ------
+    InvalidParameterError
+        An id that is no non-empty string, an empty route or one of cells that are no
+        ``(x, y)`` pairs of integers, a ``length`` outside 1..len(route), an ``offset``
+        or ``speed`` that is no integer (``field`` names it).
     """
 
     id: str
@@ -68,8 +78,31 @@ class Car:
     offset: int = 0
     speed: int = 1
 
+    def __post_init__(self) -> None:
+        if not isinstance(self.id, str) or not self.id:
+            raise InvalidParameterError(
+                f"id={shown(self.id)} must be a non-empty string", field="id", value=self.id
+            )
+        route = tuple(self.route) if isinstance(self.route, list | tuple) else None
+        pairs = None if not route else [int_pair(c) for c in route]
+        if pairs is None or None in pairs:
+            raise InvalidParameterError(
+                f"route={shown(self.route)} must be a non-empty sequence of (x, y) cells",
+                field="route", value=self.route,
+            )  # fmt: skip
+        object.__setattr__(self, "route", tuple(pairs))
+        _count("length", self.length, 1)
+        if self.length > len(pairs):
+            raise InvalidParameterError(
+                f"length={self.length} is longer than the {len(pairs)}-cell route",
+                field="length", value=self.length,
+            )  # fmt: skip
+        for name in ("offset", "speed"):
+            _count(name, getattr(self, name), None)
+
     def cells(self, t: int) -> tuple[Cell, ...]:
         """Cells covered at integer time ``t`` (front first)."""
+        _count("t", t, None)
         n = len(self.route)
         front = self.offset + self.speed * t
         return tuple(self.route[(front - k) % n] for k in range(self.length))
@@ -251,13 +284,18 @@ def four_doors_room() -> Scenario:
     )
 
 
-def _count(name: str, value: object, low: int) -> int:
-    # A Python int from here, so that numpy integers cannot overflow the map's size.
-    if not is_int(value) or value < low:
-        raise InvalidParameterError(
-            f"{name}={shown(value)} must be an integer >= {low}", field=name, value=value
-        )
-    return int(value)
+def _count(name: str, value: object, low: int | None, high: int | None = None) -> int:
+    """``value`` as a Python int (so that numpy integers cannot overflow the map's size),
+    within ``low``..``high`` where given, else InvalidParameterError naming ``name``."""
+    if is_int(value) and (low is None or value >= low) and (high is None or value <= high):
+        return int(value)
+    if high is not None:
+        within = f" in {low}..{high}"
+    else:
+        within = "" if low is None else f" >= {low}"
+    raise InvalidParameterError(
+        f"{name}={shown(value)} must be an integer{within}", field=name, value=value
+    )
 
 
 def city_grid(
@@ -285,7 +323,7 @@ def city_grid(
     street_width : int
         Street width in cells, >= 1.
     n_cars : int
-        Number of cars, >= 0 (none when ``blocks == 1``: there is no inner street).
+        Number of cars, 0..MAX_CARS (none when ``blocks == 1``: there is no inner street).
     car_length : int
         Cells per car, 1..side.
     seed : int
@@ -313,7 +351,7 @@ def city_grid(
     blocks = _count("blocks", blocks, 1)
     block_size = _count("block_size", block_size, 1)
     street_width = _count("street_width", street_width, 1)
-    n_cars = _count("n_cars", n_cars, 0)
+    n_cars = _count("n_cars", n_cars, 0, MAX_CARS)
     car_length = _count("car_length", car_length, 1)
     seed = _count("seed", seed, 0)
     pitch = block_size + street_width

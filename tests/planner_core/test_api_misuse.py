@@ -8,8 +8,10 @@ from typing import Any
 import numpy as np
 import pytest
 
-from planner_core import GridMap, InvalidParameterError, Network, Params, _state
-from planner_core.errors import StartOutsideMapError, StateFormatError
+from planner_core import Car, GridMap, InvalidParameterError, Network, Params, _state
+from planner_core.errors import OutOfBoundsError, StartOutsideMapError, StateFormatError
+from planner_core.navigation import choose_move, path_metrics
+from planner_core.scenarios import city_grid
 
 ROWS = ["......", ".####.", "......"]
 
@@ -108,3 +110,59 @@ def test_a_state_whose_activity_has_another_dtype_is_refused(dtype: str) -> None
     assert Network.from_bytes(_state.pack(header, big_endian)).activity().tolist() == (
         n.activity().tolist()
     )
+
+
+@pytest.mark.parametrize(
+    ("call", "field"),
+    [
+        (lambda: Car("c", ((1, 1), (2, 1), (3, 1))).cells(1.0), "t"),  # was a TypeError
+        (lambda: Car("c", ()), "route"),  # cells(0) was a ZeroDivisionError
+        (lambda: Car("c", ((1, 1), (2, 1)), length=5), "length"),  # repeated cells
+        (lambda: Car("c", ((1, 1), "x")), "route"),
+        (lambda: Car("", ((1, 1),)), "id"),
+        (lambda: Car("c", ((1, 1), (2, 1)), speed=0.5), "speed"),
+        (lambda: city_grid(n_cars=10**5), "n_cars"),  # 3.5 s and 424 MB, growing
+    ],
+)
+def test_cars_and_city_grids_are_checked(call: Any, field: str) -> None:
+    with pytest.raises(InvalidParameterError) as info:
+        call()
+    assert info.value.field == field
+
+
+def test_a_car_given_its_route_as_a_list_drives_it() -> None:
+    car = Car("c", [(1, 1), (2, 1), (3, 1)])  # type: ignore[arg-type]
+    assert car.route == ((1, 1), (2, 1), (3, 1)) and car.cells(4) == ((2, 1), (1, 1))
+
+
+@pytest.mark.parametrize(
+    ("path", "clearance", "field"),
+    [
+        ([(0, 0), (0, 7)], None, "path"),  # was length 1.0: a jump counted as a step
+        ([(0, 0), (1.9, 0.9)], None, "path"),  # was truncated to (1, 0)
+        ([(0, 0), (1,)], None, "path"),
+        ((c for c in [(0, 0)]), None, "path"),
+        ([(10**30, 0)], None, "path"),
+        ([(0, 0), (1, 0)], [1.0], "clearance"),
+    ],
+)
+def test_path_metrics_refuses_what_is_no_path(path: Any, clearance: Any, field: str) -> None:
+    with pytest.raises(InvalidParameterError) as info:
+        path_metrics(path, clearance)
+    assert info.value.field == field
+
+
+def test_path_metrics_counts_a_wait_as_no_step() -> None:
+    # [(0, 0)] * 3 measured 2.0 cells long.
+    assert path_metrics([(0, 0)] * 3, None) == (0.0, 0, None, None)
+    waited = [(0, 0), (1, 0), (1, 0), (2, 1)]
+    assert path_metrics(waited, None)[:2] == path_metrics([(0, 0), (1, 0), (2, 1)], None)[:2]
+
+
+def test_choose_move_refuses_a_cell_off_the_map() -> None:
+    # (5, 5) was an IndexError, and (-1, 0) silently read the other edge of the map.
+    n = net()
+    L, kind = n.activity(), np.zeros((3, 6), dtype=np.uint8)
+    for cell in [(5, 5), (-1, 0)]:
+        with pytest.raises(OutOfBoundsError):
+            choose_move(L, kind, cell, None, None, corner_cutting=False, turn_tolerance=0.0)
