@@ -1658,7 +1658,9 @@ def rollout(L, kind, W, H, start, goal, cc, diag_pen, turn_tol, limit, flags):
 
 @nb.njit(cache=True, nogil=True)
 def path_shape(xs, ys):
-    """Straight steps, diagonal steps and turns of a path of cells (xs[t], ys[t])."""
+    """Straight steps, diagonal steps and turns of a path of cells (xs[t], ys[t]), and the
+    first t whose step is no move to a neighbour (-1: none; the counts stop there). A cell
+    repeated (the vehicle waited) is no step, and a turn is counted between moves."""
     straight = 0
     diagonal = 0
     turns = 0
@@ -1667,15 +1669,19 @@ def path_shape(xs, ys):
     for t in range(1, xs.shape[0]):
         dx = xs[t] - xs[t - 1]
         dy = ys[t] - ys[t - 1]
+        if dx > 1 or dx < -1 or dy > 1 or dy < -1:
+            return straight, diagonal, turns, t
+        if dx == 0 and dy == 0:
+            continue
         if dx != 0 and dy != 0:
             diagonal += 1
         else:
             straight += 1
-        if t >= 2 and (dx != px or dy != py):
+        if (px != 0 or py != 0) and (dx != px or dy != py):
             turns += 1
         px = dx
         py = dy
-    return straight, diagonal, turns
+    return straight, diagonal, turns, -1
 
 
 # -- clearance -----------------------------------------------------------------------------
@@ -1735,6 +1741,6 @@ def plan(L, kind, real, W, H, start, goal, cc, diag_pen, turn_tol, limit, flags,
     cells, stuck = rollout(L, kind, W, H, start, goal, cc, diag_pen, turn_tol, limit, flags)
     xs = cells % W
     ys = cells // W
-    straight, diagonal, turns = path_shape(xs, ys)
+    straight, diagonal, turns, _ = path_shape(xs, ys)  # a roll-out never jumps
     clearance = nearest_blocked(real, W, H, cells, rmax)
     return xs, ys, stuck, straight, diagonal, turns, clearance

@@ -31,6 +31,9 @@ __all__ = ["PathResult", "Status", "StepResult", "choose_move", "path_metrics"]
 
 Cell = tuple[int, int]
 
+# Cells this far from 0 are refused by path_metrics: their differences could wrap int64.
+_FAR = 2**62
+
 # The 8 moves, straight ones first so that exact ties prefer a straight step.
 MOVES: tuple[Cell, ...] = ((1, 0), (0, 1), (-1, 0), (0, -1), (1, 1), (-1, 1), (-1, -1), (1, -1))
 
@@ -187,19 +190,26 @@ def path_metrics(
         try:
             cells = np.asarray(path)
         except (ValueError, TypeError):  # ragged
-            cells = np.empty(0, dtype=object)
-    if cells.dtype.kind not in "iu" or cells.ndim != 2 or cells.shape[1] != 2:
+            cells = np.array(None, dtype=object)
+    if cells.size == 0 and cells.ndim >= 1:
+        cells = np.empty((0, 2), dtype=np.int64)
+    if (
+        cells.dtype.kind not in "iu"
+        or cells.ndim != 2
+        or cells.shape[1] != 2
+        or (cells.size and not -_FAR < int(cells.min()) <= int(cells.max()) < _FAR)
+    ):
         raise InvalidParameterError(
             f"path {shown(path)} is not a sequence of (x, y) integer cells",
             field="path", value=path,
         )  # fmt: skip
-    steps = np.diff(cells.astype(np.int64), axis=0)
-    jumps = np.flatnonzero(np.abs(steps).max(axis=1, initial=0) > 1)
-    if jumps.size:
-        i = int(jumps[0])
+    cells = cells.astype(np.int64, copy=False)
+    # One compiled loop: the numpy version took ~40 us on a 400-cell path, in ~10 calls.
+    straight, diagonal, turns, jump = _kernels.path_shape(cells[:, 0], cells[:, 1])
+    if jump >= 0:
         raise InvalidParameterError(
-            f"path jumps from {shown(tuple(cells[i].tolist()))} to "
-            f"{shown(tuple(cells[i + 1].tolist()))} (step {i + 1})",
+            f"path jumps from {shown(tuple(cells[jump - 1].tolist()))} to "
+            f"{shown(tuple(cells[jump].tolist()))} (step {jump})",
             field="path", value=path,
         )  # fmt: skip
     if clearance is not None and np.shape(clearance) != (len(cells),):
@@ -207,11 +217,6 @@ def path_metrics(
             f"clearance of shape {np.shape(clearance)} for a path of {len(cells)} cells",
             field="clearance", value=clearance,
         )  # fmt: skip
-    moved = np.ones(len(cells), dtype=bool)
-    moved[1:] = steps.any(axis=1)
-    cells = cells[moved].astype(np.int64)
-    # One compiled loop: the numpy version took ~40 us on a 400-cell path, in ~10 calls.
-    straight, diagonal, turns = _kernels.path_shape(cells[:, 0], cells[:, 1])
     return step_metrics(straight, diagonal, turns, clearance)
 
 

@@ -12,7 +12,6 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass
-from types import MappingProxyType
 from typing import Any
 
 import numpy as np
@@ -61,7 +60,7 @@ class ObstacleSet(Mapping[str, DynamicObstacle]):
     def view(self) -> Mapping[str, DynamicObstacle]:
         """A read-only, live view of the obstacles by id, without the methods that change
         them (handed out as ``Network.obstacles``)."""
-        return MappingProxyType(self._items)
+        return ObstacleView(self._items)
 
     def _cells(self, cells: Iterable[object]) -> dict[Cell, int]:
         """The cells, each with the index it was first given at (duplicates dropped)."""
@@ -270,3 +269,30 @@ def _check_id(oid: object) -> str:
             f"obstacle id {shown(oid)} must be a non-empty string", field="id", value=oid
         )
     return oid
+
+
+class ObstacleView(Mapping[str, DynamicObstacle]):
+    """A read-only, live mapping of obstacle ids to obstacles. Copied or pickled, it gives a
+    plain dict: a snapshot."""
+
+    __slots__ = ("_items",)
+
+    def __init__(self, items: Mapping[str, DynamicObstacle]) -> None:
+        self._items = items
+
+    def __getitem__(self, oid: str) -> DynamicObstacle:
+        return self._items[oid]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._items)
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+    def __repr__(self) -> str:
+        return f"ObstacleView({dict(self._items)!r})"
+
+    def __reduce__(
+        self,
+    ) -> tuple[type[dict[str, DynamicObstacle]], tuple[dict[str, DynamicObstacle]]]:
+        return (dict, (dict(self._items),))

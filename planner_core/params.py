@@ -33,6 +33,13 @@ MAX_COUNT = 2**62
 # Widest safety_margin in cells.
 MAX_MARGIN = 64
 
+# The values of the parameters that are names.
+_NAMES = {
+    "model": ("discrete", "shunting"),
+    "safety_mode": ("hard", "soft"),
+    "move_rule": ("activity", "weighted"),
+}
+
 # Largest A, B, D and E: the shunting terms multiply them (B = A/10 = E/100 = 1e155
 # overflowed float64, and the landscape never converged).
 MAX_MAGNITUDE = 1e100
@@ -123,13 +130,13 @@ class Params:
     max_iterations: int = 1_000_000
 
     def __post_init__(self) -> None:
-        # type() first: `in` on a numpy array compares it item by item, then fails.
-        if type(self.model) is not str or self.model not in ("discrete", "shunting"):
-            _bad("model", self.model, "must be 'discrete' or 'shunting'")
-        if type(self.safety_mode) is not str or self.safety_mode not in ("hard", "soft"):
-            _bad("safety_mode", self.safety_mode, "must be 'hard' or 'soft'")
-        if type(self.move_rule) is not str or self.move_rule not in ("activity", "weighted"):
-            _bad("move_rule", self.move_rule, "must be 'activity' or 'weighted'")
+        # A str first (numpy's and enums' too, held as plain str): `in` on a numpy array
+        # compares it item by item, then fails.
+        for name, allowed in _NAMES.items():
+            value = getattr(self, name)
+            if not isinstance(value, str) or value not in allowed:
+                _bad(name, value, f"must be {' or '.join(repr(a) for a in allowed)}")
+            self._hold(name, str(value))
         # Numbers are held as Python floats and ints whatever the caller passed (numpy
         # scalars, ints too large for a float): the compiled kernels take only those.
         for name in ("gamma", "beta", "A", "B", "D", "mu", "dt", "radius", "tolerance", "E"):
@@ -140,7 +147,7 @@ class Params:
                 _bad(name, value, "must be a number")
             if not is_finite(value) or value <= 0:
                 _bad(name, value, "must be a finite number > 0")
-            if name in ("A", "B", "D", "E") and value > MAX_MAGNITUDE:
+            if name in ("A", "B", "D", "E") and float(value) > MAX_MAGNITUDE:
                 _bad(name, value, f"must be at most {MAX_MAGNITUDE:g}")
             self._hold(name, float(value))
         if not 1.0 <= self.radius <= MAX_RADIUS:

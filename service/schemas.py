@@ -82,9 +82,10 @@ Finite = Annotated[float, Field(allow_inf_nan=False)]
 # Lists a body can make long stop at their first bad item: each error costs far more than
 # the item (a list of a million bad cells took 15 minutes to refuse, at 4 GB).
 Many = FailFast()
-_MAX_UNKNOWN = 20  # unknown keys reported one by one; past this, the first ones
+_MAX_UNKNOWN = 20  # unknown keys of one object reported; the rest are dropped unreported
 # The bounds planner_core's Params checks, stated in the spec too.
 Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+Magnitude = Annotated[float, Field(gt=0, le=1e100, allow_inf_nan=False)]  # A, B, D, E
 NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
 
 
@@ -234,12 +235,12 @@ class ParamsIn(_In):
 
     model: Literal["discrete", "shunting"] | None = None
     gamma: Positive | None = None
-    E: Positive | None = None
+    E: Magnitude | None = None
     beta: Positive | None = None
     radius: Annotated[float, Field(ge=1, le=3)] | None = None
-    A: Positive | None = None
-    B: Positive | None = None
-    D: Positive | None = None
+    A: Magnitude | None = None
+    B: Magnitude | None = None
+    D: Magnitude | None = None
     mu: Positive | None = None
     dt: Positive | None = None
     safety_margin: Annotated[int, Field(ge=0, le=64), Whole] | None = None

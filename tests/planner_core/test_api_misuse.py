@@ -3,6 +3,9 @@ is refused with a planner_core error naming the field, and a refused call change
 
 from __future__ import annotations
 
+import copy
+import enum
+import pickle
 from typing import Any
 
 import numpy as np
@@ -166,3 +169,34 @@ def test_choose_move_refuses_a_cell_off_the_map() -> None:
     for cell in [(5, 5), (-1, 0)]:
         with pytest.raises(OutOfBoundsError):
             choose_move(L, kind, cell, None, None, corner_cutting=False, turn_tolerance=0.0)
+
+
+def test_path_metrics_takes_empty_arrays_and_refuses_cells_that_wrap() -> None:
+    # A verification: np.empty((0, 2)) (float) was refused after the checks above came
+    # in, and [[2**64 - 1, 0], [0, 0]] as uint64 passed the jump check as one step.
+    assert path_metrics(np.empty((0, 2)), None) == (0.0, 0, None, None)
+    assert path_metrics(np.array([]), None) == (0.0, 0, None, None)
+    for far in (np.array([[2**64 - 1, 0], [0, 0]], np.uint64), [[-(2**63), 0], [2**63 - 1, 0]]):
+        with pytest.raises(InvalidParameterError):
+            path_metrics(far, None)
+
+
+def test_the_obstacles_view_copies_and_pickles_as_a_snapshot() -> None:
+    # A verification: the first view (a mappingproxy) could not be copied or pickled.
+    n = net()
+    n.upsert_obstacle("car", [(2, 0)], now=0.0)
+    for snapshot in (copy.copy(n.obstacles), copy.deepcopy(n.obstacles)):
+        assert snapshot == {"car": n.obstacles["car"]} and type(snapshot) is dict
+    assert pickle.loads(pickle.dumps(n.obstacles)) == dict(n.obstacles)
+
+
+def test_names_may_be_str_subclasses_and_magnitudes_any_float() -> None:
+    # A verification: type() is str refused np.str_ and StrEnum members, which the old
+    # check took; comparing a float32 with 1e100 warned of an overflow (an error here).
+    class Model(enum.StrEnum):
+        SHUNTING = "shunting"
+
+    for model in (np.str_("shunting"), Model.SHUNTING):
+        p = Params(model=model, safety_mode=np.str_("soft"), A=np.float32(15))
+        assert type(p.model) is str and p.model == "shunting" and type(p.safety_mode) is str
+        assert Network.from_bytes(net(params=p).to_bytes()).params == p

@@ -821,3 +821,16 @@ def test_a_stream_message_id_is_at_most_64_bits(client: TestClient) -> None:
             assert ws.receive_json()["id"] == big
         ws.send_json({"type": "state", "id": 2**64})
         assert ws.receive_json()["code"] == "ValidationError"
+
+
+@pytest.mark.parametrize("name", ["A", "B", "D", "E"])
+def test_shunting_magnitudes_past_1e100_are_refused_as_the_spec_says(
+    client: TestClient, name: str
+) -> None:
+    body = problem(
+        session(client, params={"model": "shunting", name: 1e101}), 422, "ValidationError"
+    )
+    assert [e["loc"] for e in body["errors"]] == [["body", "params", name]]
+    schema = client.get("/openapi.json").json()["components"]["schemas"]["ParamsIn"]
+    (bounded,) = [s for s in schema["properties"][name]["anyOf"] if s.get("type") == "number"]
+    assert bounded["maximum"] == 1e100
