@@ -787,6 +787,9 @@ class RedisStore(SessionStore):
             except StoreUnavailableError:
                 await asyncio.sleep(pause)
                 pause = min(2 * pause, 2.0)
+            except Exception:  # any other answer: this task must not die with locks left
+                log.warning("releasing unsure session locks failed", exc_info=True)
+                self._unsure.clear()  # they expire on their own (lock_ttl_s)
 
     async def mutate(
         self,

@@ -433,6 +433,26 @@ def test_a_lock_request_redis_runs_after_a_stall_is_released(redis_server: Redis
 
 
 @pytest.mark.redis
+def test_the_lock_follow_up_survives_an_unexpected_answer(
+    redis_server: RedisServer, caplog: pytest.LogCaptureFixture
+) -> None:
+    async def body(a: RedisStore) -> None:
+        async def broken(name: str, keys: list[str], args: list[Any]) -> Any:
+            raise RuntimeError("an answer nobody expected")
+
+        a._script = broken  # type: ignore[method-assign]
+        timed_out = StoreUnavailableError("session store unreachable (lock)")
+        timed_out.__cause__ = RedisTimeoutError("Timeout reading from socket")
+        a._release_when_back("planner:lock:x", "token", timed_out)
+        assert a._sweeper is not None
+        await asyncio.wait_for(a._sweeper, 5)  # ends, and without an exception
+        assert a._unsure == {}
+
+    run(with_stores(redis_server, 1, body))
+    assert "releasing unsure session locks failed" in caplog.text
+
+
+@pytest.mark.redis
 def test_only_a_timed_out_lock_request_is_followed_up(redis_server: RedisServer) -> None:
     # An audit of the fix above: with Redis down (connection refused), each failed change
     # left a task retrying every 0.2 s for a minute, 0.8 cores for 400 of them.
