@@ -613,7 +613,7 @@ class Network:
             left = None if budget is None else max(0.0, budget - (time.perf_counter() - t0))
             # A converge always makes some progress (a chunk even on a spent budget), which
             # the first move keeps; the later ones move on the landscape as it is (an audit:
-            # 200,000 moves under a 0.05 s budget took 1.4 s).
+            # 400 moves under a budget of 0 took 9x a whole converge on 200²).
             if left is None or left > 0.0 or first:
                 self._converge(None, left)
         elif budget is None:
