@@ -184,14 +184,11 @@ def path_metrics(
         another length (``field="clearance"``).
     """
     cells: NDArray[Any]
-    if isinstance(path, Sequence) and len(path) == 0:
-        cells = np.empty((0, 2), dtype=np.int64)
-    else:
-        try:
-            cells = np.asarray(path)
-        except (ValueError, TypeError):  # ragged
-            cells = np.array(None, dtype=object)
-    if cells.size == 0 and cells.ndim >= 1:
+    try:
+        cells = np.asarray(path)
+    except (ValueError, TypeError):  # ragged
+        cells = np.array(None, dtype=object)
+    if cells.size == 0 and cells.ndim >= 1:  # [] reads as floats
         cells = np.empty((0, 2), dtype=np.int64)
     if (
         cells.dtype.kind not in "iu"

@@ -1302,11 +1302,13 @@ def _check_budget(value: object) -> float | None:
 
 
 # The arrays of a stored state, as to_bytes writes them (in either byte order).
-_STATE_DTYPES = {
-    name: np.dtype(dt)
-    for name, dt in [("L", "f8"), ("visited", "u1"), ("blocked", "u1"), ("pending", "i8"),
-                     ("refine", "i8")]
-}  # fmt: skip
+_STATE_DTYPES: dict[str, np.dtype[Any]] = {
+    "L": np.dtype("f8"),
+    "visited": np.dtype("u1"),
+    "blocked": np.dtype("u1"),
+    "pending": np.dtype("i8"),
+    "refine": np.dtype("i8"),
+}
 
 
 def _flag(value: object, field: str) -> bool:
