@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
+import numpy as np
 from pydantic import (
     BaseModel,
     BeforeValidator,
@@ -67,6 +68,16 @@ def _whole_items(value: Any, handler: ValidatorFunctionWrapHandler) -> Any:
     except ValidationError:
         if not isinstance(value, list) or not any(type(v) is float for v in value):
             raise
+        if set(map(type, value)) <= {int, float}:
+            # numpy converts 4M floats in 0.5 s, _whole item by item in 1.3 s. An
+            # int past 2**53 it rounds, but no such int passes the range check, so a list
+            # that fails is checked again item by item for its error to quote what was sent.
+            arr = np.asarray(value, dtype=np.float64)
+            if np.all((np.trunc(arr) == arr) & (np.abs(arr) < 2**63)):  # not nan, not inf
+                try:
+                    return handler(arr.astype(np.int64).tolist())
+                except ValidationError:
+                    pass
         return handler([_whole(v) for v in value])
 
 

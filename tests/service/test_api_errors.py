@@ -5,13 +5,17 @@ from __future__ import annotations
 import base64
 import gzip
 from collections.abc import Callable
-from typing import Any
+from typing import Annotated, Any
 
 import pytest
 from fastapi.testclient import TestClient
+from hypothesis import given
+from hypothesis import strategies as st
+from pydantic import ConfigDict, Field, TypeAdapter, ValidationError
 from service_support import SMALL
 
 from planner_core.errors import shown
+from service import schemas
 
 PROBLEM_KEYS = {"type", "title", "status", "detail", "code"}
 
@@ -699,6 +703,40 @@ def test_every_integer_given_as_a_whole_float_is_taken(client: TestClient) -> No
     occupancy["data"] = [0.0, 99.5]
     err = problem(client.post("/v1/maps", json=occupancy), 422, "ValidationError")
     assert (err["errors"][0]["loc"], err["errors"][0]["input"]) == (["body", "data", 1], "99.5")
+
+
+# Occupancy values item by item, as they were checked before numpy took a list of floats.
+_VALUES = TypeAdapter(
+    Annotated[list[Annotated[int, Field(ge=-1, le=100)]], schemas.Many],
+    config=ConfigDict(strict=True),
+)
+_ODD_VALUES = st.one_of(
+    st.integers(-3, 103),
+    st.sampled_from([2**53 + 1, 2**63, 2**70, -(2**64)]),
+    st.integers(-3, 103).map(float),
+    st.sampled_from([0.5, 99.5, -0.0, 1e19, 2.0**63, 2.0**53, float("nan"), float("inf")]),
+    st.sampled_from([True, False, None, "1", [1]]),
+)
+
+
+def _outcome(validate: Callable[[], Any]) -> Any:
+    try:
+        return validate()
+    except ValidationError as exc:
+        return [(e["loc"][-1], e["type"], repr(e["input"])) for e in exc.errors()]
+
+
+@given(st.lists(_ODD_VALUES, min_size=1, max_size=8))
+def test_whole_float_occupancy_values_are_read_as_item_by_item(values: list[Any]) -> None:
+    # A list of floats goes through numpy (4M values: 1.6 s to 0.8 s); what it takes
+    # and what it refuses, quoting what was sent, must not change.
+    def fast() -> Any:
+        m = schemas.OccupancyGridMap.model_validate({"info": {}, "data": values})
+        return m.data
+
+    assert _outcome(fast) == _outcome(
+        lambda: _VALUES.validate_python([schemas._whole(v) for v in values])
+    )
 
 
 def test_a_cell_given_as_whole_floats_is_taken(client: TestClient) -> None:
