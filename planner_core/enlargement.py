@@ -12,7 +12,8 @@ taken down the middle.
 
 The margin never covers the vehicle's cell or the goal. When either lies inside the band,
 every shortest way out of the band is exempted too (:func:`escape_path`), so a vehicle that
-starts inside the margin can leave it and a goal inside it can be reached. The search for
+starts inside the margin can leave it and a goal inside it can be reached. A way out takes
+no diagonal between two band cells, which a move would refuse while both are virtual. The search for
 the way out is bounded (see :func:`escape_limit`): where it finds no edge of the band, as
 in a maze of corridors narrower than the margin, only the cell itself is exempt, and a plan
 reports that the margin closes the route instead of quietly dropping the margin.

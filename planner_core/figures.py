@@ -200,9 +200,17 @@ def _draw(
         ax.annotate(f"{label}({x},{y})", (x, y), textcoords="offset points", xytext=(6, 6),
                     color=colour, fontweight="bold")  # fmt: skip
     for name, door in sc.doors.items():
-        dx = float(np.mean([c[0] for c in door]))
-        dy = float(np.mean([c[1] for c in door]))
-        ax.annotate(name, (dx, dy), textcoords="offset points", xytext=(4, -12), color="purple")
+        # A dashed line across the gap, its name beside it on white: legible over a wall.
+        dxs, dys = [c[0] for c in door], [c[1] for c in door]
+        vertical = min(dxs) == max(dxs)  # a gap in a wall along y
+        pad = (0.0, 0.5) if vertical else (0.5, 0.0)
+        ax.plot([min(dxs) - pad[0], max(dxs) + pad[0]], [min(dys) - pad[1], max(dys) + pad[1]],
+                color="purple", linewidth=1.5, linestyle="--")  # fmt: skip
+        at = (max(dxs), float(np.mean(dys))) if vertical else (max(dxs), min(dys))
+        ax.annotate(
+            name, at, textcoords="offset points", xytext=(6, -4) if vertical else (4, -14),
+            color="purple", bbox={"fc": "white", "ec": "none", "alpha": 0.8, "pad": 1},
+        )  # fmt: skip
     ax.set_xlim(-0.5, w - 0.5)
     ax.set_ylim(-0.5, h - 0.5)
     ax.set_xlabel("x (cells)")
@@ -218,6 +226,8 @@ def _draw(
     ax3.set_xlabel("x")
     ax3.set_ylabel("y")
     ax3.set_zlabel(zlabel)
-    ax3.set_title("B: activity landscape at arrival")
+    # The discrete model's obstacles have activity 0; their valleys are drawn, not computed.
+    valleys = "" if params.model == "shunting" else f", obstacles drawn at {_VALLEY}"
+    ax3.set_title(f"B: activity landscape at arrival{valleys}")
     ax3.view_init(elev=35, azim=-120)
     fig.savefig(png)
