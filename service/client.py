@@ -6,16 +6,31 @@ WebSocket stream of a session.
 ...     while api.step(s["id"])["status"] not in ("arrived", "unreachable"):
 ...         pass
 
-Errors come back as ``ApiError`` carrying the problem+json body (``.code``, ``.status``).
+Errors the service answers come back as ``ApiError`` carrying the problem+json body
+(``.status``, ``.code``, ``.detail``, ``.problem``, ``.headers``, ``.retry_after``), a
+refused stream handshake included. Transport failures are httpx's (``httpx.ConnectError``,
+``httpx.TimeoutException``) and, on a stream, websockets' (``ConnectionClosed``).
 """
 
 from __future__ import annotations
 
+import asyncio
 import json
-from collections.abc import AsyncIterator, Callable, Coroutine, Generator, Iterator, Sequence
+import numbers
+from collections.abc import (
+    AsyncIterator,
+    Callable,
+    Coroutine,
+    Generator,
+    Iterable,
+    Iterator,
+    Mapping,
+    Sequence,
+)
 from dataclasses import dataclass
 from types import TracebackType
 from typing import Any
+from urllib.parse import quote
 
 import httpx
 
@@ -30,17 +45,40 @@ __all__ = [
 
 Json = dict[str, Any]
 CellLike = Sequence[int]
+MessageId = str | int
 
 
 class ApiError(Exception):
-    """A problem+json error answer (or a non-JSON error) from the service."""
+    """A problem+json error answer (or a non-JSON error) from the service.
 
-    def __init__(self, status: int, problem: Json) -> None:
+    ``retry_after`` is the answer's ``Retry-After`` in seconds (429 ``RateLimited``, 503
+    ``SessionBusy``), else None.
+    """
+
+    def __init__(
+        self, status: int, problem: Json, headers: Mapping[str, str] | None = None
+    ) -> None:
         self.status = status
         self.problem = problem
+        self.headers = httpx.Headers(headers or {})
         self.code: str = str(problem.get("code", f"HTTP{status}"))
         self.detail: str = str(problem.get("detail", ""))
         super().__init__(f"{status} {self.code}: {self.detail}")
+
+    @property
+    def retry_after(self) -> float | None:
+        try:
+            return float(self.headers["retry-after"])
+        except (KeyError, ValueError):
+            return None  # absent, or an HTTP date, which this service never sends
+
+
+def _problem(status: int, body: bytes, headers: Mapping[str, str]) -> ApiError:
+    try:
+        problem = json.loads(body)
+    except ValueError:
+        problem = {"detail": body.decode("utf-8", "replace")}
+    return ApiError(status, problem if isinstance(problem, dict) else {}, headers)
 
 
 @dataclass(frozen=True)
@@ -56,8 +94,30 @@ def _if_match(version: int | None) -> dict[str, str] | None:
     return None if version is None else {"If-Match": f'"{version}"'}
 
 
-def _cell(c: CellLike) -> list[int]:
-    return [int(c[0]), int(c[1])]
+def _cell(c: CellLike) -> Any:
+    """A cell as JSON can carry it: numpy scalars as Python numbers, and nothing else
+    changed, so a fraction, a bool or a third coordinate reaches the server, which names
+    it (int() truncated 0.7 to 0 and took True for 1)."""
+    if isinstance(c, str | bytes) or not isinstance(c, Iterable):
+        return c
+    return [_number(v) for v in c]
+
+
+def _number(v: Any) -> Any:
+    if isinstance(v, bool):
+        return v
+    if isinstance(v, numbers.Integral):
+        return int(v)
+    if isinstance(v, numbers.Real) and not isinstance(v, float):
+        return float(v)  # numpy's float32, which json cannot write
+    return v
+
+
+def _seg(value: str) -> str:
+    """``value`` as one path segment: a "/", "?" or ".." in an id reached another
+    resource (deleting session "../maps/<id>" deleted the map)."""
+    q = quote(str(value), safe="")
+    return q.replace(".", "%2E") if q in {".", ".."} else q
 
 
 class _Api:
@@ -69,11 +129,11 @@ class _Api:
 
     @staticmethod
     def get_map(map_id: str) -> _Call:
-        return _Call("GET", f"/v1/maps/{map_id}")
+        return _Call("GET", f"/v1/maps/{_seg(map_id)}")
 
     @staticmethod
     def delete_map(map_id: str) -> _Call:
-        return _Call("DELETE", f"/v1/maps/{map_id}")
+        return _Call("DELETE", f"/v1/maps/{_seg(map_id)}")
 
     @staticmethod
     def create_session(
@@ -94,11 +154,11 @@ class _Api:
 
     @staticmethod
     def get_session(sid: str) -> _Call:
-        return _Call("GET", f"/v1/sessions/{sid}")
+        return _Call("GET", f"/v1/sessions/{_seg(sid)}")
 
     @staticmethod
     def delete_session(sid: str, if_match: int | None) -> _Call:
-        return _Call("DELETE", f"/v1/sessions/{sid}", headers=_if_match(if_match))
+        return _Call("DELETE", f"/v1/sessions/{_seg(sid)}", headers=_if_match(if_match))
 
     @staticmethod
     def update_obstacles(
@@ -109,33 +169,31 @@ class _Api:
         if_match: int | None,
     ) -> _Call:
         body = {"upsert": list(upsert or ()), "remove": list(remove or ()), "clear": clear}
-        return _Call("POST", f"/v1/sessions/{sid}/obstacles", body, _if_match(if_match))
+        return _Call("POST", f"/v1/sessions/{_seg(sid)}/obstacles", body, _if_match(if_match))
 
     @staticmethod
     def set_goal(sid: str, goal: CellLike, if_match: int | None) -> _Call:
-        return _Call("PUT", f"/v1/sessions/{sid}/goal", {"goal": _cell(goal)}, _if_match(if_match))
+        return _Call(
+            "PUT", f"/v1/sessions/{_seg(sid)}/goal", {"goal": _cell(goal)}, _if_match(if_match)
+        )
 
     @staticmethod
     def step(sid: str, moves: int, iterations: int | None, if_match: int | None) -> _Call:
         body = {"moves": moves, "iterations": iterations}
-        return _Call("POST", f"/v1/sessions/{sid}/step", body, _if_match(if_match))
+        return _Call("POST", f"/v1/sessions/{_seg(sid)}/step", body, _if_match(if_match))
 
     @staticmethod
     def path(sid: str) -> _Call:
-        return _Call("GET", f"/v1/sessions/{sid}/path")
+        return _Call("GET", f"/v1/sessions/{_seg(sid)}/path")
 
     @staticmethod
     def activity(sid: str, format: str) -> _Call:
-        return _Call("GET", f"/v1/sessions/{sid}/activity", params={"format": format})
+        return _Call("GET", f"/v1/sessions/{_seg(sid)}/activity", params={"format": format})
 
 
 def _result(resp: httpx.Response) -> Any:
     if resp.status_code >= 400:
-        try:
-            problem = resp.json()
-        except ValueError:
-            problem = {"detail": resp.text}
-        raise ApiError(resp.status_code, problem if isinstance(problem, dict) else {})
+        raise _problem(resp.status_code, resp.read(), resp.headers)
     if resp.status_code == 204:
         return None
     if resp.headers.get("content-type", "").startswith("application/json"):
@@ -146,7 +204,7 @@ def _result(resp: httpx.Response) -> Any:
 def _ws_url(base_url: str, sid: str) -> str:
     url = httpx.URL(base_url)
     scheme = "wss" if url.scheme == "https" else "ws"
-    path = f"{url.path.rstrip('/')}/v1/sessions/{sid}/stream"
+    path = f"{url.path.rstrip('/')}/v1/sessions/{_seg(sid)}/stream"
     return str(url.copy_with(scheme=scheme, path=path))
 
 
@@ -247,12 +305,18 @@ class PlannerClient:
 
     def stream(self, sid: str, *, open_timeout: float = 10.0) -> SyncStream:
         """The session's WebSocket stream (a real server only; not through a TestClient)."""
+        from websockets.exceptions import InvalidStatus
         from websockets.sync.client import connect
 
-        cm = connect(
-            _ws_url(self.base_url, sid), open_timeout=open_timeout, additional_headers=self._headers
-        )
-        return SyncStream(cm.__enter__(), cm)
+        try:
+            cm = connect(
+                _ws_url(self.base_url, sid),
+                open_timeout=open_timeout,
+                additional_headers=self._headers,
+            )
+            return SyncStream(cm.__enter__(), cm)
+        except InvalidStatus as exc:
+            raise _refused(exc) from exc
 
 
 class AsyncPlannerClient:
@@ -354,16 +418,26 @@ class AsyncPlannerClient:
         """The session's WebSocket stream: ``async with api.stream(sid) as ws`` closes it
         on the way out; ``ws = await api.stream(sid)`` leaves that to ``ws.close()``."""
         from websockets.asyncio.client import connect
+        from websockets.exceptions import InvalidStatus
 
         async def open_it() -> AsyncStream:
-            ws = await connect(
-                _ws_url(self.base_url, sid),
-                open_timeout=open_timeout,
-                additional_headers=self._headers,
-            )
+            try:
+                ws = await connect(
+                    _ws_url(self.base_url, sid),
+                    open_timeout=open_timeout,
+                    additional_headers=self._headers,
+                )
+            except InvalidStatus as exc:
+                raise _refused(exc) from exc
             return AsyncStream(ws)
 
         return OpeningStream(open_it)
+
+
+def _refused(exc: Any) -> ApiError:
+    """The problem+json of a refused handshake (401, 404, 429...), as HTTP calls raise it."""
+    r = exc.response
+    return _problem(r.status_code, r.body or b"", dict(r.headers.raw_items()))
 
 
 def _auth_headers(api_key: str | None) -> dict[str, str]:
@@ -398,6 +472,7 @@ class SyncStream:
         self._ws.send(json.dumps(message))
 
     def recv(self, timeout: float | None = None) -> Json:
+        """The next message; ``TimeoutError`` when none comes within ``timeout`` seconds."""
         result: Json = json.loads(self._ws.recv(timeout=timeout))
         return result
 
@@ -406,24 +481,51 @@ class SyncStream:
             yield self.recv()
 
     def obstacles(
-        self, upsert: Sequence[Json] = (), remove: Sequence[str] = (), clear: bool = False
+        self,
+        upsert: Sequence[Json] = (),
+        remove: Sequence[str] = (),
+        clear: bool = False,
+        *,
+        id: MessageId | None = None,
+        version: int | None = None,
     ) -> None:
-        self._ws.send(_msg("obstacles", upsert=list(upsert), remove=list(remove), clear=clear))
+        self._ws.send(
+            _msg(
+                "obstacles",
+                upsert=list(upsert),
+                remove=list(remove),
+                clear=clear,
+                id=id,
+                version=version,
+            )
+        )
 
-    def goal(self, goal: CellLike) -> None:
-        self._ws.send(_msg("goal", goal=_cell(goal)))
+    def goal(
+        self, goal: CellLike, *, id: MessageId | None = None, version: int | None = None
+    ) -> None:
+        self._ws.send(_msg("goal", goal=_cell(goal), id=id, version=version))
 
-    def step(self, moves: int = 1, iterations: int | None = None) -> None:
-        self._ws.send(_msg("step", moves=moves, iterations=iterations))
+    def step(
+        self,
+        moves: int = 1,
+        iterations: int | None = None,
+        *,
+        id: MessageId | None = None,
+        version: int | None = None,
+    ) -> None:
+        self._ws.send(_msg("step", moves=moves, iterations=iterations, id=id, version=version))
 
-    def path(self) -> None:
-        self._ws.send(_msg("path"))
+    def path(self, *, id: MessageId | None = None) -> None:
+        self._ws.send(_msg("path", id=id))
 
-    def subscribe(self, hz: float = 10.0) -> None:
-        self._ws.send(_msg("subscribe", hz=hz))
+    def state(self, *, id: MessageId | None = None) -> None:
+        self._ws.send(_msg("state", id=id))
 
-    def unsubscribe(self) -> None:
-        self._ws.send(_msg("unsubscribe"))
+    def subscribe(self, hz: float = 10.0, *, id: MessageId | None = None) -> None:
+        self._ws.send(_msg("subscribe", hz=hz, id=id))
+
+    def unsubscribe(self, *, id: MessageId | None = None) -> None:
+        self._ws.send(_msg("unsubscribe", id=id))
 
 
 class OpeningStream:
@@ -468,8 +570,10 @@ class AsyncStream:
     async def send(self, message: Json) -> None:
         await self._ws.send(json.dumps(message))
 
-    async def recv(self) -> Json:
-        result: Json = json.loads(await self._ws.recv())
+    async def recv(self, timeout: float | None = None) -> Json:
+        """The next message; ``TimeoutError`` when none comes within ``timeout`` seconds."""
+        async with asyncio.timeout(timeout):
+            result: Json = json.loads(await self._ws.recv())
         return result
 
     async def __aiter__(self) -> AsyncIterator[Json]:
@@ -477,23 +581,50 @@ class AsyncStream:
             yield await self.recv()
 
     async def obstacles(
-        self, upsert: Sequence[Json] = (), remove: Sequence[str] = (), clear: bool = False
+        self,
+        upsert: Sequence[Json] = (),
+        remove: Sequence[str] = (),
+        clear: bool = False,
+        *,
+        id: MessageId | None = None,
+        version: int | None = None,
     ) -> None:
         await self._ws.send(
-            _msg("obstacles", upsert=list(upsert), remove=list(remove), clear=clear)
+            _msg(
+                "obstacles",
+                upsert=list(upsert),
+                remove=list(remove),
+                clear=clear,
+                id=id,
+                version=version,
+            )
         )
 
-    async def goal(self, goal: CellLike) -> None:
-        await self._ws.send(_msg("goal", goal=_cell(goal)))
+    async def goal(
+        self, goal: CellLike, *, id: MessageId | None = None, version: int | None = None
+    ) -> None:
+        await self._ws.send(_msg("goal", goal=_cell(goal), id=id, version=version))
 
-    async def step(self, moves: int = 1, iterations: int | None = None) -> None:
-        await self._ws.send(_msg("step", moves=moves, iterations=iterations))
+    async def step(
+        self,
+        moves: int = 1,
+        iterations: int | None = None,
+        *,
+        id: MessageId | None = None,
+        version: int | None = None,
+    ) -> None:
+        await self._ws.send(
+            _msg("step", moves=moves, iterations=iterations, id=id, version=version)
+        )
 
-    async def path(self) -> None:
-        await self._ws.send(_msg("path"))
+    async def path(self, *, id: MessageId | None = None) -> None:
+        await self._ws.send(_msg("path", id=id))
 
-    async def subscribe(self, hz: float = 10.0) -> None:
-        await self._ws.send(_msg("subscribe", hz=hz))
+    async def state(self, *, id: MessageId | None = None) -> None:
+        await self._ws.send(_msg("state", id=id))
 
-    async def unsubscribe(self) -> None:
-        await self._ws.send(_msg("unsubscribe"))
+    async def subscribe(self, hz: float = 10.0, *, id: MessageId | None = None) -> None:
+        await self._ws.send(_msg("subscribe", hz=hz, id=id))
+
+    async def unsubscribe(self, *, id: MessageId | None = None) -> None:
+        await self._ws.send(_msg("unsubscribe", id=id))

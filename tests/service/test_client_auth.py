@@ -50,3 +50,21 @@ def test_async_client_with_a_key_streams(keyed_url: str) -> None:
                 return {(await asyncio.wait_for(ws.recv(), 10))["type"] for _ in range(2)}
 
     assert "command" in asyncio.run(main())
+
+
+def test_a_refused_stream_handshake_raises_the_problem(keyed_url: str) -> None:
+    # Regression (an audit): websockets' InvalidStatus came through, not ApiError.
+    with PlannerClient(keyed_url, api_key=KEY) as api:
+        sid = api.create_session(map={"rows": SMALL}, start=[0, 0], goal=[7, 4])["id"]
+    with PlannerClient(keyed_url, api_key="wrong") as api, pytest.raises(ApiError) as err:
+        api.stream(sid)
+    assert (err.value.status, err.value.code) == (401, "Unauthorized")
+    assert err.value.problem["status"] == 401
+
+    async def main() -> None:
+        async with AsyncPlannerClient(keyed_url) as api:
+            await api.stream(sid)
+
+    with pytest.raises(ApiError) as aerr:
+        asyncio.run(main())
+    assert (aerr.value.status, aerr.value.code) == (401, "Unauthorized")
