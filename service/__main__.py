@@ -1,4 +1,4 @@
-"""``python -m service [serve] [--host H] [--port P]``: run the API with uvicorn.
+"""python -m service [serve] [--host H] [--port P]: run the API with uvicorn.
 
 Defaults come from the environment (``PLANNER_HOST``, ``PLANNER_PORT``, ...; see
 ``service.settings``); flags override them. Subcommands live in ``COMMANDS``: ``serve`` (the
@@ -10,8 +10,12 @@ loopback unless ``PLANNER_ALLOW_OPEN=true`` (exit status 2 otherwise).
 from __future__ import annotations
 
 import argparse
+import difflib
+import logging
+import os
+import socket
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 
 from pydantic import ValidationError
 
@@ -19,7 +23,7 @@ from . import logs
 from .auth import add_hash_key_arguments, check_exposure, parse_api_keys, run_hash_key
 from .settings import Settings
 
-__all__ = ["COMMANDS", "main"]
+__all__ = ["COMMANDS", "main", "unknown_settings"]
 
 
 def _serve(args: argparse.Namespace) -> int:
@@ -43,7 +47,16 @@ def _serve(args: argparse.Namespace) -> int:
     except ValueError as exc:
         print(exc, file=sys.stderr)  # noqa: T201
         return 2
+    try:
+        socket.getaddrinfo(settings.host, settings.port, type=socket.SOCK_STREAM)
+    except OSError as exc:  # else uvicorn's bind prints a 60-line traceback
+        print(f"cannot bind {settings.host!r}: {exc}", file=sys.stderr)  # noqa: T201
+        return 2
     logs.configure(settings.log_format, args.log_level)
+    for name, hint in unknown_settings(os.environ):
+        logging.getLogger("service").warning(
+            "%s is not a setting and is ignored%s", name, f" (did you mean {hint}?)" if hint else ""
+        )
     uvicorn.run(
         create_app(settings),
         host=settings.host,
@@ -55,8 +68,25 @@ def _serve(args: argparse.Namespace) -> int:
         # error and the socket stays open; uvicorn closes it (1009) only past this.
         ws_max_size=2 * settings.max_body_bytes,
         lifespan="on",
+        timeout_graceful_shutdown=settings.shutdown_timeout_s,
     )
     return 0
+
+
+def unknown_settings(environ: Mapping[str, str]) -> list[tuple[str, str | None]]:
+    """The ``PLANNER_*`` names in ``environ`` that are no setting, each with the setting it
+    is probably a typo of: PLANNER_STORE_ULR ran each replica on its own memory store."""
+    known = [name.upper() for name in Settings.model_fields]
+
+    def guess(rest: str) -> str | None:  # compared without the prefix every name shares
+        close = difflib.get_close_matches(rest, known, n=1, cutoff=0.75)
+        return f"PLANNER_{close[0]}" if close else None
+
+    return [
+        (name, guess(name[8:]))
+        for name in sorted(environ)
+        if name.startswith("PLANNER_") and name[8:] not in known
+    ]
 
 
 def _add_serve_flags(p: argparse.ArgumentParser) -> None:

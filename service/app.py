@@ -8,6 +8,7 @@ import logging
 import threading
 from collections.abc import AsyncIterator
 from typing import Any
+from urllib.parse import urlsplit
 
 from fastapi import FastAPI
 from fastapi.openapi.utils import get_openapi
@@ -53,7 +54,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             max_maps=settings.max_maps,
             session_ttl_s=settings.session_ttl_s,
             max_session_cells=settings.max_session_cells,
+            timeout_s=settings.store_timeout_s,
         )
+        log.info("store: %s", _shown_store(settings.store_url))
         auth = Authenticator.from_settings(settings, redis_client=getattr(store, "client", None))
         if auth.open:
             log.warning("no API keys configured: every caller is tenant %r", DEFAULT_TENANT)
@@ -103,6 +106,16 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     app.openapi = openapi  # type: ignore[method-assign]
     return app
+
+
+def _shown_store(url: str) -> str:
+    """The store URL for a log line: without its password."""
+    parts = urlsplit(url)
+    if parts.password is None:
+        return url
+    host = parts.hostname or ""
+    netloc = f"{parts.username or ''}:***@{host}" + (f":{parts.port}" if parts.port else "")
+    return parts._replace(netloc=netloc).geturl()
 
 
 def _warm_up() -> None:

@@ -82,7 +82,8 @@ def parse_api_keys(spec: str) -> dict[str, str]:
         tenant, sep, digest = item.rpartition(":")
         digest = digest.strip().lower()
         if not sep or not _TENANT.match(tenant.strip()):
-            raise ValueError(f"api_keys[{i}]: expected 'tenant:<sha256 hex>', got {item[:24]!r}")
+            # The value is not quoted: a plain-text key put here by mistake stays out of logs.
+            raise ValueError(f"api_keys[{i}]: expected 'tenant:<sha256 hex>' (value not shown)")
         if not _HEX64.match(digest):
             raise ValueError(
                 f"api_keys[{i}] ({tenant.strip()}): the key must be given as its sha256 hex "

@@ -28,7 +28,17 @@ __all__ = [
 _CONTEXT: contextvars.ContextVar[dict[str, Any] | None] = contextvars.ContextVar(
     "planner_log_context", default=None
 )
-_STANDARD = set(vars(logging.LogRecord("", 0, "", 0, "", None, None))) | {"message", "asctime"}
+# color_message: uvicorn's copy of a message with ANSI colours, for its own console only.
+_STANDARD = set(vars(logging.LogRecord("", 0, "", 0, "", None, None))) | {
+    "message",
+    "asctime",
+    "color_message",
+}
+# What would start a new line, or move the cursor, where a log is read: C0 and C1 controls
+# and Unicode's line and paragraph separators (splitlines() breaks on U+0085 and U+2028).
+_CONTROLS = {c: f"\\x{c:02x}" for c in (*range(0x20), 0x7F, *range(0x80, 0xA0))}
+_CONTROLS |= {0x2028: "\\u2028", 0x2029: "\\u2029"}
+_SEPARATORS = {0x85: "\\u0085", 0x2028: "\\u2028", 0x2029: "\\u2029"}
 
 
 def context() -> dict[str, Any]:
@@ -71,15 +81,17 @@ class JsonFormatter(logging.Formatter):
         out = _fields(record)
         if record.exc_info:
             out["exc"] = self.formatException(record.exc_info)
-        return json.dumps(out, default=str, ensure_ascii=False)
+        # json.dumps escapes C0 controls; U+0085 and U+2028 it writes as they are.
+        return json.dumps(out, default=str, ensure_ascii=False).translate(_SEPARATORS)
 
 
 class TextFormatter(logging.Formatter):
     """``ts level logger msg key=value ...`` for a terminal."""
 
     def format(self, record: logging.LogRecord) -> str:
-        out = _fields(record)
-        head = " ".join(str(out.pop(k)) for k in ("ts", "level", "logger", "msg"))
+        # Escaped: a path with %0a in it wrote a forged line of its own.
+        out = {k: str(v).translate(_CONTROLS) for k, v in _fields(record).items()}
+        head = " ".join(out.pop(k) for k in ("ts", "level", "logger", "msg"))
         tail = " ".join(f"{k}={v}" for k, v in out.items())
         text = f"{head} {tail}" if tail else head
         if record.exc_info:

@@ -42,6 +42,7 @@ class RequestLog:
         token = logs.request_scope(request_id=rid, method=method, path=scope["path"])
         echo = (REQUEST_ID.lower().encode(), rid.encode())
         status = 500
+        close: dict[str, int] = {}  # a stream's close code, which its 101 does not tell
         start = time.perf_counter()
 
         async def send_wrapper(message: Message) -> None:
@@ -52,6 +53,8 @@ class RequestLog:
                 message = {**message, "headers": [*message.get("headers", ()), echo]}
             elif kind == "websocket.close" and status == 500:
                 status = 403  # closed during the handshake: the client sees a 403
+            elif kind == "websocket.close":
+                close["close_code"] = int(message.get("code", 1000))
             await send(message)
 
         failed = False
@@ -70,10 +73,11 @@ class RequestLog:
                 else logging.DEBUG if scope["path"] in _QUIET and status < 400
                 else logging.INFO
             )  # fmt: skip
-            access_log.log(
-                level, "%s %s %d", method, scope["path"], status,
-                extra={**logs.context(), "status": status, "duration_ms": ms},
-            )  # fmt: skip
+            peer = scope.get("client")
+            extra = {**logs.context(), "status": status, "duration_ms": ms, **close}
+            if peer:
+                extra["client"] = peer[0]  # behind nginx, nginx (X-Forwarded-For not trusted)
+            access_log.log(level, "%s %s %d", method, scope["path"], status, extra=extra)
             # An unexpected error is logged, with its traceback, by Starlette's outermost
             # middleware, after this one: the request's context stays for it. (Reset, it
             # would be the context this task started with, which on a kept-alive

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from typing import Annotated, Literal
+from urllib.parse import urlsplit
 
 from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
@@ -17,17 +18,23 @@ _SCHEMES = ("memory://", "redis://", "rediss://")
 class Settings(BaseSettings):
     """Limits and wiring; every value is validated at start-up."""
 
-    model_config = SettingsConfigDict(env_prefix="PLANNER_", extra="ignore", frozen=True)
+    # Not inf or nan: PLANNER_SESSION_TTL_S=inf passed, and every create then failed (500).
+    model_config = SettingsConfigDict(
+        env_prefix="PLANNER_", extra="ignore", frozen=True, allow_inf_nan=False
+    )
 
     host: str = "127.0.0.1"
     port: Annotated[int, Field(ge=0, le=65535)] = 8000
     store_url: str = "memory://"
+    # Each Redis call's limit. At 1 s (before session 23) the 40 MB record of a 2000²
+    # session, read while two others converged, timed out against a healthy Redis.
+    store_timeout_s: Annotated[float, Field(gt=0, le=60)] = 5.0
 
     max_cells: Annotated[int, Field(ge=1, le=50_000_000)] = 4_000_000
     max_maps: Annotated[int, Field(ge=1)] = 1000
     max_sessions: Annotated[int, Field(ge=1)] = 1000
     max_session_cells: Annotated[int, Field(ge=1)] = 64_000_000  # the memory store's sessions
-    session_ttl_s: Annotated[float, Field(gt=0)] = 3600.0
+    session_ttl_s: Annotated[float, Field(gt=0, le=365 * 86400)] = 3600.0
     max_body_bytes: Annotated[int, Field(ge=1024, le=1 << 30)] = 16 << 20
     # Longest wait for the next part of a body (nginx's client_body_timeout is the same idea).
     body_timeout_s: Annotated[float, Field(gt=0, le=3600)] = 60.0
@@ -43,12 +50,30 @@ class Settings(BaseSettings):
     rate_limit_burst: Annotated[int, Field(ge=1)] = 20
     log_format: Literal["json", "text"] = "json"
     warm_up: bool = True  # compile / load the planner's kernels at start-up, not on a request
+    # How long a SIGTERM waits for requests and streams in progress; a client trickling a
+    # body kept a replica alive past compose's stop_grace_period before it had a limit.
+    shutdown_timeout_s: Annotated[int, Field(ge=1, le=3600)] = 20
 
     @field_validator("store_url")
     @classmethod
     def _known_store(cls, value: str) -> str:
         if not value.startswith(_SCHEMES):
             raise ValueError(f"store_url {value!r}: supported schemes are {', '.join(_SCHEMES)}")
+        if value.startswith("memory://"):
+            if value != "memory://":
+                raise ValueError(f"store_url {value!r}: the memory store takes no address")
+            return value
+        from redis.connection import parse_url
+
+        # Checked here, not when the store first connects: a port of "abc" got through and
+        # start-up died with a traceback. The messages name no password.
+        try:
+            parse_url(value)  # type: ignore[no-untyped-call]
+        except ValueError as exc:
+            raise ValueError(f"store_url: {exc}") from None
+        db = urlsplit(value).path.strip("/")
+        if db and not db.isdigit():
+            raise ValueError(f"store_url: the database must be a number, got {db!r}")
         return value
 
     @field_validator("api_keys")

@@ -421,9 +421,11 @@ def open_store(
     max_maps: int,
     session_ttl_s: float,
     max_session_cells: int | None = None,
+    timeout_s: float = 5.0,
 ) -> SessionStore:
     """The store named by ``url`` (``memory://`` or ``redis://``). ``max_session_cells``
-    bounds the memory store only: with Redis the networks live in Redis, between calls."""
+    bounds the memory store only: with Redis the networks live in Redis, between calls.
+    ``timeout_s`` bounds each Redis call."""
     if url.startswith("memory://"):
         return MemoryStore(
             max_sessions=max_sessions,
@@ -435,6 +437,10 @@ def open_store(
         from .redis_store import RedisStore
 
         return RedisStore.from_url(
-            url, max_sessions=max_sessions, max_maps=max_maps, session_ttl_s=session_ttl_s
+            url,
+            max_sessions=max_sessions,
+            max_maps=max_maps,
+            session_ttl_s=session_ttl_s,
+            timeout_s=timeout_s,
         )
     raise ValueError(f"unsupported store_url {url!r}")

@@ -8,6 +8,7 @@ import io
 import json
 import logging
 import os
+import signal
 import socket
 import subprocess
 import sys
@@ -24,9 +25,11 @@ from fastapi.testclient import TestClient
 from service_support import ROOT, SMALL, free_port
 
 from service import logs
-from service.app import create_app
+from service.__main__ import unknown_settings
+from service.app import _shown_store, create_app
 from service.middleware import REQUEST_ID
 from service.settings import Settings
+from service.store import open_store
 
 pytestmark = pytest.mark.slow
 
@@ -209,6 +212,26 @@ def test_text_logs_when_asked(start: Callable[..., Proc]) -> None:
     assert " info service.access GET /v1/maps/x 404 " in line and "status=404" in line
 
 
+@pytest.mark.parametrize("fmt", ["text", "json"])
+def test_a_path_cannot_forge_log_lines(start: Callable[..., Proc], fmt: str) -> None:
+    # Regression (an audit): in text logs a %0a in the path was decoded and written raw,
+    # so "GET /v1/maps/zz\n<ts> error service.access FORGED" made a line of its own;
+    # JSON logs wrote U+0085 and U+2028 raw, where splitlines() breaks too.
+    port = free_port()
+    p = start(PLANNER_PORT=str(port), PLANNER_LOG_FORMAT=fmt, PLANNER_WARM_UP="false")
+    p.wait_healthy(f"http://127.0.0.1:{port}")
+    for path in ("zz%0aFORGED%1b[31m", "zz%C2%85FORGED%E2%80%A8FORGED"):
+        r = httpx.get(f"http://127.0.0.1:{port}/v1/maps/{path}", headers={REQUEST_ID: "f-1"})
+        assert r.status_code == 404
+    p.stop()
+    text = p.stderr()
+    forged = [ln for ln in text.splitlines() if "FORGED" in ln]
+    assert len(forged) == 2 and all("/v1/maps/zz" in ln for ln in forged), forged
+    assert "\x1b" not in text  # no raw escape reaches a terminal either
+    if fmt == "json":
+        assert all(json.loads(ln) for ln in text.splitlines() if ln.strip())
+
+
 def _capture(caplog: pytest.LogCaptureFixture) -> list[dict[str, Any]]:
     fmt = logs.JsonFormatter()
     return [json.loads(fmt.format(r)) for r in caplog.records if r.name == "service.access"]
@@ -348,3 +371,112 @@ def test_a_body_that_stops_arriving_gets_408(start: Callable[..., Proc]) -> None
     assert problem["errors"][0]["input"] == "<2 bytes>"
     # A whole body is read as before.
     assert httpx.post(url + "/v1/maps", json={"rows": ["...."]}).status_code == 201
+
+
+# -- start-up checks and shutdown (an operations audit, session 23) -----------------------
+
+
+@pytest.mark.parametrize(
+    ("env", "named"),
+    [
+        ({"PLANNER_SESSION_TTL_S": "inf"}, "PLANNER_SESSION_TTL_S"),
+        ({"PLANNER_SESSION_TTL_S": "1e300"}, "PLANNER_SESSION_TTL_S"),
+        ({"PLANNER_REQUEST_TIME_BUDGET_S": "nan"}, "finite"),
+        ({"PLANNER_STORE_URL": "redis://127.0.0.1:abc/0"}, "Port could not be cast"),
+        ({"PLANNER_STORE_URL": "redis://u:s3cret@127.0.0.1:abc/0"}, "PLANNER_STORE_URL"),
+        ({"PLANNER_STORE_URL": "redis://127.0.0.1:6379/zero"}, "must be a number"),
+        ({"PLANNER_STORE_URL": "memory://garbage"}, "takes no address"),
+        ({"PLANNER_STORE_TIMEOUT_S": "0"}, "PLANNER_STORE_TIMEOUT_S"),
+        ({"PLANNER_SHUTDOWN_TIMEOUT_S": "-1"}, "PLANNER_SHUTDOWN_TIMEOUT_S"),
+        ({"PLANNER_HOST": "bad host name", "PLANNER_ALLOW_OPEN": "true"}, "cannot bind"),
+    ],
+)
+def test_a_bad_setting_stops_start_up_with_a_message(env: dict[str, str], named: str) -> None:
+    # Regressions: a port of "abc" and an unresolvable host passed the checks and start-up
+    # died with a traceback; a TTL of inf passed, and every create then answered 500.
+    p = run_to_exit(PLANNER_PORT=str(free_port()), PLANNER_WARM_UP="false", **env)
+    assert p.returncode == 2, p.stderr
+    assert named in p.stderr and "Traceback" not in p.stderr
+    assert "s3cret" not in p.stderr
+
+
+def test_a_key_without_a_tenant_is_not_echoed() -> None:
+    # Regression: "api_keys[0]: expected 'tenant:<sha256 hex>', got 'plaintextkey'".
+    for keys in ("plaintextkey", "my-secret:key:with:colons"):
+        p = run_to_exit(PLANNER_API_KEYS=keys, PLANNER_PORT=str(free_port()))
+        assert p.returncode == 2 and "PLANNER_API_KEYS" in p.stderr
+        assert "plaintextkey" not in p.stderr and "secret" not in p.stderr
+
+
+def test_unknown_settings_are_warned_about_with_a_guess() -> None:
+    env = {"PLANNER_STORE_ULR": "redis://x", "PLANNER_MAX_CELL": "9", "PLANNER_PORT": "1"}
+    assert unknown_settings({**env, "HOME": "/"}) == [
+        ("PLANNER_MAX_CELL", "PLANNER_MAX_CELLS"),
+        ("PLANNER_STORE_ULR", "PLANNER_STORE_URL"),
+    ]
+    assert unknown_settings({"PLANNER_ZZZ": "1"}) == [("PLANNER_ZZZ", None)]
+
+
+def test_start_up_logs_the_store_and_unknown_settings(start: Callable[..., Proc]) -> None:
+    port = free_port()
+    p = start(PLANNER_PORT=str(port), PLANNER_WARM_UP="false", PLANNER_STORE_ULR="redis://x")
+    p.wait_healthy(f"http://127.0.0.1:{port}")
+    p.stop()
+    lines = [json.loads(line) for line in p.stderr().splitlines() if line.startswith("{")]
+    msgs = [line["msg"] for line in lines]
+    assert "store: memory://" in msgs
+    assert (
+        "PLANNER_STORE_ULR is not a setting and is ignored (did you mean PLANNER_STORE_URL?)"
+        in msgs
+    )
+    assert not any("color_message" in line for line in lines)  # uvicorn's ANSI copy
+
+
+def test_the_store_url_is_logged_without_its_password() -> None:
+    assert _shown_store("redis://u:pw@h:6380/1") == "redis://u:***@h:6380/1"
+    assert _shown_store("rediss://:pw@h/0") == "rediss://:***@h/0"
+    assert _shown_store("redis://h:6379/0") == "redis://h:6379/0"
+
+
+def test_shutdown_waits_for_a_trickled_body_only_so_long(start: Callable[..., Proc]) -> None:
+    # Regression: a client sending a byte every few seconds (under the body timeout) kept
+    # the process alive 40 s after SIGTERM, past compose's stop_grace_period.
+    port = free_port()
+    p = start(PLANNER_PORT=str(port), PLANNER_WARM_UP="false", PLANNER_SHUTDOWN_TIMEOUT_S="1")
+    p.wait_healthy(f"http://127.0.0.1:{port}")
+    with socket.create_connection(("127.0.0.1", port), timeout=10) as s:
+        s.sendall(
+            b"POST /v1/maps HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\n"
+            b"Content-Length: 1000\r\n\r\n{"
+        )
+        time.sleep(0.3)
+        p.proc.send_signal(signal.SIGTERM)
+        t0 = time.monotonic()
+        while p.proc.poll() is None and time.monotonic() - t0 < 15:
+            s.sendall(b" ")  # a byte at a time, well within the body timeout
+            time.sleep(0.2)
+        assert p.proc.poll() is not None, "still running 15 s after SIGTERM"
+        assert time.monotonic() - t0 < 5
+
+
+def test_the_store_timeout_reaches_the_redis_client() -> None:
+    store = open_store(
+        "redis://127.0.0.1:1/0", max_sessions=1, max_maps=1, session_ttl_s=1, timeout_s=7.5
+    )
+    kwargs = store.client.connection_pool.connection_kwargs  # type: ignore[attr-defined]
+    assert kwargs["socket_timeout"] == kwargs["socket_connect_timeout"] == 7.5
+    assert Settings().store_timeout_s == 5.0
+
+
+def test_a_stream_line_says_its_close_code_and_the_client(
+    make_client: Callable[..., TestClient], caplog: pytest.LogCaptureFixture
+) -> None:
+    # A stream the server closed was logged as "WS ... 101" alone (an audit).
+    c = make_client()
+    with caplog.at_level(logging.INFO, logger="service"):
+        with c.websocket_connect("/v1/sessions/nope/stream", headers={REQUEST_ID: "ws-x"}) as ws:
+            assert ws.receive_json()["code"] == "SessionNotFound"
+        c.get("/v1/maps/nope", headers={REQUEST_ID: "http-x"})
+    lines = {rec["request_id"]: rec for rec in _capture(caplog)}
+    assert lines["ws-x"]["status"] == 101 and lines["ws-x"]["close_code"] == 4404
+    assert lines["http-x"]["client"] == "testclient" and "close_code" not in lines["http-x"]
