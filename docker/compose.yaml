@@ -10,6 +10,9 @@ x-planner: &planner
     dockerfile: docker/Dockerfile
   image: traffic-map-planner:latest
   restart: unless-stopped
+  # Longer than PLANNER_SHUTDOWN_TIMEOUT_S (20 s): requests and streams in progress end
+  # before Docker's SIGKILL.
+  stop_grace_period: 30s
   environment:
     PLANNER_STORE_URL: redis://redis:6379/0
     PLANNER_HOST: 0.0.0.0
@@ -18,7 +21,7 @@ x-planner: &planner
     PLANNER_RATE_LIMIT_PER_S: ${PLANNER_RATE_LIMIT_PER_S:-50}
     PLANNER_RATE_LIMIT_BURST: ${PLANNER_RATE_LIMIT_BURST:-100}
   healthcheck:
-    test: ["CMD", "python", "-c", "import urllib.request; urllib.request.urlopen('http://127.0.0.1:8000/healthz', timeout=2)"]
+    test: ["CMD", "python", "-c", "import os, urllib.request; urllib.request.urlopen('http://127.0.0.1:' + os.environ.get('PLANNER_PORT', '8000') + '/healthz', timeout=2)"]
     interval: 10s
     timeout: 3s
     retries: 3
@@ -30,7 +33,9 @@ x-planner: &planner
 services:
   redis:
     image: redis:7.2-alpine
-    command: ["redis-server", "--appendonly", "yes", "--appendfsync", "everysec", "--save", "60", "1000"]
+    # noeviction at maxmemory: a full store refuses writes (507 StoreFull) instead of
+    # dropping sessions.
+    command: ["redis-server", "--appendonly", "yes", "--appendfsync", "everysec", "--save", "60", "1000", "--maxmemory", "${REDIS_MAXMEMORY:-2gb}", "--maxmemory-policy", "noeviction"]
     volumes:
       - redis-data:/data
     restart: unless-stopped

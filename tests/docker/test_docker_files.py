@@ -115,6 +115,13 @@ def test_compose_structure(compose: dict[str, Any]) -> None:
     for name in replicas:
         assert re.search(rf"server\s+{re.escape(name)}:8000", conf), name
     assert "Upgrade $http_upgrade" in conf, "WebSocket upgrades are proxied"
+    # An audit: SIGKILL came at Docker's default 10 s, before PLANNER_SHUTDOWN_TIMEOUT_S,
+    # and Redis had no maxmemory, so 507 StoreFull could never happen.
+    for svc in replicas.values():
+        grace = int(svc["stop_grace_period"].rstrip("s"))
+        assert grace > int(svc["environment"].get("PLANNER_SHUTDOWN_TIMEOUT_S", 20))
+    cmd_line = " ".join(cmd)
+    assert "--maxmemory" in cmd_line and "--maxmemory-policy noeviction" in cmd_line
 
 
 def test_readme_quotes_the_command() -> None:
@@ -190,9 +197,78 @@ def test_entry_and_healthcheck_against_a_real_redis(
         assert httpx.get(f"http://127.0.0.1:{port}/readyz").status_code == 200
         r = httpx.post(f"http://127.0.0.1:{port}/v1/maps", json={"rows": ["...", "..."]})
         assert r.status_code == 201
+        # compose's healthcheck too, on a port other than 8000 (it had 8000 written in).
+        test = compose["services"]["planner-a"]["healthcheck"]["test"]
+        health = subprocess.run(python + test[2:], env=env, capture_output=True, timeout=10)
+        assert health.returncode == 0, health.stderr
     finally:
         proc.terminate()
         proc.wait(timeout=10)
         redis.kill()
         redis.wait(timeout=10)
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+@pytest.mark.slow
+def test_nginx_in_front_of_a_replica() -> None:
+    # The real nginx with docker/nginx.conf, its upstreams pointed at a replica here. An
+    # audit: it replaced the client's X-Request-ID, answered an oversize body with its own
+    # HTML page, and published /metrics of whichever replica least_conn chose.
+    nginx = shutil.which("nginx") or shutil.which("nginx", path="/usr/sbin")
+    if nginx is None:
+        pytest.skip("nginx is not installed")
+    app_port, port, tmp = _free_port(), _free_port(), Path(tempfile.mkdtemp())
+    conf = (DOCKER / "nginx.conf").read_text()
+    conf = re.sub(r"server planner-[ab]:8000", f"server 127.0.0.1:{app_port}", conf)
+    conf = conf.replace("listen 80;", f"listen 127.0.0.1:{port};")
+    conf = conf.replace("worker_processes auto;", f"worker_processes 1;\npid {tmp}/nginx.pid;")
+    conf = conf.replace("access_log /dev/stdout planner;", f"access_log {tmp}/access.log planner;")
+    (tmp / "nginx.conf").write_text(conf)
+    ngx = [nginx, "-p", str(tmp), "-c", str(tmp / "nginx.conf"), "-e", str(tmp / "error.log")]
+    check = subprocess.run([*ngx, "-t"], capture_output=True, text=True, timeout=30)
+    assert check.returncode == 0, check.stderr
+    env = {k: v for k, v in os.environ.items() if not k.startswith("PLANNER_")}
+    env.update(PLANNER_PORT=str(app_port), PLANNER_WARM_UP="false", PYTHONPATH=str(ROOT))
+    app = subprocess.Popen([sys.executable, *ENTRY[1:]], env=env, cwd=ROOT)
+    proxy = subprocess.Popen([*ngx, "-g", "daemon off;"])
+    url = f"http://127.0.0.1:{port}"
+    try:
+        deadline = time.monotonic() + 30
+        while True:
+            try:
+                if httpx.get(url + "/healthz", timeout=1).status_code == 200:
+                    break
+            except httpx.TransportError:
+                pass
+            assert time.monotonic() < deadline and app.poll() is None and proxy.poll() is None
+            time.sleep(0.2)
+        r = httpx.get(url + "/v1/maps/nope", headers={"X-Request-ID": "client-trace-42"})
+        assert r.status_code == 404 and r.headers["x-request-id"] == "client-trace-42"
+        own = httpx.get(url + "/v1/maps/nope").headers["x-request-id"]
+        assert re.fullmatch(r"[0-9a-f]{32}", own), own  # nginx's $request_id, sent on
+        big = httpx.post(
+            url + "/v1/maps",
+            content=b" " * (16 * 1024 * 1024 + 10),
+            headers={"content-type": "application/json"},
+        )
+        assert big.status_code == 413
+        assert big.headers["content-type"] == "application/problem+json"
+        assert big.json()["code"] == "TooBig" and big.json()["status"] == 413
+        metrics = httpx.get(url + "/metrics")
+        assert metrics.status_code == 404 and metrics.json()["code"] == "NotFound"
+        assert httpx.get(f"http://127.0.0.1:{app_port}/metrics").status_code == 200
+        made = httpx.post(url + "/v1/sessions", json={
+            "map": {"rows": ["....", "...."]}, "start": [0, 0], "goal": [3, 1]})  # fmt: skip
+        assert made.status_code == 201
+        from websockets.sync.client import connect
+
+        ws_url = url.replace("http", "ws") + f"/v1/sessions/{made.json()['id']}/stream"
+        with connect(ws_url, open_timeout=10) as ws:
+            assert json.loads(ws.recv(timeout=10))["type"] == "state"
+        assert "request_id=client-trace-42" in (tmp / "access.log").read_text()
+    finally:
+        proxy.terminate()
+        app.terminate()
+        proxy.wait(timeout=10)
+        app.wait(timeout=10)
         shutil.rmtree(tmp, ignore_errors=True)
