@@ -9,8 +9,8 @@ Supported input:
 - PGM ``P2`` (plain) and ``P5`` (raw), ``maxval`` 1..65535 (two big-endian bytes per
   sample above 255).
 - PNG of every standard colour type and bit depth (greyscale 1/2/4/8/16, grey+alpha 8/16,
-  RGB 8/16, RGBA 8/16, palette 1/2/4/8 with optional ``tRNS``), non-interlaced, with all
-  five scanline filters. Palette images are expanded to RGB (RGBA with ``tRNS``); a
+  RGB 8/16, RGBA 8/16, palette 1/2/4/8 with optional ``tRNS``), plain or Adam7-interlaced,
+  with all five scanline filters. Palette images are expanded to RGB (RGBA with ``tRNS``); a
   greyscale or RGB ``tRNS`` colour key becomes an alpha channel.
 
 Every malformed or unsupported input raises :class:`~planner_core.errors.InvalidMapError`
@@ -26,7 +26,7 @@ from __future__ import annotations
 import re
 import struct
 import zlib
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Final
 
 import numpy as np
@@ -250,6 +250,25 @@ class _Header:
     depth: int
     colour: int
     channels: int
+    interlace: int = 0
+
+
+# Adam7's seven passes: (first column, first row, column step, row step).
+_ADAM7: Final = ((0, 0, 8, 8), (4, 0, 8, 8), (0, 4, 4, 8), (2, 0, 4, 4), (0, 2, 2, 4),
+                 (1, 0, 2, 2), (0, 1, 1, 2))  # fmt: skip
+
+
+def _passes(hdr: _Header) -> list[tuple[int, int, int, int, _Header]]:
+    """The reduced images the pixel data holds, in order, with where their pixels go: one
+    for a plain PNG, up to seven for Adam7 (a pass with no pixels has no bytes at all)."""
+    if hdr.interlace == 0:
+        return [(0, 0, 1, 1, hdr)]
+    out = []
+    for x0, y0, dx, dy in _ADAM7:
+        w, h = -(-(hdr.width - x0) // dx), -(-(hdr.height - y0) // dy)
+        if w > 0 and h > 0:
+            out.append((x0, y0, dx, dy, replace(hdr, width=w, height=h, interlace=0)))
+    return out
 
 
 def _png_chunks(data: bytes) -> list[tuple[bytes, bytes]]:
@@ -293,14 +312,14 @@ def _png_header(payload: bytes) -> _Header:
             f"unsupported PNG compression/filter method {compression}/{filtering}",
             (compression, filtering),
         )
-    if interlace != 0:
-        raise _fail(f"interlaced PNG (interlace method {interlace}) is not supported", interlace)
+    if interlace not in (0, 1):
+        raise _fail(f"unknown PNG interlace method {interlace}", interlace)
     channels = 1 if names == "P" else len(names)
-    return _Header(width, height, depth, colour, channels)
+    return _Header(width, height, depth, colour, channels, interlace)
 
 
 def decode_png(data: bytes, *, max_pixels: int | None = None) -> DecodedImage:
-    """Decode a non-interlaced PNG.
+    """Decode a PNG, plain or Adam7-interlaced.
 
     Parameters
     ----------
@@ -320,7 +339,7 @@ def decode_png(data: bytes, *, max_pixels: int | None = None) -> DecodedImage:
     ------
     InvalidMapError
         ``field="image"``: bad signature, CRC, chunk order, zlib stream, filter type,
-        palette index; unsupported colour type/bit depth; interlaced images.
+        palette index, interlace method; unsupported colour type/bit depth.
     MapTooLargeError
         ``field="cells"``: more than ``max_pixels`` pixels.
     """
@@ -356,8 +375,9 @@ def decode_png(data: bytes, *, max_pixels: int | None = None) -> DecodedImage:
         raise _fail("palette PNG has no PLTE chunk", None)
 
     bits_per_pixel = hdr.depth * hdr.channels
-    stride = (hdr.width * bits_per_pixel + 7) // 8
-    expected = hdr.height * (stride + 1)
+    passes = _passes(hdr)
+    strides = [(p.width * bits_per_pixel + 7) // 8 for *_, p in passes]
+    expected = sum(p.height * (s + 1) for (*_, p), s in zip(passes, strides, strict=True))
     decomp = zlib.decompressobj()
     try:
         raw = decomp.decompress(b"".join(idat), expected + 1)
@@ -367,14 +387,28 @@ def decode_png(data: bytes, *, max_pixels: int | None = None) -> DecodedImage:
         what = "truncated" if len(raw) < expected else "longer than expected"
         raise _fail(f"PNG pixel data {what}: expected {expected} bytes", len(raw))
 
-    scan = np.frombuffer(raw, dtype=np.uint8).reshape(hdr.height, stride + 1)
-    filters = scan[:, 0]
-    bad = np.flatnonzero(filters > 4)
-    if bad.size:
-        row = int(bad[0])
-        raise _fail(f"invalid PNG filter type {int(filters[row])} in row {row}", int(filters[row]))
-    rows = _unfilter(scan[:, 1:], filters, max(1, bits_per_pixel // 8))
-    samples = _unpack_samples(rows, hdr)
+    parts = []
+    at = 0
+    for (x0, y0, dx, dy, sub), stride in zip(passes, strides, strict=True):
+        size = sub.height * (stride + 1)
+        scan = np.frombuffer(raw, dtype=np.uint8, count=size, offset=at).reshape(-1, stride + 1)
+        at += size
+        filters = scan[:, 0]
+        bad = np.flatnonzero(filters > 4)
+        if bad.size:
+            row, ftype = int(bad[0]), int(filters[bad[0]])
+            where = f"row {row}"
+            if hdr.interlace:
+                where += f" of Adam7 pass {_ADAM7.index((x0, y0, dx, dy)) + 1}"
+            raise _fail(f"invalid PNG filter type {ftype} in {where}", ftype)
+        rows = _unfilter(scan[:, 1:], filters, max(1, bits_per_pixel // 8))
+        parts.append(_unpack_samples(rows, sub))
+    if hdr.interlace:
+        samples = np.empty((hdr.height, hdr.width, hdr.channels), dtype=np.uint16)
+        for (x0, y0, dx, dy, _), part in zip(passes, parts, strict=True):
+            samples[y0::dy, x0::dx] = part
+    else:
+        (samples,) = parts
     return _to_image(samples, hdr, palette, trns)
 
 

@@ -93,7 +93,36 @@ def make_png(
     interlace: int = 0,
     extra_chunks: list[tuple[bytes, bytes]] = (),  # type: ignore[assignment]
 ) -> bytes:
-    """Write a PNG from (h, w, ch) samples with the given per-row filter types."""
+    """Write a PNG from (h, w, ch) samples with the given per-row filter types; with
+    ``interlace=1`` as Adam7's passes, each filtered on its own (``filters`` an int)."""
+    h, w = samples.shape[:2]
+    ihdr = struct.pack(">IIBBBBB", w, h, depth, colour, 0, 0, interlace)
+    body = chunk(b"IHDR", ihdr)
+    if palette is not None:
+        body += chunk(b"PLTE", palette)
+    if trns is not None:
+        body += chunk(b"tRNS", trns)
+    for ctype, payload in extra_chunks:
+        body += chunk(ctype, payload)
+    if interlace == 1:
+        assert isinstance(filters, int)
+        raw = b"".join(
+            _scanlines(samples[y0::dy, x0::dx], depth, filters)
+            for x0, y0, dx, dy in ADAM7
+            if samples[y0::dy, x0::dx].size
+        )
+    else:
+        raw = _scanlines(samples, depth, filters)
+    body += chunk(b"IDAT", zlib.compress(raw))
+    return b"\x89PNG\r\n\x1a\n" + body + chunk(b"IEND", b"")
+
+
+# Written out here, not imported: the test's own reading of the PNG specification.
+ADAM7 = [(0, 0, 8, 8), (4, 0, 8, 8), (0, 4, 4, 8), (2, 0, 4, 4), (0, 2, 2, 4), (1, 0, 2, 2),
+         (0, 1, 1, 2)]  # fmt: skip
+
+
+def _scanlines(samples: np.ndarray, depth: int, filters: list[int] | int) -> bytes:
     h, w = samples.shape[:2]
     ch = samples.shape[2] if samples.ndim == 3 else 1
     flat = samples.reshape(h, w * ch)
@@ -121,16 +150,7 @@ def make_png(
         raw.append(f)
         raw += _filter_row(row, prev, f, bpp)
         prev = row
-    ihdr = struct.pack(">IIBBBBB", w, h, depth, colour, 0, 0, interlace)
-    body = chunk(b"IHDR", ihdr)
-    if palette is not None:
-        body += chunk(b"PLTE", palette)
-    if trns is not None:
-        body += chunk(b"tRNS", trns)
-    for ctype, payload in extra_chunks:
-        body += chunk(ctype, payload)
-    body += chunk(b"IDAT", zlib.compress(bytes(raw)))
-    return b"\x89PNG\r\n\x1a\n" + body + chunk(b"IEND", b"")
+    return bytes(raw)
 
 
 def idat_filters(png: bytes) -> set[int]:
@@ -261,6 +281,43 @@ def test_png_every_filter_type(ftype: int | str, colour: int, depth: int, channe
     np.testing.assert_array_equal(img.pixels, samples)
 
 
+
+@pytest.mark.parametrize("ftype", [0, 1, 2, 3, 4])
+@pytest.mark.parametrize(
+    ("colour", "depth", "channels", "shape"),
+    [(0, 8, 1, (9, 11)), (0, 1, 1, (13, 10)), (0, 4, 1, (3, 2)), (2, 16, 3, (8, 8)),
+     (6, 8, 4, (1, 1)), (4, 8, 2, (5, 17)), (0, 2, 1, (2, 9))],
+)  # fmt: skip
+def test_png_adam7_interlaced(
+    ftype: int, colour: int, depth: int, channels: int, shape: tuple[int, int]
+) -> None:
+    # Interlaced PNGs were refused (an audit); map_server reads them. Shapes include
+    # images too small for some passes, which then have no bytes at all.
+    rng = np.random.default_rng(depth * 100 + colour * 10 + ftype)
+    samples = rng.integers(0, 1 << depth, size=(*shape, channels)).astype(np.uint16)
+    png = make_png(samples, depth, colour, ftype, interlace=1)
+    np.testing.assert_array_equal(decode_png(png).pixels, samples)
+    if depth == 8:  # Pillow reads the same file to the same pixels
+        pil = np.asarray(Image.open(io.BytesIO(png)))
+        np.testing.assert_array_equal(pil.reshape(samples.shape), samples)
+
+
+def test_png_adam7_palette_and_errors_name_the_pass() -> None:
+    pal = bytes(range(12))
+    idx = np.random.default_rng(3).integers(0, 4, size=(7, 6, 1))
+    img = decode_png(make_png(idx, 2, 3, 4, palette=pal, interlace=1))
+    np.testing.assert_array_equal(
+        img.pixels, np.frombuffer(pal, np.uint8).reshape(4, 3)[idx[..., 0]]
+    )
+    # Pass 1 of a 2x2 image is one pixel: 2 bytes (filter, grey). A filter type of 9 there.
+    grey = np.zeros((2, 2, 1), dtype=np.uint16)
+    good = make_png(grey, 8, 0, 0, interlace=1)
+    raw = bytearray(zlib.decompress(good[41:-16]))
+    raw[0] = 9
+    bad = good[:33] + chunk(b"IDAT", zlib.compress(bytes(raw))) + chunk(b"IEND", b"")
+    with pytest.raises(InvalidMapError, match="filter type 9 in row 0 of Adam7 pass 1"):
+        decode_png(bad)
+
 @pytest.mark.parametrize("ftype", [1, 3, 4])
 def test_png_palette_subbyte_filters(ftype: int) -> None:
     pal = bytes(range(12))  # 4 colours
@@ -344,10 +401,17 @@ def _bad_filter() -> bytes:
     ("data", "reason", "value"),
     [
         pytest.param(
-            make_png(np.zeros((4, 4, 1), dtype=np.uint16), 8, 0, 0, interlace=1),
-            "interlaced",
-            1,
-            id="interlaced",
+            make_png(np.zeros((4, 4, 1), dtype=np.uint16), 8, 0, 0, interlace=2),
+            "interlace method 2",
+            2,
+            id="interlace-method",
+        ),
+        pytest.param(
+            make_png(np.zeros((4, 4, 1), dtype=np.uint16), 8, 0, 0, interlace=1)[:33]
+            + make_png(np.zeros((4, 4, 1), dtype=np.uint16), 8, 0, 0)[33:],
+            "truncated",
+            None,
+            id="plain-data-as-adam7",
         ),
         pytest.param(_with_bad_crc(), "bad CRC", "IHDR", id="crc"),
         pytest.param(_good_png()[:-12], "no IEND", None, id="truncated"),
