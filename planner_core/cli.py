@@ -152,23 +152,33 @@ def main(argv: Sequence[str] | None = None) -> int:
         # a UTF-8 one a name that is no UTF-8 is printed as its own bytes.
         utf8 = codecs.lookup(sys.stdout.encoding).name == "utf-8"
         sys.stdout.reconfigure(errors="surrogateescape" if utf8 else "backslashreplace")
+    # Each command's output is written once it is done, so a failed write is told apart
+    # from the command's own errors.
+    out = io.StringIO()
     try:
         if args.command == "plan":
-            return _plan(args, sys.stdout)
-        if args.command == "warmup":
-            return _warmup(sys.stdout)
-        return _figures(args, sys.stdout)
+            status = _plan(args, out)
+        elif args.command == "warmup":
+            status = _warmup(out)
+        else:
+            status = _figures(args, out)
     except _InputError as exc:
         return _fail(str(exc))
     except PlannerError as exc:
         return _fail(exc.message)
     except MemoryError:
         return _fail("not enough memory for this map")
-    except BrokenPipeError:
-        # The reader went away (`| head`): nothing more can be said on stdout, and the
-        # interpreter's own flush at exit must not fail again with a traceback.
+    try:
+        sys.stdout.write(out.getvalue())
+        sys.stdout.flush()  # here, not in the interpreter's flush at exit
+    except OSError as exc:
+        # Nothing more can be said on stdout, and the flush at exit must not fail again
+        # with a traceback. The reader went away (`| head`): quietly, as other tools.
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        if not isinstance(exc, BrokenPipeError):  # a full disk, /dev/full
+            sys.stderr.write(f"python -m planner_core: error: cannot write the output: {exc}\n")
         return 1
+    return status
 
 
 def _glue_negative_cells(argv: Sequence[str]) -> list[str]:

@@ -155,6 +155,30 @@ def _as_yaml_cpp_reads(meta: Mapping[Any, Any]) -> dict[Any, Any]:
     return {k: number(v) if k in _YAML_NUMBERS else v for k, v in meta.items()}
 
 
+class _UniqueKeys(yaml.SafeLoader):
+    """PyYAML's safe loader, refusing a key given twice in one mapping: PyYAML keeps the
+    last, so a file with two ``image:`` lines was read as one of two maps."""
+
+
+def _unique_mapping(loader: yaml.SafeLoader, node: yaml.MappingNode) -> dict[Any, Any]:
+    seen: set[Any] = set()
+    for key_node, _ in node.value:
+        key = loader.construct_object(key_node)
+        try:
+            repeated = key in seen
+        except TypeError:  # an unhashable key: construct_mapping names it
+            continue
+        if repeated:
+            raise yaml.constructor.ConstructorError(
+                None, None, f"duplicate key {key!r}", key_node.start_mark
+            )
+        seen.add(key)
+    return loader.construct_mapping(node)
+
+
+_UniqueKeys.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _unique_mapping)
+
+
 def _read_text(path: Path, limit: int) -> str:
     data = _read_bytes(path, limit)
     try:
@@ -650,7 +674,8 @@ class GridMap:
             res = _check_resolution(meta["resolution"])
         org = _check_origin(origin if origin is not None else meta.get("origin", (0, 0, 0)))
         negate = meta.get("negate", 0)
-        if negate not in (0, 1) or isinstance(negate, float):
+        # yaml-cpp's as<int>() refuses "true", as map_server does.
+        if negate not in (0, 1) or isinstance(negate, float | bool):
             _bad(f"negate must be 0 or 1, got {shown(negate)}", "negate", negate)
         occ_th = _check_unit_interval(meta.get("occupied_thresh", 0.65), "occupied_thresh")
         free_th = _check_unit_interval(meta.get("free_thresh", 0.196), "free_thresh")
@@ -721,7 +746,7 @@ class GridMap:
         # A map_server YAML is a few lines; the image holds the cells.
         text = _read_text(yaml_path, _SLACK_BYTES)
         try:
-            meta = yaml.safe_load(text)
+            meta = yaml.load(text, Loader=_UniqueKeys)  # noqa: S506 (a SafeLoader)
         # ValueError: an int too long for Python to convert; RecursionError: deep nesting
         except (yaml.YAMLError, ValueError, RecursionError) as exc:
             _bad(f"{str(yaml_path)!r} is not valid YAML: {exc}", "path", str(yaml_path))

@@ -299,13 +299,31 @@ def test_a_reader_that_goes_away_gets_no_traceback(tmp_path: Path) -> None:
         cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
     )  # fmt: skip
     assert proc.stdout is not None and proc.stderr is not None
-    assert proc.stdout.read(10)  # the summary line has begun; the drawing is 160 kB
+    # Gone before the plan is done (it takes a second to import and converge): the whole
+    # output is written at the end, in one write, which then fails.
     proc.stdout.close()
     with proc.stderr:
         err = proc.stderr.read().decode()
     assert proc.wait(timeout=120) == 1
     assert "Traceback" not in err, err
 
+
+
+@pytest.mark.skipif(not os.path.exists("/dev/full"), reason="needs /dev/full")
+def test_output_that_cannot_be_written_is_one_line(tmp_path: Path) -> None:
+    # Regression (an audit): `plan ... > /dev/full` ended in an OSError traceback.
+    write_txt(tmp_path)
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    with open("/dev/full", "w") as full:
+        proc = subprocess.run(
+            [sys.executable, "-m", "planner_core", "plan", "map.txt", "--start", "0,0",
+             "--goal", "1,0", "--json"],
+            cwd=tmp_path, env=env, stdout=full, stderr=subprocess.PIPE, text=True, timeout=120,
+        )  # fmt: skip
+    assert proc.returncode == 1
+    assert proc.stderr.splitlines() == [
+        "python -m planner_core: error: cannot write the output: [Errno 28] No space left on device"
+    ]
 
 def test_running_out_of_memory_is_one_line(
     monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], tmp_path: Path

@@ -7,6 +7,7 @@ import io
 import json
 import math
 import pickle
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -264,6 +265,32 @@ def test_a_ros_yaml_number_without_a_dot_is_a_number(tmp_path: Path) -> None:
     (tmp_path / "m.yaml").write_text("image: 1e5\nresolution: 5e-2\n")
     assert GridMap.load(tmp_path / "m.yaml").n_blocked == 1
 
+
+
+@pytest.mark.parametrize(
+    ("meta", "match"),
+    [
+        ("image: a.pgm\nimage: b.pgm\nresolution: 0.05\n", "duplicate key 'image'"),
+        ("image: a.pgm\nresolution: 0.05\nresolution: 0.1\n", "duplicate key 'resolution'"),
+        (
+            "image: a.pgm\nresolution: 0.05\norigin: {position: {x: 1, x: 2}}\n",
+            "duplicate key 'x'",
+        ),
+        ("image: a.pgm\nresolution: 0.05\nnegate: true\n", "negate must be 0 or 1, got True"),
+    ],
+)
+def test_a_ros_yaml_that_map_server_would_not_read_is_refused(
+    tmp_path: Path, meta: str, match: str
+) -> None:
+    # Regressions (an audit): a second image: line silently won (which of two maps?), and
+    # negate: true was taken for 1, where yaml-cpp's as<int>() refuses it.
+    (tmp_path / "a.pgm").write_bytes(pgm_p5(np.array([[255, 0]])))
+    (tmp_path / "b.pgm").write_bytes(pgm_p5(np.array([[0, 0]])))
+    (tmp_path / "m.yaml").write_text(meta)
+    with pytest.raises(InvalidMapError, match=re.escape(match)):
+        GridMap.load(tmp_path / "m.yaml")
+    (tmp_path / "m.yaml").write_text("image: a.pgm\nresolution: 0.05\nnegate: 1\n")
+    assert GridMap.load(tmp_path / "m.yaml").n_blocked == 1
 
 @pytest.mark.parametrize(
     ("name", "content", "match"),
