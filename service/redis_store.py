@@ -455,7 +455,7 @@ class RedisStore(SessionStore):
         max_sessions: int,
         max_maps: int,
         session_ttl_s: float,
-        timeout_s: float = 1.0,
+        timeout_s: float = 5.0,
         **kw: Any,
     ) -> RedisStore:
         """A store on ``redis://host:port/db``; every call is bounded by ``timeout_s``."""

@@ -57,11 +57,13 @@ class Settings(BaseSettings):
     @field_validator("store_url")
     @classmethod
     def _known_store(cls, value: str) -> str:
+        # The messages quote no more of the URL than its scheme: it may hold a password.
         if not value.startswith(_SCHEMES):
-            raise ValueError(f"store_url {value!r}: supported schemes are {', '.join(_SCHEMES)}")
+            got = repr(value.partition("://")[0]) if "://" in value else "no scheme"
+            raise ValueError(f"store_url: supported schemes are {', '.join(_SCHEMES)}, got {got}")
         if value.startswith("memory://"):
             if value != "memory://":
-                raise ValueError(f"store_url {value!r}: the memory store takes no address")
+                raise ValueError("store_url: the memory store takes no address (memory://)")
             return value
         from redis.connection import parse_url
 

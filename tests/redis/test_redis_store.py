@@ -54,7 +54,10 @@ def run(coro: Awaitable[T]) -> T:
 
 
 def make_store(srv: RedisServer, **kw: Any) -> RedisStore:
-    base: dict[str, Any] = {"max_sessions": 100, "max_maps": 100, "session_ttl_s": 60.0}
+    # A 1 s call limit (the service's is PLANNER_STORE_TIMEOUT_S): the fault tests wait it.
+    base: dict[str, Any] = {
+        "max_sessions": 100, "max_maps": 100, "session_ttl_s": 60.0, "timeout_s": 1.0
+    }  # fmt: skip
     return RedisStore.from_url(srv.url, **{**base, **kw})
 
 

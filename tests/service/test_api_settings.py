@@ -386,6 +386,8 @@ def test_a_body_that_stops_arriving_gets_408(start: Callable[..., Proc]) -> None
         ({"PLANNER_STORE_URL": "redis://u:s3cret@127.0.0.1:abc/0"}, "PLANNER_STORE_URL"),
         ({"PLANNER_STORE_URL": "redis://127.0.0.1:6379/zero"}, "must be a number"),
         ({"PLANNER_STORE_URL": "memory://garbage"}, "takes no address"),
+        ({"PLANNER_STORE_URL": "http://u:s3cret@h:1/0"}, "got 'http'"),
+        ({"PLANNER_STORE_URL": "u:s3cret@h:1/0"}, "got no scheme"),
         ({"PLANNER_STORE_TIMEOUT_S": "0"}, "PLANNER_STORE_TIMEOUT_S"),
         ({"PLANNER_SHUTDOWN_TIMEOUT_S": "-1"}, "PLANNER_SHUTDOWN_TIMEOUT_S"),
         ({"PLANNER_HOST": "bad host name", "PLANNER_ALLOW_OPEN": "true"}, "cannot bind"),
@@ -436,6 +438,7 @@ def test_the_store_url_is_logged_without_its_password() -> None:
     assert _shown_store("redis://u:pw@h:6380/1") == "redis://u:***@h:6380/1"
     assert _shown_store("rediss://:pw@h/0") == "rediss://:***@h/0"
     assert _shown_store("redis://h:6379/0") == "redis://h:6379/0"
+    assert _shown_store("redis://:pw@[::1]:6379/0") == "redis://:***@[::1]:6379/0"
 
 
 def test_shutdown_waits_for_a_trickled_body_only_so_long(start: Callable[..., Proc]) -> None:
