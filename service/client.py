@@ -104,12 +104,12 @@ def _cell(c: CellLike) -> Any:
 
 
 def _number(v: Any) -> Any:
-    if isinstance(v, bool):
+    if v is None or isinstance(v, bool | int | float | str):
         return v
+    if getattr(v, "shape", None) == () and callable(getattr(v, "item", None)):
+        return v.item()  # a numpy scalar (int64, float32, bool_), which json cannot write
     if isinstance(v, numbers.Integral):
         return int(v)
-    if isinstance(v, numbers.Real) and not isinstance(v, float):
-        return float(v)  # numpy's float32, which json cannot write
     return v
 
 

@@ -53,6 +53,9 @@ def test_numpy_cells_are_sent_as_numbers(api: PlannerClient) -> None:
     )
     assert s["goal"] == [7, 4]
     assert api.set_goal(s["id"], np.array([6, 4], dtype=np.uint8))["goal"] == [6, 4]
+    with pytest.raises(ApiError) as err:  # a numpy bool is refused by the server, by name
+        api.set_goal(s["id"], [np.bool_(True), 4])
+    assert err.value.problem["errors"][0]["loc"] == ["body", "goal", 0]
 
 
 def test_an_error_keeps_its_headers_and_retry_after(
