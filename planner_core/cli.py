@@ -169,16 +169,39 @@ def main(argv: Sequence[str] | None = None) -> int:
     except MemoryError:
         return _fail("not enough memory for this map")
     try:
-        sys.stdout.write(out.getvalue())
-        sys.stdout.flush()  # here, not in the interpreter's flush at exit
+        _write_all(out.getvalue())
     except OSError as exc:
         # Nothing more can be said on stdout, and the flush at exit must not fail again
         # with a traceback. The reader went away (`| head`): quietly, as other tools.
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        if not isinstance(exc, BrokenPipeError):  # a full disk, /dev/full
+        if sys.stdout is not None:
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        if not isinstance(exc, BrokenPipeError):  # a full disk, /dev/full, no stdout
             sys.stderr.write(f"python -m planner_core: error: cannot write the output: {exc}\n")
         return 1
     return status
+
+
+def _write_all(text: str) -> None:
+    """``text`` on stdout, all of it or an OSError. Unbuffered (PYTHONUNBUFFERED, as in
+    the Docker image), a text write goes to the file in one call that may take part of
+    it and drop the rest without an error (a pipe whose reader left, ``ulimit -f``)."""
+    stream = sys.stdout
+    if stream is None:  # started with stdout closed (>&-)
+        raise OSError("stdout is closed")
+    raw = getattr(stream, "buffer", None)
+    if raw is None:  # not a file (a test's capture)
+        stream.write(text)
+        stream.flush()
+        return
+    stream.flush()
+    text = text.replace("\n", os.linesep)  # as the text layer would
+    data = memoryview(text.encode(stream.encoding, stream.errors or "strict"))
+    while data:
+        written = raw.write(data)
+        if not written:
+            raise OSError("stdout took no more of the output")
+        data = data[written:]
+    raw.flush()
 
 
 def _glue_negative_cells(argv: Sequence[str]) -> list[str]:

@@ -163,16 +163,19 @@ class _UniqueKeys(yaml.SafeLoader):
 def _unique_mapping(loader: yaml.SafeLoader, node: yaml.MappingNode) -> dict[Any, Any]:
     seen: set[Any] = set()
     for key_node, _ in node.value:
+        if key_node.tag == "tag:yaml.org,2002:merge":
+            continue  # "<<: *base": its keys may be overridden, as YAML allows
         key = loader.construct_object(key_node)
         try:
-            repeated = key in seen
+            tagged = (type(key), key)  # 1 and 1.0 are two keys in YAML
+            repeated = tagged in seen
         except TypeError:  # an unhashable key: construct_mapping names it
             continue
         if repeated:
             raise yaml.constructor.ConstructorError(
                 None, None, f"duplicate key {key!r}", key_node.start_mark
             )
-        seen.add(key)
+        seen.add(tagged)
     return loader.construct_mapping(node)
 
 
@@ -635,10 +638,10 @@ class GridMap:
         ----------
         meta : mapping
             The YAML fields: ``resolution`` (metres/pixel, required unless given as a
-            keyword), ``origin`` ([x, y, yaw], default [0, 0, 0]), ``negate`` (0/1, default
-            0), ``occupied_thresh`` (default 0.65), ``free_thresh`` (default 0.196),
-            ``mode`` (``trinary``/``scale``/``raw``, default ``trinary``). ``image`` is not
-            read here.
+            keyword), ``origin`` ([x, y, yaw], default [0, 0, 0]), ``negate`` (0/1 or
+            false/true, default 0), ``occupied_thresh`` (default 0.65), ``free_thresh``
+            (default 0.196), ``mode`` (``trinary``/``scale``/``raw``, default
+            ``trinary``). ``image`` is not read here.
         image : bytes
             The PGM (P2/P5) or PNG file named by ``meta["image"]``.
         unknown_blocked : bool
@@ -674,8 +677,8 @@ class GridMap:
             res = _check_resolution(meta["resolution"])
         org = _check_origin(origin if origin is not None else meta.get("origin", (0, 0, 0)))
         negate = meta.get("negate", 0)
-        # yaml-cpp's as<int>() refuses "true", as map_server does.
-        if negate not in (0, 1) or isinstance(negate, float | bool):
+        # true/false too: Nav2's map_server reads negate as an int, else as a bool.
+        if negate not in (0, 1) or isinstance(negate, float):
             _bad(f"negate must be 0 or 1, got {shown(negate)}", "negate", negate)
         occ_th = _check_unit_interval(meta.get("occupied_thresh", 0.65), "occupied_thresh")
         free_th = _check_unit_interval(meta.get("free_thresh", 0.196), "free_thresh")

@@ -73,9 +73,14 @@ def _serve(args: argparse.Namespace) -> int:
     return 0
 
 
+# Not settings, but the project's own: scripts/_env.sh reads it.
+_NOT_SETTINGS = frozenset({"VENV"})
+
+
 def unknown_settings(environ: Mapping[str, str]) -> list[tuple[str, str | None]]:
     """The ``PLANNER_*`` names in ``environ`` that are no setting, each with the setting it
-    is probably a typo of: PLANNER_STORE_ULR ran each replica on its own memory store."""
+    is probably a typo of: PLANNER_STORE_ULR ran each replica on its own memory store.
+    Names are compared in upper case, as pydantic-settings reads them."""
     known = [name.upper() for name in Settings.model_fields]
 
     def guess(rest: str) -> str | None:  # compared without the prefix every name shares
@@ -83,9 +88,11 @@ def unknown_settings(environ: Mapping[str, str]) -> list[tuple[str, str | None]]
         return f"PLANNER_{close[0]}" if close else None
 
     return [
-        (name, guess(name[8:]))
+        (name, guess(name[8:].upper()))
         for name in sorted(environ)
-        if name.startswith("PLANNER_") and name[8:] not in known
+        if name.upper().startswith("PLANNER_")
+        and name[8:].upper() not in known
+        and name[8:].upper() not in _NOT_SETTINGS
     ]
 
 

@@ -8,7 +8,7 @@ import logging
 import threading
 from collections.abc import AsyncIterator
 from typing import Any
-from urllib.parse import urlsplit
+from urllib.parse import parse_qsl, urlencode, urlsplit
 
 from fastapi import FastAPI
 from fastapi.openapi.utils import get_openapi
@@ -109,14 +109,19 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
 
 def _shown_store(url: str) -> str:
-    """The store URL for a log line: without its password."""
+    """The store URL for a log line: without its password (redis-py also takes one in
+    the query, ``?password=``)."""
     parts = urlsplit(url)
-    if parts.password is None:
-        return url
-    host = parts.hostname or ""
-    host = f"[{host}]" if ":" in host else host  # IPv6
-    netloc = f"{parts.username or ''}:***@{host}" + (f":{parts.port}" if parts.port else "")
-    return parts._replace(netloc=netloc).geturl()
+    if parts.password is not None:
+        host = parts.hostname or ""
+        host = f"[{host}]" if ":" in host else host  # IPv6
+        port = f":{parts.port}" if parts.port else ""
+        parts = parts._replace(netloc=f"{parts.username or ''}:***@{host}{port}")
+    query = parse_qsl(parts.query)
+    if any(k.lower() == "password" for k, _ in query):
+        masked = [(k, "***" if k.lower() == "password" else v) for k, v in query]
+        parts = parts._replace(query=urlencode(masked, safe="*"))
+    return parts.geturl() if parts != urlsplit(url) else url
 
 
 def _warm_up() -> None:

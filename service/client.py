@@ -33,6 +33,7 @@ from typing import Any
 from urllib.parse import quote
 
 import httpx
+from websockets.exceptions import InvalidStatus
 
 __all__ = [
     "ApiError",
@@ -40,6 +41,7 @@ __all__ = [
     "AsyncStream",
     "OpeningStream",
     "PlannerClient",
+    "StreamRefused",
     "SyncStream",
 ]
 
@@ -63,7 +65,8 @@ class ApiError(Exception):
         self.headers = httpx.Headers(headers or {})
         self.code: str = str(problem.get("code", f"HTTP{status}"))
         self.detail: str = str(problem.get("detail", ""))
-        super().__init__(f"{status} {self.code}: {self.detail}")
+        # Exception's, not the next class's: StreamRefused's other base takes a response.
+        Exception.__init__(self, f"{status} {self.code}: {self.detail}")
 
     @property
     def retry_after(self) -> float | None:
@@ -434,10 +437,21 @@ class AsyncPlannerClient:
         return OpeningStream(open_it)
 
 
-def _refused(exc: Any) -> ApiError:
-    """The problem+json of a refused handshake (401, 404, 429...), as HTTP calls raise it."""
-    r = exc.response
-    return _problem(r.status_code, r.body or b"", dict(r.headers.raw_items()))
+class StreamRefused(ApiError, InvalidStatus):
+    """A refused stream handshake (401, 429...): an ``ApiError`` like an HTTP call's, and
+    websockets' ``InvalidStatus``, which callers caught before it was an ApiError."""
+
+    def __init__(self, response: Any) -> None:
+        error = _problem(response.status_code, response.body or b"", response.headers)
+        ApiError.__init__(self, error.status, error.problem, error.headers)
+        self.response = response
+
+    def __str__(self) -> str:
+        return str(self.args[0])
+
+
+def _refused(exc: Any) -> StreamRefused:
+    return StreamRefused(exc.response)
 
 
 def _auth_headers(api_key: str | None) -> dict[str, str]:

@@ -54,12 +54,18 @@ class RequestLog:
             elif kind == "websocket.close" and status == 500:
                 status = 403  # closed during the handshake: the client sees a 403
             elif kind == "websocket.close":
-                close["close_code"] = int(message.get("code", 1000))
+                close.setdefault("close_code", int(message.get("code", 1000)))
             await send(message)
+
+        async def receive_wrapper() -> Message:
+            message = await receive()
+            if message["type"] == "websocket.disconnect":  # the client closed it
+                close.setdefault("close_code", int(message.get("code", 1005)))
+            return message
 
         failed = False
         try:
-            await self.app(scope, receive, send_wrapper)
+            await self.app(scope, receive_wrapper, send_wrapper)
         except BaseException:
             failed = True
             raise

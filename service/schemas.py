@@ -70,9 +70,13 @@ def _whole_items(value: Any, handler: ValidatorFunctionWrapHandler) -> Any:
             raise
         if set(map(type, value)) <= {int, float}:
             # numpy converts 4M floats in 0.5 s, _whole item by item in 1.3 s. An
-            # int past 2**53 it rounds, but no such int passes the range check, so a list
-            # that fails is checked again item by item for its error to quote what was sent.
-            arr = np.asarray(value, dtype=np.float64)
+            # int past 2**53 it rounds (past 2**1024 it cannot convert), but no such int
+            # passes the range check, so a list that fails is checked again item by item
+            # for its error to quote what was sent.
+            try:
+                arr = np.asarray(value, dtype=np.float64)
+            except OverflowError:
+                arr = np.full(1, np.nan)
             if np.all((np.trunc(arr) == arr) & (np.abs(arr) < 2**63)):  # not nan, not inf
                 try:
                     return handler(arr.astype(np.int64).tolist())

@@ -62,9 +62,7 @@ class Settings(BaseSettings):
             got = repr(value.partition("://")[0]) if "://" in value else "no scheme"
             raise ValueError(f"store_url: supported schemes are {', '.join(_SCHEMES)}, got {got}")
         if value.startswith("memory://"):
-            if value != "memory://":
-                raise ValueError("store_url: the memory store takes no address (memory://)")
-            return value
+            return value  # what follows is ignored, as it always was
         from redis.connection import parse_url
 
         # Checked here, not when the store first connects: a port of "abc" got through and

@@ -246,6 +246,10 @@ def test_nginx_in_front_of_a_replica() -> None:
         assert r.status_code == 404 and r.headers["x-request-id"] == "client-trace-42"
         own = httpx.get(url + "/v1/maps/nope").headers["x-request-id"]
         assert re.fullmatch(r"[0-9a-f]{32}", own), own  # nginx's $request_id, sent on
+        # One the app would replace is replaced by nginx, so both logs name the same id.
+        odd = httpx.get(url + "/v1/maps/nope", headers={"X-Request-ID": "has spaces"})
+        odd_id = odd.headers["x-request-id"]
+        assert re.fullmatch(r"[0-9a-f]{32}", odd_id), odd_id
         big = httpx.post(
             url + "/v1/maps",
             content=b" " * (16 * 1024 * 1024 + 10),
@@ -256,6 +260,7 @@ def test_nginx_in_front_of_a_replica() -> None:
         assert big.json()["code"] == "TooBig" and big.json()["status"] == 413
         metrics = httpx.get(url + "/metrics")
         assert metrics.status_code == 404 and metrics.json()["code"] == "NotFound"
+        assert "x-request-id" in metrics.headers
         assert httpx.get(f"http://127.0.0.1:{app_port}/metrics").status_code == 200
         made = httpx.post(url + "/v1/sessions", json={
             "map": {"rows": ["....", "...."]}, "start": [0, 0], "goal": [3, 1]})  # fmt: skip
@@ -265,7 +270,9 @@ def test_nginx_in_front_of_a_replica() -> None:
         ws_url = url.replace("http", "ws") + f"/v1/sessions/{made.json()['id']}/stream"
         with connect(ws_url, open_timeout=10) as ws:
             assert json.loads(ws.recv(timeout=10))["type"] == "state"
-        assert "request_id=client-trace-42" in (tmp / "access.log").read_text()
+        access = (tmp / "access.log").read_text()
+        assert "request_id=client-trace-42" in access and f"request_id={odd_id}" in access
+        assert "has spaces" not in access
     finally:
         proxy.terminate()
         app.terminate()

@@ -289,10 +289,13 @@ def test_a_map_name_the_terminal_cannot_print_gets_no_traceback(tmp_path: Path) 
         assert name in proc.stdout and b"status: arrived" in proc.stdout, utf8
 
 
-def test_a_reader_that_goes_away_gets_no_traceback(tmp_path: Path) -> None:
+@pytest.mark.parametrize("unbuffered", ["", "1"])
+def test_a_reader_that_goes_away_gets_no_traceback(tmp_path: Path, unbuffered: str) -> None:
     # Regression (an audit): `plan ... | head -1` ended in a BrokenPipeError traceback.
+    # Unbuffered (the Docker image's PYTHONUNBUFFERED), one write took part of the output
+    # and dropped the rest without an error, and the exit status was 0 (a verification).
     (tmp_path / "open.txt").write_text(("." * 400 + "\n") * 400, encoding="utf-8")
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "PYTHONUNBUFFERED": unbuffered}
     proc = subprocess.Popen(
         [sys.executable, "-m", "planner_core", "plan", "open.txt", "--start", "0,0",
          "--goal", "399,399"],
@@ -310,20 +313,39 @@ def test_a_reader_that_goes_away_gets_no_traceback(tmp_path: Path) -> None:
 
 
 @pytest.mark.skipif(not os.path.exists("/dev/full"), reason="needs /dev/full")
-def test_output_that_cannot_be_written_is_one_line(tmp_path: Path) -> None:
-    # Regression (an audit): `plan ... > /dev/full` ended in an OSError traceback.
-    write_txt(tmp_path)
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    with open("/dev/full", "w") as full:
+@pytest.mark.parametrize("unbuffered", ["", "1"])
+@pytest.mark.parametrize(
+    ("where", "reason"),
+    [
+        ("full", "[Errno 28] No space left on device"),
+        ("closed", "stdout is closed"),
+        ("limited", "[Errno 27] File too large"),
+    ],
+)
+def test_output_that_cannot_be_written_is_one_line(
+    tmp_path: Path, unbuffered: str, where: str, reason: str
+) -> None:
+    # Regression (an audit): `plan ... > /dev/full` ended in an OSError traceback; with
+    # stdout closed (>&-) in an AttributeError one; and unbuffered (the Docker image's
+    # PYTHONUNBUFFERED) under `ulimit -f` the one write was cut short and the status was
+    # 0 with no message (a verification). The 400x400 drawing is 160 kB.
+    (tmp_path / "open.txt").write_text(("." * 400 + "\n") * 400, encoding="utf-8")
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "PYTHONUNBUFFERED": unbuffered}
+    argv = [sys.executable, "-m", "planner_core", "plan", "open.txt", "--start", "0,0",
+            "--goal", "399,399"]  # fmt: skip
+    shell = {"full": "", "closed": "exec >&-; ", "limited": "ulimit -f 20; "}[where]
+    argv = ["sh", "-c", shell + 'exec "$@"', "sh", *argv]
+    target = "/dev/full" if where == "full" else tmp_path / "out.txt"
+    with open(target, "w") as out:
         proc = subprocess.run(
-            [sys.executable, "-m", "planner_core", "plan", "map.txt", "--start", "0,0",
-             "--goal", "1,0", "--json"],
-            cwd=tmp_path, env=env, stdout=full, stderr=subprocess.PIPE, text=True, timeout=120,
+            argv, cwd=tmp_path, env=env, stdout=out, stderr=subprocess.PIPE, text=True,
+            timeout=120,
         )  # fmt: skip
     assert proc.returncode == 1
     assert proc.stderr.splitlines() == [
-        "python -m planner_core: error: cannot write the output: [Errno 28] No space left on device"
+        f"python -m planner_core: error: cannot write the output: {reason}"
     ]
+
 
 def test_running_out_of_memory_is_one_line(
     monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], tmp_path: Path

@@ -276,21 +276,35 @@ def test_a_ros_yaml_number_without_a_dot_is_a_number(tmp_path: Path) -> None:
             "image: a.pgm\nresolution: 0.05\norigin: {position: {x: 1, x: 2}}\n",
             "duplicate key 'x'",
         ),
-        ("image: a.pgm\nresolution: 0.05\nnegate: true\n", "negate must be 0 or 1, got True"),
     ],
 )
 def test_a_ros_yaml_that_map_server_would_not_read_is_refused(
     tmp_path: Path, meta: str, match: str
 ) -> None:
-    # Regressions (an audit): a second image: line silently won (which of two maps?), and
-    # negate: true was taken for 1, where yaml-cpp's as<int>() refuses it.
+    # Regression (an audit): a second image: line silently won (which of two maps?).
     (tmp_path / "a.pgm").write_bytes(pgm_p5(np.array([[255, 0]])))
     (tmp_path / "b.pgm").write_bytes(pgm_p5(np.array([[0, 0]])))
     (tmp_path / "m.yaml").write_text(meta)
     with pytest.raises(InvalidMapError, match=re.escape(match)):
         GridMap.load(tmp_path / "m.yaml")
-    (tmp_path / "m.yaml").write_text("image: a.pgm\nresolution: 0.05\nnegate: 1\n")
-    assert GridMap.load(tmp_path / "m.yaml").n_blocked == 1
+    for negate, blocked in (("1", 1), ("true", 1), ("false", 1), ("0", 1)):
+        (tmp_path / "m.yaml").write_text(f"image: a.pgm\nresolution: 0.05\nnegate: {negate}\n")
+        assert GridMap.load(tmp_path / "m.yaml").n_blocked == blocked
+
+
+def test_a_ros_yaml_may_merge_keys_and_mix_1_with_1_0(tmp_path: Path) -> None:
+    # A verification: the duplicate-key check refused YAML merge keys ("<<: *base").
+    (tmp_path / "a.pgm").write_bytes(pgm_p5(np.array([[255, 0]])))
+    meta = (
+        "base: &base {image: a.pgm, resolution: 0.1}\n"
+        "<<: *base\nresolution: 0.05\nextra: {1: x, 1.0: y}\n"
+    )
+    (tmp_path / "m.yaml").write_text(meta)
+    g = GridMap.load(tmp_path / "m.yaml")
+    assert (g.resolution, g.n_blocked) == (0.05, 1)
+    merged = "a: &a {image: a.pgm}\nb: &b {resolution: 0.1}\n<<: [*a, *b]\n"
+    (tmp_path / "m.yaml").write_text(merged)
+    assert GridMap.load(tmp_path / "m.yaml").resolution == 0.1
 
 @pytest.mark.parametrize(
     ("name", "content", "match"),

@@ -712,7 +712,7 @@ _VALUES = TypeAdapter(
 )
 _ODD_VALUES = st.one_of(
     st.integers(-3, 103),
-    st.sampled_from([2**53 + 1, 2**63, 2**70, -(2**64)]),
+    st.sampled_from([2**53 + 1, 2**63, 2**70, -(2**64), 2**1024, -(2**1100)]),
     st.integers(-3, 103).map(float),
     st.sampled_from([0.5, 99.5, -0.0, 1e19, 2.0**63, 2.0**53, float("nan"), float("inf")]),
     st.sampled_from([True, False, None, "1", [1]]),

@@ -385,7 +385,6 @@ def test_a_body_that_stops_arriving_gets_408(start: Callable[..., Proc]) -> None
         ({"PLANNER_STORE_URL": "redis://127.0.0.1:abc/0"}, "Port could not be cast"),
         ({"PLANNER_STORE_URL": "redis://u:s3cret@127.0.0.1:abc/0"}, "PLANNER_STORE_URL"),
         ({"PLANNER_STORE_URL": "redis://127.0.0.1:6379/zero"}, "must be a number"),
-        ({"PLANNER_STORE_URL": "memory://garbage"}, "takes no address"),
         ({"PLANNER_STORE_URL": "http://u:s3cret@h:1/0"}, "got 'http'"),
         ({"PLANNER_STORE_URL": "u:s3cret@h:1/0"}, "got no scheme"),
         ({"PLANNER_STORE_TIMEOUT_S": "0"}, "PLANNER_STORE_TIMEOUT_S"),
@@ -417,6 +416,11 @@ def test_unknown_settings_are_warned_about_with_a_guess() -> None:
         ("PLANNER_STORE_ULR", "PLANNER_STORE_URL"),
     ]
     assert unknown_settings({"PLANNER_ZZZ": "1"}) == [("PLANNER_ZZZ", None)]
+    # pydantic-settings reads names in any case; scripts/_env.sh reads PLANNER_VENV.
+    assert unknown_settings({"PLANNER_Log_Format": "text", "PLANNER_VENV": ".v"}) == []
+    assert unknown_settings({"planner_log_formt": "x"}) == [
+        ("planner_log_formt", "PLANNER_LOG_FORMAT")
+    ]
 
 
 def test_start_up_logs_the_store_and_unknown_settings(start: Callable[..., Proc]) -> None:
@@ -439,6 +443,7 @@ def test_the_store_url_is_logged_without_its_password() -> None:
     assert _shown_store("rediss://:pw@h/0") == "rediss://:***@h/0"
     assert _shown_store("redis://h:6379/0") == "redis://h:6379/0"
     assert _shown_store("redis://:pw@[::1]:6379/0") == "redis://:***@[::1]:6379/0"
+    assert _shown_store("redis://h/0?password=top&db=1") == "redis://h/0?password=***&db=1"
 
 
 def test_shutdown_waits_for_a_trickled_body_only_so_long(start: Callable[..., Proc]) -> None:
@@ -480,6 +485,13 @@ def test_a_stream_line_says_its_close_code_and_the_client(
         with c.websocket_connect("/v1/sessions/nope/stream", headers={REQUEST_ID: "ws-x"}) as ws:
             assert ws.receive_json()["code"] == "SessionNotFound"
         c.get("/v1/maps/nope", headers={REQUEST_ID: "http-x"})
+        sid = c.post("/v1/sessions", json={"map": {"rows": SMALL}, "start": [0, 0],
+                                           "goal": [7, 4]}).json()["id"]  # fmt: skip
+        with c.websocket_connect(f"/v1/sessions/{sid}/stream", headers={REQUEST_ID: "ws-y"}) as ws:
+            assert ws.receive_json()["type"] == "state"
+            ws.close(code=4000)  # the client closes this one
+        time.sleep(0.2)  # the server's task notices the close
     lines = {rec["request_id"]: rec for rec in _capture(caplog)}
     assert lines["ws-x"]["status"] == 101 and lines["ws-x"]["close_code"] == 4404
+    assert lines["ws-y"]["close_code"] == 4000
     assert lines["http-x"]["client"] == "testclient" and "close_code" not in lines["http-x"]

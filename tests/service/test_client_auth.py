@@ -8,6 +8,7 @@ from collections.abc import Iterator
 import pytest
 from service_support import SMALL, free_port
 from test_api_settings import KEY, KEYS_ENV, Proc
+from websockets.exceptions import InvalidStatus
 
 from service.client import ApiError, AsyncPlannerClient, PlannerClient
 
@@ -60,6 +61,8 @@ def test_a_refused_stream_handshake_raises_the_problem(keyed_url: str) -> None:
         api.stream(sid)
     assert (err.value.status, err.value.code) == (401, "Unauthorized")
     assert err.value.problem["status"] == 401
+    # Still websockets' own exception, which callers caught before (a verification).
+    assert isinstance(err.value, InvalidStatus) and err.value.response.status_code == 401
 
     async def main() -> None:
         async with AsyncPlannerClient(keyed_url) as api:
