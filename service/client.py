@@ -463,6 +463,17 @@ def _msg(kind: str, **fields: Any) -> str:
     return json.dumps({"type": kind, **{k: v for k, v in fields.items() if v is not None}})
 
 
+def _obstacles(
+    upsert: Sequence[Json],
+    remove: Sequence[str],
+    clear: bool,
+    id: MessageId | None,
+    version: int | None,
+) -> str:
+    fields = {"upsert": list(upsert), "remove": list(remove), "clear": clear}
+    return _msg("obstacles", **fields, id=id, version=version)
+
+
 class SyncStream:
     """A session's stream: send typed messages, read ``{"type": ...}`` replies."""
 
@@ -503,16 +514,7 @@ class SyncStream:
         id: MessageId | None = None,
         version: int | None = None,
     ) -> None:
-        self._ws.send(
-            _msg(
-                "obstacles",
-                upsert=list(upsert),
-                remove=list(remove),
-                clear=clear,
-                id=id,
-                version=version,
-            )
-        )
+        self._ws.send(_obstacles(upsert, remove, clear, id, version))
 
     def goal(
         self, goal: CellLike, *, id: MessageId | None = None, version: int | None = None
@@ -603,16 +605,7 @@ class AsyncStream:
         id: MessageId | None = None,
         version: int | None = None,
     ) -> None:
-        await self._ws.send(
-            _msg(
-                "obstacles",
-                upsert=list(upsert),
-                remove=list(remove),
-                clear=clear,
-                id=id,
-                version=version,
-            )
-        )
+        await self._ws.send(_obstacles(upsert, remove, clear, id, version))
 
     async def goal(
         self, goal: CellLike, *, id: MessageId | None = None, version: int | None = None
