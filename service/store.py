@@ -164,7 +164,8 @@ class SessionStore(abc.ABC):
 
     @abc.abstractmethod
     async def expire_idle(self, now: float | None = None) -> list[str]:
-        """Free the sessions idle for longer than the TTL; returns their ids."""
+        """Free the sessions idle for longer than the TTL; returns the ids of those freed
+        since the last call, by it or on the way (a read that found one expired)."""
 
     @abc.abstractmethod
     def subscribe(
@@ -233,6 +234,8 @@ class MemoryStore(SessionStore):
         self._sessions: dict[str, SessionState] = {}
         self._locks: dict[str, asyncio.Lock] = {}
         self._subs: dict[str, set[asyncio.Queue[SessionEvent | None]]] = {}
+        # Freed by the TTL since expire_idle last said so: on a read, or to make room.
+        self._expired: list[str] = []
 
     async def ping(self) -> None:
         return None
@@ -274,7 +277,7 @@ class MemoryStore(SessionStore):
         return list(self._sessions.values())
 
     async def add_session(self, state: SessionState) -> None:
-        await self.expire_idle()
+        self._drop_idle()
         if len(self._sessions) >= self.max_sessions:
             raise TooManySessions(f"the store holds its limit of {self.max_sessions} sessions")
         if self.max_session_cells is not None:
@@ -359,6 +362,8 @@ class MemoryStore(SessionStore):
         self._locks.pop(session_id, None)
         if state is None:
             return
+        if kind == "expired":
+            self._expired.append(session_id)
         owned = self._maps.get(state.map_id)
         if owned is not None and owned.owner_session == session_id:
             del self._maps[state.map_id]
@@ -370,6 +375,11 @@ class MemoryStore(SessionStore):
         return len(self._sessions)
 
     async def expire_idle(self, now: float | None = None) -> list[str]:
+        self._drop_idle(now)
+        freed, self._expired = self._expired, []
+        return freed
+
+    def _drop_idle(self, now: float | None = None) -> None:
         now = time.time() if now is None else now
         idle = [
             s.id
@@ -378,7 +388,6 @@ class MemoryStore(SessionStore):
         ]
         for sid in idle:
             self._drop(sid, "expired")
-        return idle
 
     def _publish(self, event: SessionEvent) -> None:
         for q in self._subs.get(event.session_id, ()):

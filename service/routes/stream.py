@@ -70,6 +70,8 @@ class _Stream:
         self.origin = stream_origin()
         self.send_lock = asyncio.Lock()
         self.ticker: tuple[asyncio.Task[None], asyncio.Event] | None = None
+        self.reader: asyncio.Task[None] | None = None
+        self.closed = False
 
     async def send(self, kind: str, body: BaseModel | dict[str, Any], ref: Any = None) -> None:
         payload = body.model_dump(mode="json") if isinstance(body, BaseModel) else dict(body)
@@ -79,7 +81,19 @@ class _Stream:
         if ref is not None:
             msg["id"] = ref
         async with self.send_lock:
+            if self.closed:
+                return  # the reply of work that ended after the close: nobody to tell
             await self.ws.send_json(msg)
+
+    async def close(self, exc: BaseException, code: int, ref: Any = None) -> None:
+        """Say why, and close, once: the reader and the watcher can both find the session
+        gone (the second error was sent on a closed socket and logged as a bug)."""
+        if self.closed:
+            return
+        with contextlib.suppress(Exception):  # the client may be gone already
+            await self.error(exc, ref)
+            await self.ws.close(code)
+        self.closed = True
 
     async def error(self, exc: BaseException, ref: Any = None) -> None:
         if isinstance(exc, SessionNotFound) and exc.errors is None:  # as HTTP names it
@@ -96,8 +110,7 @@ class _Stream:
         try:
             state = await self.planner.get_session(self.tenant, self.sid)
         except Exception as exc:  # gone, or the store is down: say so, then close
-            await self.error(exc)
-            await self.ws.close(CLOSE_GONE if isinstance(exc, SessionNotFound) else CLOSE_RETRY)
+            await self.close(exc, CLOSE_GONE if isinstance(exc, SessionNotFound) else CLOSE_RETRY)
             return
         # From the version just read: a change made before the subscription takes hold
         # (on another replica, say) is then still pushed.
@@ -105,16 +118,22 @@ class _Stream:
         watcher = asyncio.create_task(self.watch(events, state.version))
         try:
             await self.send("state", state)  # the client may be gone already
-            await self.read()
+            # A task of its own, which the watcher stops when the session is gone: else
+            # the stream outlived its close while a step waited for the session's lock,
+            # and the client waited 10 s for the connection to end (an audit).
+            self.reader = asyncio.create_task(self.read())
+            await asyncio.wait({self.reader})
+            if not self.reader.cancelled():
+                self.reader.result()
         finally:
-            # The client is gone: nobody is left to tell, so stop both at once.
-            for task in (watcher, self.ticker[0] if self.ticker else None):
+            # The client is gone: nobody is left to tell, so stop them all at once.
+            for task in (self.reader, watcher, self.ticker[0] if self.ticker else None):
                 if task is not None:
                     await cancel_and_wait(task)
 
     async def read(self) -> None:
         limit = self.planner.settings.max_body_bytes
-        while True:
+        while not self.closed:
             frame = await self.ws.receive()
             if frame["type"] == "websocket.disconnect":
                 return
@@ -145,8 +164,7 @@ class _Stream:
             try:
                 await self.handle(msg)
             except SessionNotFound as exc:
-                await self.error(exc, msg.id)
-                await self.ws.close(CLOSE_GONE)
+                await self.close(exc, CLOSE_GONE, msg.id)
                 return
             except WebSocketDisconnect:
                 return
@@ -239,13 +257,13 @@ class _Stream:
         except StoreUnavailable as exc:
             # The subscription itself failed: a stream that can no longer hear changes
             # says so and closes, so that the client reconnects, rather than go deaf.
-            with contextlib.suppress(Exception):
-                await self.error(exc)
-                await self.ws.close(CLOSE_RETRY)
+            await self.close(exc, CLOSE_RETRY)
             return
-        with contextlib.suppress(Exception):
-            await self.error(SessionNotFound(f"session {self.sid!r} was deleted or expired"))
-            await self.ws.close(CLOSE_GONE)
+        await self.close(
+            SessionNotFound(f"session {self.sid!r} was deleted or expired"), CLOSE_GONE
+        )
+        if self.reader is not None:
+            self.reader.cancel()  # its work can only find the session gone
 
     async def push(self, kind: str) -> int:
         """Send the session's state after a change and return its version; a store that is

@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+import asyncio
+import json
+import time
 from typing import Any
 
+import httpx
 import pytest
 from fastapi.testclient import TestClient
-from service_support import SMALL
+from service_support import SMALL, free_port
 from starlette.testclient import WebSocketDenialResponse
 
 
@@ -101,6 +105,61 @@ def test_deleted_session_closes_the_stream(client: TestClient) -> None:
         assert msg["type"] == "error" and msg["code"] == "SessionNotFound"
         closed = ws.receive()
         assert closed["type"] == "websocket.close" and closed["code"] == 4404
+
+
+@pytest.mark.slow
+def test_a_session_deleted_under_steps_closes_its_streams_at_once() -> None:
+    # Regression (an audit): streams sending steps back to back while their session was
+    # deleted: a reader whose step found the session gone sent its own error on the
+    # socket the watcher had closed, logged as a bug ("stream of session ... failed"),
+    # and a client could wait 10 s for the connection to end. A real server, as the
+    # in-process client does not wait for the closing handshake.
+    from test_api_settings import Proc
+    from websockets.asyncio.client import connect
+    from websockets.exceptions import ConnectionClosed
+
+    port = free_port()
+    url = f"http://127.0.0.1:{port}"
+    proc = Proc(PLANNER_PORT=str(port), PLANNER_WARM_UP="false")
+    try:
+        proc.wait_healthy(url)
+
+        async def stepper(sid: str, deleted: list[float]) -> tuple[float, int | None, str]:
+            async with connect(url.replace("http", "ws") + f"/v1/sessions/{sid}/stream") as ws:
+                await ws.recv()
+                last, k = "", 0
+                try:
+                    while True:
+                        k += 1
+                        await ws.send(json.dumps({"type": "step", "id": k, "iterations": 20}))
+                        last = json.loads(await ws.recv())["type"]
+                except ConnectionClosed as exc:
+                    code = exc.rcvd.code if exc.rcvd else None
+                    return time.monotonic() - deleted[0], code, last
+
+        async def main() -> list[tuple[float, int | None, str]]:
+            body = {"map": {"width": 100, "height": 100, "obstacles": []}, "start": [0, 0],
+                    "goal": [99, 99], "params": {"iterations_per_step": 20}}  # fmt: skip
+            out = []
+            async with httpx.AsyncClient(base_url=url, timeout=60) as c:
+                for _ in range(3):
+                    sid = (await c.post("/v1/sessions", json=body)).json()["id"]
+                    deleted = [0.0]
+                    tasks = [asyncio.create_task(stepper(sid, deleted)) for _ in range(3)]
+                    await asyncio.sleep(0.5)
+                    deleted[0] = time.monotonic()
+                    assert (await c.delete(f"/v1/sessions/{sid}")).status_code == 204
+                    out += await asyncio.gather(*tasks)
+            return out
+
+        for after, code, last in asyncio.run(main()):
+            assert code == 4404 and last == "error" and after < 3, (after, code, last)
+    finally:
+        proc.stop()
+        log = proc.stderr()
+        proc.err.close()
+    errors = [ln for ln in log.splitlines() if '"level": "error"' in ln]
+    assert not errors, errors[:3]
 
 
 @pytest.mark.parametrize(

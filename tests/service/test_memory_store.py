@@ -8,6 +8,7 @@ import threading
 import pytest
 
 from planner_core import GridMap, Network
+from service.errors import SessionNotFound
 from service.store import MemoryStore, SessionState
 
 
@@ -64,5 +65,29 @@ def test_a_change_that_raises_keeps_the_version() -> None:
         with pytest.raises(ValueError, match="refused"):
             await store.mutate("t", "s1", fail, event="step")
         assert await store.mutate("t", "s1", _seen) == ("waiting", 1)
+
+    asyncio.run(body())
+
+
+def test_sessions_freed_on_the_way_are_counted_by_the_next_sweep() -> None:
+    # Regression (an audit): planner_sessions_expired_total counted only the sweeper's
+    # sessions; one found expired by a read, or freed to make room, went uncounted.
+    async def body() -> None:
+        store = MemoryStore(max_sessions=2, max_maps=10, session_ttl_s=0.05)
+        grid = GridMap.from_rows(["...."])
+        rec = await store.put_map("t", grid)
+
+        async def add(sid: str) -> None:
+            net = Network(grid, (3, 0), (0, 0))
+            await store.add_session(SessionState(sid, "t", rec.id, net, None))
+
+        await add("a")
+        await add("b")
+        await asyncio.sleep(0.1)
+        with pytest.raises(SessionNotFound):  # a read finds "a" expired
+            await store.mutate("t", "a", lambda st: None)
+        await add("c")  # frees "b" to make room
+        assert sorted(await store.expire_idle()) == ["a", "b"]
+        assert await store.expire_idle() == []  # each is counted once
 
     asyncio.run(body())
