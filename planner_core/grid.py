@@ -164,7 +164,15 @@ def _unique_mapping(loader: yaml.SafeLoader, node: yaml.MappingNode) -> dict[Any
     seen: set[Any] = set()
     for key_node, _ in node.value:
         if key_node.tag == "tag:yaml.org,2002:merge":
-            continue  # "<<: *base": its keys may be overridden, as YAML allows
+            # "<<: *base": its keys may be overridden, as YAML allows; a second "<<" is a
+            # duplicate like any other (the later one won: which of two maps?).
+            key: Any = "<<"
+            if key in seen:
+                raise yaml.constructor.ConstructorError(
+                    None, None, "duplicate key '<<'", key_node.start_mark
+                )
+            seen.add(key)
+            continue
         key = loader.construct_object(key_node)
         try:
             tagged = (type(key), key)  # 1 and 1.0 are two keys in YAML

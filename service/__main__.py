@@ -74,25 +74,25 @@ def _serve(args: argparse.Namespace) -> int:
 
 
 # Not settings, but the project's own: scripts/_env.sh reads it.
-_NOT_SETTINGS = frozenset({"VENV"})
+_NOT_SETTINGS = frozenset({"venv"})
 
 
 def unknown_settings(environ: Mapping[str, str]) -> list[tuple[str, str | None]]:
     """The ``PLANNER_*`` names in ``environ`` that are no setting, each with the setting it
     is probably a typo of: PLANNER_STORE_ULR ran each replica on its own memory store.
-    Names are compared in upper case, as pydantic-settings reads them."""
-    known = [name.upper() for name in Settings.model_fields]
+    Names are compared in lower case, as pydantic-settings reads them."""
+    known = [name.lower() for name in Settings.model_fields]
 
     def guess(rest: str) -> str | None:  # compared without the prefix every name shares
         close = difflib.get_close_matches(rest, known, n=1, cutoff=0.75)
-        return f"PLANNER_{close[0]}" if close else None
+        return f"PLANNER_{close[0].upper()}" if close else None
 
     return [
-        (name, guess(name[8:].upper()))
+        (name, guess(name[8:].lower()))
         for name in sorted(environ)
-        if name.upper().startswith("PLANNER_")
-        and name[8:].upper() not in known
-        and name[8:].upper() not in _NOT_SETTINGS
+        if name.lower().startswith("planner_")
+        and name[8:].lower() not in known
+        and name[8:].lower() not in _NOT_SETTINGS
     ]
 
 

@@ -68,6 +68,9 @@ class ApiError(Exception):
         # Exception's, not the next class's: StreamRefused's other base takes a response.
         Exception.__init__(self, f"{status} {self.code}: {self.detail}")
 
+    def __reduce__(self) -> tuple[Any, ...]:  # pickle and copy rebuild it from these
+        return (type(self), (self.status, self.problem, dict(self.headers)))
+
     @property
     def retry_after(self) -> float | None:
         try:
@@ -114,6 +117,22 @@ def _number(v: Any) -> Any:
     if isinstance(v, numbers.Integral):
         return int(v)
     return v
+
+
+def _upserts(upsert: Sequence[Json] | None) -> list[Any]:
+    """Obstacle upserts as JSON can carry them: cells as ``_cell`` sends them, and a
+    numpy ``ttl_s`` as a Python number."""
+    return [_upsert(u) for u in upsert or ()]
+
+
+def _upsert(u: Any) -> Any:
+    if not isinstance(u, Mapping):
+        return u  # the server names what is wrong with it
+    out = {k: _number(v) for k, v in u.items()}
+    cells = u.get("cells")
+    if isinstance(cells, Iterable) and not isinstance(cells, str | bytes):
+        out["cells"] = [_cell(c) for c in cells]
+    return out
 
 
 def _seg(value: str) -> str:
@@ -171,7 +190,7 @@ class _Api:
         clear: bool,
         if_match: int | None,
     ) -> _Call:
-        body = {"upsert": list(upsert or ()), "remove": list(remove or ()), "clear": clear}
+        body = {"upsert": _upserts(upsert), "remove": list(remove or ()), "clear": clear}
         return _Call("POST", f"/v1/sessions/{_seg(sid)}/obstacles", body, _if_match(if_match))
 
     @staticmethod
@@ -449,6 +468,9 @@ class StreamRefused(ApiError, InvalidStatus):
     def __str__(self) -> str:
         return str(self.args[0])
 
+    def __reduce__(self) -> tuple[Any, ...]:
+        return (type(self), (self.response,))
+
 
 def _refused(exc: Any) -> StreamRefused:
     return StreamRefused(exc.response)
@@ -470,7 +492,7 @@ def _obstacles(
     id: MessageId | None,
     version: int | None,
 ) -> str:
-    fields = {"upsert": list(upsert), "remove": list(remove), "clear": clear}
+    fields = {"upsert": _upserts(upsert), "remove": list(remove), "clear": clear}
     return _msg("obstacles", **fields, id=id, version=version)
 
 

@@ -244,7 +244,7 @@ class Planner:
             where = _item(("body", "params", "iterations_per_step"), msg, ips)
             raise ValidationFailed(msg, errors=[where])
         if await self.store.count_sessions() >= self.store.max_sessions:
-            await self.store.expire_idle()
+            await self.expire_idle()  # counted, as the sweeper's are
         if await self.store.count_sessions() >= self.store.max_sessions:
             limit = self.store.max_sessions
             raise TooManySessions(f"the store holds its limit of {limit} sessions")

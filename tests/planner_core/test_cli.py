@@ -311,7 +311,6 @@ def test_a_reader_that_goes_away_gets_no_traceback(tmp_path: Path, unbuffered: s
     assert "Traceback" not in err, err
 
 
-
 @pytest.mark.skipif(not os.path.exists("/dev/full"), reason="needs /dev/full")
 @pytest.mark.parametrize("unbuffered", ["", "1"])
 @pytest.mark.parametrize(

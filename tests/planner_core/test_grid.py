@@ -266,12 +266,15 @@ def test_a_ros_yaml_number_without_a_dot_is_a_number(tmp_path: Path) -> None:
     assert GridMap.load(tmp_path / "m.yaml").n_blocked == 1
 
 
-
 @pytest.mark.parametrize(
     ("meta", "match"),
     [
         ("image: a.pgm\nimage: b.pgm\nresolution: 0.05\n", "duplicate key 'image'"),
         ("image: a.pgm\nresolution: 0.05\nresolution: 0.1\n", "duplicate key 'resolution'"),
+        (
+            "a: &a {image: a.pgm}\nb: &b {image: b.pgm, resolution: 0.1}\n<<: *a\n<<: *b\n",
+            "duplicate key '<<'",
+        ),
         (
             "image: a.pgm\nresolution: 0.05\norigin: {position: {x: 1, x: 2}}\n",
             "duplicate key 'x'",
@@ -305,6 +308,7 @@ def test_a_ros_yaml_may_merge_keys_and_mix_1_with_1_0(tmp_path: Path) -> None:
     merged = "a: &a {image: a.pgm}\nb: &b {resolution: 0.1}\n<<: [*a, *b]\n"
     (tmp_path / "m.yaml").write_text(merged)
     assert GridMap.load(tmp_path / "m.yaml").resolution == 0.1
+
 
 @pytest.mark.parametrize(
     ("name", "content", "match"),

@@ -281,7 +281,6 @@ def test_png_every_filter_type(ftype: int | str, colour: int, depth: int, channe
     np.testing.assert_array_equal(img.pixels, samples)
 
 
-
 @pytest.mark.parametrize("ftype", [0, 1, 2, 3, 4])
 @pytest.mark.parametrize(
     ("colour", "depth", "channels", "shape"),
@@ -317,6 +316,7 @@ def test_png_adam7_palette_and_errors_name_the_pass() -> None:
     bad = good[:33] + chunk(b"IDAT", zlib.compress(bytes(raw))) + chunk(b"IEND", b"")
     with pytest.raises(InvalidMapError, match="filter type 9 in row 0 of Adam7 pass 1"):
         decode_png(bad)
+
 
 @pytest.mark.parametrize("ftype", [1, 3, 4])
 def test_png_palette_subbyte_filters(ftype: int) -> None:

@@ -204,7 +204,6 @@ def test_every_shortest_way_out_stays_free_not_only_the_first_found():
     check_path(b, res.path, start, goal)
 
 
-
 def test_a_way_out_takes_no_diagonal_between_two_band_cells():
     # What the README says (an audit asked): with a car on the vehicle's cell in open
     # space the band surrounds the vehicle; the diagonal (0,0)->(1,1) would pass between
@@ -215,6 +214,7 @@ def test_a_way_out_takes_no_diagonal_between_two_band_cells():
     assert not virtual[0, 1] and not virtual[1, 0] and virtual[1, 1]
     step = net.advance(moves=1)[0]
     assert step.status == Status.MOVING and step.command in {(1, 0), (0, 1)}
+
 
 @pytest.mark.parametrize("margin", [0, 1])
 def test_unreachable_reason_follows_the_corner_cutting_rule(margin):

@@ -418,6 +418,10 @@ def test_unknown_settings_are_warned_about_with_a_guess() -> None:
     assert unknown_settings({"PLANNER_ZZZ": "1"}) == [("PLANNER_ZZZ", None)]
     # pydantic-settings reads names in any case; scripts/_env.sh reads PLANNER_VENV.
     assert unknown_settings({"PLANNER_Log_Format": "text", "PLANNER_VENV": ".v"}) == []
+    # pydantic-settings lower-cases a name; "ſ".upper() is "S", so it must not match.
+    assert unknown_settings({"PLANNER_ſTORE_URL": "x"}) == [
+        ("PLANNER_ſTORE_URL", "PLANNER_STORE_URL")
+    ]
     assert unknown_settings({"planner_log_formt": "x"}) == [
         ("planner_log_formt", "PLANNER_LOG_FORMAT")
     ]

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import asyncio
+import copy
+import pickle
 from collections.abc import Callable, Iterator
 
 import numpy as np
@@ -58,6 +60,22 @@ def test_numpy_cells_are_sent_as_numbers(api: PlannerClient) -> None:
     assert err.value.problem["errors"][0]["loc"] == ["body", "goal", 0]
 
 
+def test_numpy_numbers_in_obstacles_are_sent_as_numbers(api: PlannerClient) -> None:
+    # A verification: json could not write np.int64 in an upsert's cells.
+    s = api.create_session(map={"rows": SMALL}, start=[0, 0], goal=[7, 4])
+    upsert = [{"id": "car", "cells": np.array([[3, 0], [3, 1]]), "ttl_s": np.float32(5)}]
+    out = api.update_obstacles(s["id"], upsert=upsert)
+    assert out["obstacles"] == 1
+
+
+def test_an_error_pickles_and_copies() -> None:
+    # A verification: ApiError(status, problem) could not be rebuilt from its args.
+    err = ApiError(429, {"code": "RateLimited", "detail": "slow down"}, {"Retry-After": "2"})
+    for again in (pickle.loads(pickle.dumps(err)), copy.copy(err), copy.deepcopy(err)):
+        assert (again.status, again.code, again.retry_after) == (429, "RateLimited", 2.0)
+        assert str(again) == str(err)
+
+
 def test_an_error_keeps_its_headers_and_retry_after(
     make_client: Callable[..., TestClient],
 ) -> None:
@@ -94,7 +112,8 @@ def test_stream_helpers_carry_an_id_and_a_version(server: Server) -> None:
                 call(id=kind)
                 got = ws.recv(timeout=10)
                 assert (got["type"], got["id"]) == (kind, kind)
-            ws.obstacles([{"id": "car", "cells": [[3, 0]]}], id=9, version=reply["version"])
+            car = [{"id": "car", "cells": [[np.int64(3), np.int32(0)]]}]  # numpy, as HTTP
+            ws.obstacles(car, id=9, version=reply["version"])
             ack = ws.recv(timeout=10)
             assert (ack["type"], ack["id"]) == ("ack", 9), ack
             with pytest.raises(TimeoutError):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import pickle
 from collections.abc import Iterator
 
 import pytest
@@ -63,6 +64,12 @@ def test_a_refused_stream_handshake_raises_the_problem(keyed_url: str) -> None:
     assert err.value.problem["status"] == 401
     # Still websockets' own exception, which callers caught before (a verification).
     assert isinstance(err.value, InvalidStatus) and err.value.response.status_code == 401
+    again = pickle.loads(pickle.dumps(err.value))
+    assert (again.code, again.response.status_code, str(again)) == (
+        "Unauthorized",
+        401,
+        str(err.value),
+    )
 
     async def main() -> None:
         async with AsyncPlannerClient(keyed_url) as api:
