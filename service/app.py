@@ -111,7 +111,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 def _shown_store(url: str) -> str:
     """The store URL for a log line: without its password (redis-py also takes one in
     the query, ``?password=``)."""
-    parts = urlsplit(url)
+    original = parts = urlsplit(url)
     if parts.password is not None:
         host = parts.hostname or ""
         host = f"[{host}]" if ":" in host else host  # IPv6
@@ -121,7 +121,7 @@ def _shown_store(url: str) -> str:
     if any(k.lower() == "password" for k, _ in query):
         masked = [(k, "***" if k.lower() == "password" else v) for k, v in query]
         parts = parts._replace(query=urlencode(masked, safe="*"))
-    return parts.geturl() if parts != urlsplit(url) else url
+    return url if parts == original else parts.geturl()
 
 
 def _warm_up() -> None:

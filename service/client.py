@@ -338,7 +338,7 @@ class PlannerClient:
             )
             return SyncStream(cm.__enter__(), cm)
         except InvalidStatus as exc:
-            raise _refused(exc) from exc
+            raise StreamRefused(exc.response) from exc
 
 
 class AsyncPlannerClient:
@@ -450,7 +450,7 @@ class AsyncPlannerClient:
                     additional_headers=self._headers,
                 )
             except InvalidStatus as exc:
-                raise _refused(exc) from exc
+                raise StreamRefused(exc.response) from exc
             return AsyncStream(ws)
 
         return OpeningStream(open_it)
@@ -470,10 +470,6 @@ class StreamRefused(ApiError, InvalidStatus):
 
     def __reduce__(self) -> tuple[Any, ...]:
         return (type(self), (self.response,))
-
-
-def _refused(exc: Any) -> StreamRefused:
-    return StreamRefused(exc.response)
 
 
 def _auth_headers(api_key: str | None) -> dict[str, str]:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 from typing import Annotated, Any, Literal
 
 import numpy as np
@@ -68,21 +69,29 @@ def _whole_items(value: Any, handler: ValidatorFunctionWrapHandler) -> Any:
     except ValidationError:
         if not isinstance(value, list) or not any(type(v) is float for v in value):
             raise
-        if set(map(type, value)) <= {int, float}:
-            # numpy converts 4M floats in 0.5 s, _whole item by item in 1.3 s. An
-            # int past 2**53 it rounds (past 2**1024 it cannot convert), but no such int
-            # passes the range check, so a list that fails is checked again item by item
-            # for its error to quote what was sent.
-            try:
-                arr = np.asarray(value, dtype=np.float64)
-            except OverflowError:
-                arr = np.full(1, np.nan)
-            if np.all((np.trunc(arr) == arr) & (np.abs(arr) < 2**63)):  # not nan, not inf
-                try:
-                    return handler(arr.astype(np.int64).tolist())
-                except ValidationError:
-                    pass
+        fast = _whole_by_numpy(value)
+        if fast is not None:
+            # A list that fails is checked again item by item, for its error to quote
+            # what was sent.
+            with contextlib.suppress(ValidationError):
+                return handler(fast)
         return handler([_whole(v) for v in value])
+
+
+def _whole_by_numpy(value: list[Any]) -> list[int] | None:
+    """``value``, all ints and whole floats below 2**63, as ints, converted by numpy (4M
+    floats in 0.5 s, ``_whole`` item by item in 1.3 s); None for any other list. An int
+    past 2**53 numpy rounds, but no such int passes the range check after."""
+    if not set(map(type, value)) <= {int, float}:
+        return None
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except OverflowError:  # an int past 2**1024
+        return None
+    if not np.all((np.trunc(arr) == arr) & (np.abs(arr) < 2**63)):  # nan, inf, fractions
+        return None
+    whole: list[int] = arr.astype(np.int64).tolist()
+    return whole
 
 
 Whole = BeforeValidator(_whole)
